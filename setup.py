@@ -1,0 +1,79 @@
+"""ament_python package `vr_uav_control`: three Python packages, one ROS package.
+
+`ros2 run vr_uav_control EXE` runs `<prefix>/lib/vr_uav_control/EXE`. colcon puts the
+console scripts there through setup.cfg; pip ignores setup.cfg's `install_scripts` and puts
+them in `bin/`, so the same executables are also shipped as `data_files` wrappers under
+`lib/vr_uav_control/` (a plain `pip install .` installs data_files with their exec bits).
+"""
+import os
+import stat
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = 'vr_uav_control'
+
+# Executables that `ros2 run vr_uav_control <name>` must find, and their modules.
+ROS_EXECUTABLES = {
+}
+# Command-line tools for pip users (bin/ only).
+CLI_TOOLS = {
+    'vr_uav_offline': 'vr_uav_control.offline:main',
+}
+
+
+def _ros_exec_wrappers():
+    """Write one small launcher per ROS executable into build/ and list them."""
+    out_dir = os.path.join('build', 'ros_exec')
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    for name, target in sorted(ROS_EXECUTABLES.items()):
+        module, func = target.split(':')
+        path = os.path.join(out_dir, name)
+        with open(path, 'w', encoding='utf-8') as handle:
+            handle.write(
+                '#!/usr/bin/env python3\n'
+                f'"""ros2 run {PACKAGE} {name}"""\n'
+                'import sys\n\n'
+                f'from {module} import {func}\n\n'
+                f'sys.exit({func}())\n')
+        os.chmod(path, os.stat(path).st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+        paths.append(path)
+    return paths
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=['vr_uav_control', 'vr_uav_sim', 'vr_uav_msgs_py'],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml') + glob('config/*.json'))),
+        ('share/' + PACKAGE + '/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
+        ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.py'))),
+        ('lib/' + PACKAGE, _ros_exec_wrappers()),
+    ],
+    python_requires='>=3.10',
+    install_requires=[
+        'ros-jazzy-rclpy>=7.1',
+        'ros-jazzy-common-interfaces>=5.3',
+        'ros-jazzy-rmw-fastrtps-cpp>=8.4',
+        'numpy>=1.26',
+        'scipy>=1.11',
+        'mcap>=1.1',
+        'pyyaml>=6.0',
+    ],
+    extras_require={
+        'test': ['pytest>=8.0', 'hypothesis>=6.100', 'ruff>=0.5', 'rosbags>=0.10'],
+    },
+    zip_safe=True,
+    maintainer='vr_uav maintainers',
+    maintainer_email='maintainers@vr-uav.invalid',
+    description='ARCFC for vector-rotor UAVs: ROS 2 Jazzy nodes over numpy cores.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in
+                            sorted({**ROS_EXECUTABLES, **CLI_TOOLS}.items())],
+    },
+)
