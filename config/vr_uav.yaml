@@ -1,0 +1,87 @@
+# vr_uav: parameters of every node, in ros__parameters form.
+# Use with any node: ros2 run vr_uav_control arcfc_node --ros-args --params-file config/vr_uav.yaml
+# A scenario file (config/scenarios/*.yaml) is given after this one and overrides it.
+# Sources: "Table 1" / "Sec. x" = Zhou et al., Appl. Mech. 2026, 7(2), 46; "ours" = project
+# decision (see MODEL.md). Angles in YAML are in degrees where the name says _deg.
+# ROS parameter files have no infinity: for bandwidths, rates and limits 0.0 means "none".
+
+/**:
+  ros__parameters:
+    use_sim_time: true          # every node runs on the plant's /clock
+    scenario: default           # name written into the bag's description and metrics
+    duration_s: 20.0            # s, scenario length (Sec. 6 figures span 20 s)
+    control_rate_hz: 250.0      # Hz, lockstep tick (/clock, odom, wrench_cmd...); ours
+    plant_dt_s: 0.001           # s, RK4 step of the truth; must divide the control period; ours
+    seed: 0                     # root seed of every random draw (wind, sensor noise)
+    vehicle_kind: vr_uav        # vr_uav (tilting rotors) or quav (tilts locked at 0, Sec. 6.2)
+    vehicle:                    # read-only geometry and constants
+      mass_kg: 6.73             # kg, m2, Table 1
+      inertia_kg_m2: [0.1534, 0.1694, 0.3209]  # kg m^2, Jxx Jyy Jzz, Table 1
+      arm_length_m: 0.2         # m, d, Table 1 (a = c = d / sqrt(2), ours)
+      rotor_height_m: 0.0       # m, h, rotor plane above CoM; not in the paper, ours
+      gravity_mps2: 9.8         # m/s^2, g, Table 1
+      thrust_coeff: 3.447e-5    # N/(rad/s)^2, s_f, Table 1
+      torque_coeff: 3.447e-6    # N m/(rad/s)^2, s_m, Table 1
+    actuators:                  # limits (allocator and plant) and dynamics (plant)
+      thrust_min_n: 0.0         # N per rotor; rotors do not push; ours
+      thrust_max_n: 40.0        # N per rotor (2.4 x hover 16.5 N); ours
+      tilt_max_deg: 60.0        # deg, |alpha_i|, |beta_i| servo stop; ours
+      rotor_time_constant_s: 0.0   # s, rotor thrust lag; 0 = ideal (paper)
+      tilt_bandwidth_hz: 0.0       # Hz, tilt servo bandwidth; 0 = ideal (paper)
+      tilt_rate_limit_dps: 0.0     # deg/s, tilt servo slew limit; 0 = none (paper)
+
+/**/plant:
+  ros__parameters:
+    uncertainty_profile: none   # none (truth = Table 1) or paper_6_3 (Sec. 6.3 profiles)
+    initial_position_m: [0.0, 0.0, 0.0]  # m, world; Sec. 6.1 starts at rest at the origin
+    sensors:
+      delay_s: 0.0              # s, odometry delay, whole plant steps; 0 = none (paper)
+      position_noise_m: 0.0     # m, 1-sigma; 0 = none (paper)
+      velocity_noise_mps: 0.0   # m/s, 1-sigma, body axes
+      attitude_noise_deg: 0.0   # deg, 1-sigma small rotation
+      angular_rate_noise_dps: 0.0  # deg/s, 1-sigma
+    drag:                       # quadratic drag of the air-relative velocity (physical wind)
+      air_density_kgpm3: 1.225  # kg/m^3, ISA sea level
+      cd_area_m2: [0.0, 0.0, 0.0]   # m^2, Cd*A per body axis; 0 = no drag (paper)
+      center_of_pressure_m: [0.0, 0.0, 0.05]  # m, body axes, above the CoM; ours
+
+/**/wind:
+  ros__parameters:
+    wind_scale: 1.0             # multiplies the disturbance (swept in the README)
+    wind:
+      model: none               # none | paper_profile | constant | dryden | composite
+
+/**/setpoint:
+  ros__parameters:
+    # Inspection-pose sequence: segment i moves the whole pose to (x, y, z, roll, pitch, yaw)
+    # with a quintic over [start_s[i], end_s[i]]; before the first, hold the start pose.
+    mission:
+      start_s: [0.0]
+      end_s: [8.0]
+      x_m: [0.0]
+      y_m: [0.0]
+      z_m: [5.0]
+      roll_deg: [0.0]
+      pitch_deg: [0.0]
+      yaw_deg: [0.0]
+    mission_feasibility: enforce   # enforce: refuse an infeasible mission pose; warn: fly it
+    geofence_min_m: [-50.0, -50.0, 0.0]   # m, world; external goals outside are refused; ours
+    geofence_max_m: [50.0, 50.0, 30.0]    # m, world; ours
+    goal_speed_mps: 1.0         # m/s, average speed used to time a transition to a goal; ours
+    goal_turn_rate_dps: 10.0    # deg/s, average attitude rate for the same; ours
+
+/**/controller:
+  ros__parameters:
+    controller: arcfc           # arcfc (P1+P2+P3) | cfc (P1+P2) | smc (Sec. 6.3 baseline)
+    gains:                      # ARCFC/CFC: the paper gives no values; these are ours
+      K: [2.0, 2.0, 2.0, 5.0, 5.0, 5.0]   # 1/s, servo constraint b = qd_dot - K (q - qd), Eq. 15
+      nu: 5.0                   # 1/s, P2 gain, Eq. 23
+      P: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # diag of P > 0, Eq. 21
+      sigma1: 30.0              # adaptation gain, Eq. 61
+      sigma2: 0.5               # 1/s, leakage, Eq. 61
+      xi: 0.05                  # boundary layer of gamma, Eq. 31
+      eta_hat0: 0.5             # initial eta_hat, Eq. 61
+      eta_hat_max: 100.0        # clamp on eta_hat (anti-windup); ours
+      smc_gamma: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # Gamma, Sec. 6.3
+      smc_xi: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]      # Xi, switching gain, Sec. 6.3
+      smc_phi: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]     # Phi, Sec. 6.3

@@ -1,0 +1,161 @@
+"""Control allocation: body wrench -> per-rotor thrust and tilts, with limits.
+
+With u_i = s_f F_i n_i (rotor i's thrust vector in base_link, N) the body wrench is linear in
+u (Eqs. 9, 12): [F_B; tau_B] = W u, W = [I3 ...; S(r_i) + eps_i (s_m / s_f) I3 ...] (6 x 12,
+rank 6). Inside the envelope u = W^+ w (W^+ precomputed) and
+F_i = |u_i| / s_f, alpha_i = atan2(n_x, n_z), beta_i = asin(-n_y) (Eq. 6).
+
+Outside it, a small convex problem is solved: minimize |W u - w|^2 over the inner
+approximation of the limits u_z >= T_min, |u_x| <= tan(alpha_max) u_z,
+|u_y| <= sin(beta_max) u_z, |u| <= T_max (each implies the true limit). The QUAV has tilts
+locked at 0: only body-z force and the three torques are reachable.
+
+`unallocated` = w - W u(actuators): the part of the command the limits refused, computed from
+the limited actuator values themselves, so forward(actuators) + unallocated == w exactly.
+"""
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from scipy.optimize import minimize
+
+from vr_uav_control.errors import ControlError
+from vr_uav_sim.actuators import VEHICLE_KINDS, ActuatorParams
+from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, thrust_directions
+
+SATURATION_TOLERANCE = 1e-6  # |unallocated| (N, N m) above which the allocator is saturated
+
+
+@dataclass(frozen=True)
+class Allocation:
+    thrust_n: np.ndarray         # (4,) rotor thrust, N (through the nominal s_f)
+    alpha_rad: np.ndarray        # (4,) tilt about body y, rad
+    beta_rad: np.ndarray         # (4,) tilt about the intermediate x, rad
+    unallocated: np.ndarray      # (6,) [force; torque] refused, base_link, N and N m
+
+    @property
+    def saturated(self):
+        return bool(np.max(np.abs(self.unallocated)) > SATURATION_TOLERANCE)
+
+
+def skew(vector):
+    x, y, z = vector
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def effectiveness_matrix(vehicle: VehicleParams):
+    """W (6, 12): body wrench per stacked rotor thrust vector u = [u_1; ...; u_4] (N)."""
+    ratio = vehicle.torque_coeff / vehicle.thrust_coeff
+    blocks = [np.vstack((np.eye(3), skew(position) + sign * ratio * np.eye(3)))
+              for position, sign in zip(vehicle.rotor_positions_body_m, REACTION_SIGNS,
+                                        strict=True)]
+    return np.hstack(blocks)
+
+
+class Allocator:
+    """Maps (F_B, tau_B) to actuator commands within `limits`; see the module docstring."""
+
+    def __init__(self, vehicle: VehicleParams, limits: ActuatorParams, vehicle_kind='vr_uav'):
+        if vehicle_kind not in VEHICLE_KINDS:
+            raise ControlError(f'vehicle must be one of {", ".join(VEHICLE_KINDS)} '
+                               f'(got {vehicle_kind!r})')
+        self.vehicle_kind = vehicle_kind
+        self.limits = limits
+        self.W = effectiveness_matrix(vehicle)
+        self.W_pinv = np.linalg.pinv(self.W)
+        # QUAV: u_i = T_i e_z, so the reachable rows are F_z, tau_x, tau_y, tau_z.
+        self._quav_map = self.W[:, 2::3]
+        self._quav_inverse = np.linalg.inv(self._quav_map[2:])
+        self._tan_alpha = math.tan(min(limits.tilt_max_rad, 0.5 * math.pi - 1e-6))
+        self._sin_beta = math.sin(min(limits.tilt_max_rad, 0.5 * math.pi))
+
+    def forward(self, thrust_n, alpha_rad, beta_rad):
+        """Body wrench (6,) [F_B; tau_B] produced by actuator values (Eqs. 9, 12)."""
+        vectors = thrust_directions(alpha_rad, beta_rad) * np.asarray(thrust_n)[:, None]
+        return self.W @ vectors.reshape(-1)
+
+    def allocate(self, force_body_n, torque_body_nm):
+        """Actuator commands for a body wrench; non-finite input raises ControlError."""
+        wrench = np.concatenate((force_body_n, torque_body_nm))
+        if not np.all(np.isfinite(wrench)):
+            raise ControlError('wrench_cmd must be finite (got NaN or inf)')
+        if self.vehicle_kind == 'quav':
+            return self._allocate_quav(wrench)
+        u = self.W_pinv @ wrench
+        thrust, alpha, beta = _actuator_values(u.reshape(ROTOR_COUNT, 3))
+        if self._within_limits(thrust, alpha, beta):
+            return Allocation(thrust, alpha, beta, wrench - self.W @ u)
+        thrust, alpha, beta = _actuator_values(self._solve_limited(wrench, u))
+        lim = self.limits
+        thrust = np.clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
+        alpha = np.clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
+        beta = np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
+        return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta))
+
+    def _within_limits(self, thrust, alpha, beta):
+        lim = self.limits
+        return (thrust.min() >= lim.thrust_min_n and thrust.max() <= lim.thrust_max_n
+                and np.abs(alpha).max() <= lim.tilt_max_rad
+                and np.abs(beta).max() <= lim.tilt_max_rad)
+
+    def _solve_limited(self, wrench, start):
+        """Least-squares wrench error over the convex inner approximation of the limits."""
+        lim = self.limits
+        t_min = max(lim.thrust_min_n, 1e-3)
+        W = self.W
+        linear = []
+        for rotor in range(ROTOR_COUNT):
+            x, y, z = 3 * rotor, 3 * rotor + 1, 3 * rotor + 2
+            rows = [({z: 1.0}, -t_min),
+                    ({z: self._tan_alpha, x: -1.0}, 0.0), ({z: self._tan_alpha, x: 1.0}, 0.0),
+                    ({z: self._sin_beta, y: -1.0}, 0.0), ({z: self._sin_beta, y: 1.0}, 0.0)]
+            for coefficients, offset in rows:
+                row = np.zeros(3 * ROTOR_COUNT)
+                for index, value in coefficients.items():
+                    row[index] = value
+                linear.append((row, offset))
+        A_lin = np.array([row for row, _ in linear])
+        b_lin = np.array([offset for _, offset in linear])
+        constraints = [{'type': 'ineq', 'fun': lambda u: A_lin @ u + b_lin,
+                        'jac': lambda u: A_lin}]
+        if math.isfinite(lim.thrust_max_n):
+            t_max_sq = lim.thrust_max_n ** 2
+
+            def ball(u):
+                return t_max_sq - np.einsum('ij,ij->i', u.reshape(-1, 3), u.reshape(-1, 3))
+
+            def ball_jac(u):
+                jac = np.zeros((ROTOR_COUNT, 3 * ROTOR_COUNT))
+                for rotor in range(ROTOR_COUNT):
+                    jac[rotor, 3 * rotor:3 * rotor + 3] = -2.0 * u[3 * rotor:3 * rotor + 3]
+                return jac
+            constraints.append({'type': 'ineq', 'fun': ball, 'jac': ball_jac})
+        x0 = self._feasible_start(start, t_min)
+        result = minimize(lambda u: 0.5 * np.sum((W @ u - wrench) ** 2), x0,
+                          jac=lambda u: W.T @ (W @ u - wrench), constraints=constraints,
+                          method='SLSQP', options={'maxiter': 200, 'ftol': 1e-12})
+        return result.x.reshape(ROTOR_COUNT, 3)
+
+    def _feasible_start(self, start, t_min):
+        """Every rotor upright at its unconstrained thrust magnitude (inside the limits)."""
+        hover = np.zeros((ROTOR_COUNT, 3))
+        hover[:, 2] = np.clip(np.linalg.norm(start.reshape(ROTOR_COUNT, 3), axis=1), t_min,
+                              min(self.limits.thrust_max_n, 1e9))
+        return hover.reshape(-1)
+
+    def _allocate_quav(self, wrench):
+        thrust = np.clip(self._quav_inverse @ wrench[2:], self.limits.thrust_min_n,
+                         self.limits.thrust_max_n)
+        zeros = np.zeros(ROTOR_COUNT)
+        return Allocation(thrust, zeros, zeros.copy(), wrench - self._quav_map @ thrust)
+
+
+def _actuator_values(vectors):
+    """(thrust N, alpha rad, beta rad) of (4, 3) rotor thrust vectors (inverse of Eq. 6).
+
+    A vector pointing down (u_z <= 0) gives |alpha| > 90 deg, which every limit refuses.
+    """
+    thrust = np.sqrt((vectors * vectors).sum(axis=1))
+    alpha = np.arctan2(vectors[:, 0], vectors[:, 2])
+    beta = np.arcsin(np.clip(-vectors[:, 1] / np.maximum(thrust, 1e-12), -1.0, 1.0))
+    return thrust, alpha, beta

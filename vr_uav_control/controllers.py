@@ -1,0 +1,175 @@
+"""ARCFC (Eq. 28), its CFC baseline (P1 + P2) and the paper's SMC baseline (Sec. 6.3).
+
+Servo constraint A q_dot = b (Eq. 15) for tracking: A = I6, b = qd_dot - K (q - qd), so
+c = qd_ddot - K (q_dot - qd_dot) (Eq. 16) and lambda = A q_dot - b (Eq. 17). With A = I the
+pseudo-inverse form of P1 (Eq. 20) reduces to M c + C q_dot + G + W_bar and
+Q = M A^T (A A^T)^-1 P^-1 to M P^-1; `general_constraint_force` keeps the full form so a test
+can show the two agree. The uncertainty bound is Pi = eta ||A|| with ||A|| = 1 (Eq. 60).
+"""
+from dataclasses import dataclass, fields
+import math
+
+import numpy as np
+
+from vr_uav_control.errors import ControlError
+from vr_uav_control.kinematics import wrap_angle
+from vr_uav_control.model import ModelTerms, NominalModel, body_wrench
+from vr_uav_sim.vehicle import build_dataclass
+
+CONTROLLER_KINDS = ('arcfc', 'cfc', 'smc')
+SIX = 6
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Design constants. The paper gives none for ARCFC; ours worked in a numpy check."""
+
+    K: tuple = (2.0, 2.0, 2.0, 5.0, 5.0, 5.0)   # servo-constraint gain (Eq. 15), 1/s
+    nu: float = 5.0                              # P2 gain (Eq. 23), 1/s
+    P: tuple = (1.0,) * SIX                      # diag of P > 0 (Eq. 21)
+    sigma1: float = 30.0                         # adaptation gain (Eq. 61)
+    sigma2: float = 0.5                          # leakage (Eq. 61), 1/s
+    xi: float = 0.05                             # boundary layer of gamma (Eq. 31)
+    eta_hat0: float = 0.5                        # initial eta_hat (Eq. 61)
+    eta_hat_max: float = 100.0                   # clamp on eta_hat (ours, anti-windup)
+    smc_gamma: tuple = (1.0,) * SIX              # Gamma, Sec. 6.3
+    smc_xi: tuple = (1.0,) * SIX                 # Xi (switching gain), Sec. 6.3
+    smc_phi: tuple = (0.1,) * SIX                # Phi, Sec. 6.3
+
+    def __post_init__(self):
+        for field in fields(self):
+            value = getattr(self, field.name)
+            values = value if isinstance(value, tuple) else (value,)
+            if isinstance(value, tuple) and len(values) != SIX:
+                raise ControlError(f'gains.{field.name} must have 6 entries (got {len(values)})')
+            for number in values:
+                if not math.isfinite(float(number)):
+                    raise ControlError(f'gains.{field.name} must be finite (got {number!r})')
+                low_ok = float(number) >= 0.0 if field.name in ('smc_phi',) else number > 0.0
+                if not low_ok:
+                    raise ControlError(f'gains.{field.name} must be > 0 (got {number!r})')
+        if self.eta_hat0 > self.eta_hat_max:
+            raise ControlError(f'gains.eta_hat0 must be <= eta_hat_max ({self.eta_hat_max}) '
+                               f'(got {self.eta_hat0})')
+        for name in ('K', 'P', 'smc_gamma', 'smc_xi', 'smc_phi'):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
+
+    @classmethod
+    def from_mapping(cls, mapping):
+        return build_dataclass(cls, mapping, 'gains', ControlError)
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Desired generalized coordinates and their derivatives (world position, ZYX Euler)."""
+
+    q: np.ndarray        # (6,) [p (m), w (rad)]
+    q_dot: np.ndarray    # (6,) m/s, rad/s (Euler rates)
+    q_ddot: np.ndarray   # (6,) m/s^2, rad/s^2
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    force_body_n: np.ndarray       # (3,) commanded force, base_link
+    torque_body_nm: np.ndarray     # (3,) commanded torque about the CoM, base_link
+    generalized_input: np.ndarray  # (6,) H_L = [F_E; T^T tau_B]
+    constraint_error: np.ndarray   # (6,) lambda (Eq. 17)
+    eta_hat: float                 # adaptive estimate used this tick (Eq. 61)
+
+
+def tracking_error(q, reference: Reference):
+    """E = q - qd with the Euler part wrapped to [-pi, pi)."""
+    error = q - reference.q
+    error[3:] = wrap_angle(error[3:])
+    return error
+
+
+def general_constraint_force(mass_matrix, A, c, bias):
+    """P1 = M^(1/2) (A M^(-1/2))^+ [c + A M^-1 bias] (Eq. 20), via eigh of the SPD M."""
+    eigenvalues, eigenvectors = np.linalg.eigh(mass_matrix)
+    m_half = (eigenvectors * np.sqrt(eigenvalues)) @ eigenvectors.T
+    m_inv_half = (eigenvectors / np.sqrt(eigenvalues)) @ eigenvectors.T
+    return m_half @ np.linalg.pinv(A @ m_inv_half) @ (c + A @ np.linalg.solve(mass_matrix, bias))
+
+
+def general_robust_gain(mass_matrix, A, P):
+    """Q = M A^T (A A^T)^-1 P^-1 (Eqs. 23, 29)."""
+    return mass_matrix @ A.T @ np.linalg.inv(A @ A.T) @ np.linalg.inv(P)
+
+
+class Controller:
+    """One of ARCFC, CFC or SMC over the nominal model; call `update` once per control tick."""
+
+    def __init__(self, kind, model: NominalModel, gains: ControllerGains, control_dt_s):
+        if kind not in CONTROLLER_KINDS:
+            raise ControlError(f'controller must be one of {", ".join(CONTROLLER_KINDS)} '
+                               f'(got {kind!r})')
+        if not (math.isfinite(control_dt_s) and control_dt_s > 0.0):
+            raise ControlError(f'control period must be > 0 s (got {control_dt_s!r})')
+        self.kind = kind
+        self.model = model
+        self.control_dt_s = float(control_dt_s)
+        self.set_gains(gains)
+        self.eta_hat = gains.eta_hat0
+
+    def set_gains(self, gains: ControllerGains):
+        """Swap gains at run time (eta_hat is kept)."""
+        self.gains = gains
+        self._K = np.asarray(gains.K)
+        self._p_inv = 1.0 / np.asarray(gains.P)
+        self._leak = math.exp(-gains.sigma2 * self.control_dt_s)
+
+    def reset_adaptation(self):
+        self.eta_hat = self.gains.eta_hat0
+
+    def update(self, q, q_dot, reference: Reference, saturated=False):
+        """Control input for state (q, q_dot); `saturated` freezes eta_hat growth."""
+        terms = self.model.terms(q, q_dot)
+        error = tracking_error(q, reference)
+        error_rate = q_dot - reference.q_dot
+        constraint_error = error_rate + self._K * error                       # lambda, Eq. 17
+        if self.kind == 'smc':
+            command = self._smc(terms, reference, error, error_rate)
+        else:
+            command = self._constraint_following(terms, reference, error_rate, constraint_error)
+        eta_used = self.eta_hat
+        if self.kind == 'arcfc':
+            self._adapt(constraint_error, saturated)
+        force_body, torque_body = body_wrench(command, terms)
+        return ControlOutput(force_body, torque_body, command, constraint_error, eta_used)
+
+    def _constraint_following(self, terms: ModelTerms, reference, error_rate, constraint_error):
+        """P1 + P2 (+ P3): M [c - P^-1 (nu lambda + gamma mu Pi)] + C q_dot + G."""
+        c = reference.q_ddot - self._K * error_rate                           # Eq. 16
+        correction = self.gains.nu * constraint_error                          # P2, Eq. 23
+        if self.kind == 'arcfc':
+            correction = correction + self._robust_direction(constraint_error)  # P3, Eq. 29
+        return terms.apply_mass(c - self._p_inv * correction) + terms.bias   # P1, Eq. 20
+
+    def _robust_direction(self, constraint_error):
+        """gamma mu Pi of Eq. 29, with Pi = eta_hat ||A|| (Eq. 60) and gamma of Eq. 31."""
+        bound = self.eta_hat
+        mu = constraint_error * bound                                          # Eq. 30
+        mu_norm = math.sqrt(mu @ mu)
+        gamma = 1.0 / mu_norm if mu_norm > self.gains.xi else 1.0 / self.gains.xi
+        return (gamma * bound) * mu
+
+    def _adapt(self, constraint_error, saturated):
+        """eta_hat_dot = sigma1 ||A|| ||lambda|| - sigma2 eta_hat (Eq. 61), exact over dt.
+
+        While the allocator reports saturation the growth term is dropped (anti-windup).
+        """
+        growth = 0.0 if saturated else self.gains.sigma1 * math.sqrt(
+            constraint_error @ constraint_error)
+        settled = growth / self.gains.sigma2
+        self.eta_hat = min(settled + (self.eta_hat - settled) * self._leak,
+                           self.gains.eta_hat_max)
+
+    def _smc(self, terms: ModelTerms, reference, error, error_rate):
+        """H = M [qd_ddot - Gamma E_dot - Xi sign(S) - Phi S] + C q_dot + G (Sec. 6.3)."""
+        g = self.gains
+        surface = np.asarray(g.smc_gamma) * error + error_rate                # S
+        acceleration = (reference.q_ddot - np.asarray(g.smc_gamma) * error_rate
+                        - np.asarray(g.smc_xi) * np.sign(surface)
+                        - np.asarray(g.smc_phi) * surface)
+        return terms.apply_mass(acceleration) + terms.bias

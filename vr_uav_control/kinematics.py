@@ -1,0 +1,122 @@
+"""Euler-angle kinematics of the control-oriented model (Eqs. 3-4) and quaternion conversions.
+
+w = [phi, theta, psi] (roll, pitch, yaw), R_B^E = Rz(psi) Ry(theta) Rx(phi) (Eq. 3),
+omega_B = T(w) w_dot (Eq. 4). Quaternions are [w, x, y, z], body -> world.
+"""
+import math
+
+import numpy as np
+
+from vr_uav_sim.rotations import rotation_from_quaternion
+
+
+def rotation_from_euler(euler_rad):
+    """R_B^E (3, 3) for w = [phi, theta, psi] (Eq. 3)."""
+    phi, theta, psi = euler_rad
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    return np.array([
+        [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
+        [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+        [-st, sf * ct, cf * ct],
+    ])
+
+
+def euler_rate_matrix(euler_rad):
+    """T(w) (3, 3) with omega_B = T w_dot (Eq. 4); det T = cos(theta)."""
+    phi, theta, _ = euler_rad
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    return np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
+
+
+def euler_rate_matrix_inverse(euler_rad):
+    """T(w)^-1 (3, 3): w_dot = T^-1 omega_B (closed form; singular at cos(theta) = 0)."""
+    phi, theta, _ = euler_rad
+    sf, cf = math.sin(phi), math.cos(phi)
+    sec = 1.0 / math.cos(theta)
+    tt = math.tan(theta)
+    return np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf * sec, cf * sec]])
+
+
+def euler_rate_matrix_dot(euler_rad, euler_rate_radps):
+    """dT/dt (3, 3) along w_dot (time derivative of Eq. 4's T)."""
+    phi, theta, _ = euler_rad
+    phi_dot, theta_dot, _ = euler_rate_radps
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    return np.array([
+        [0.0, 0.0, -ct * theta_dot],
+        [0.0, -sf * phi_dot, cf * ct * phi_dot - sf * st * theta_dot],
+        [0.0, -cf * phi_dot, -sf * ct * phi_dot - cf * st * theta_dot],
+    ])
+
+
+def euler_terms(euler_rad, euler_rate_radps):
+    """(R_B^E, T, dT/dt, T^-1) of Eqs. 3-4 from one set of sines and cosines.
+
+    The controller needs all four every tick; the single-purpose functions above give the
+    same matrices (a test checks it).
+    """
+    phi, theta, psi = euler_rad
+    phi_dot, theta_dot, _ = euler_rate_radps
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    rotation = np.array([
+        [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
+        [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+        [-st, sf * ct, cf * ct],
+    ])
+    rate = np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
+    rate_dot = np.array([
+        [0.0, 0.0, -ct * theta_dot],
+        [0.0, -sf * phi_dot, cf * ct * phi_dot - sf * st * theta_dot],
+        [0.0, -cf * phi_dot, -sf * ct * phi_dot - cf * st * theta_dot],
+    ])
+    sec, tt = 1.0 / ct, st / ct
+    rate_inverse = np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf * sec, cf * sec]])
+    return rotation, rate, rate_dot, rate_inverse
+
+
+def quaternion_from_euler(euler_rad):
+    """Unit quaternion [w, x, y, z] of R = Rz(psi) Ry(theta) Rx(phi)."""
+    half_phi, half_theta, half_psi = 0.5 * np.asarray(euler_rad, dtype=float)
+    cr, sr = math.cos(half_phi), math.sin(half_phi)
+    cp, sp = math.cos(half_theta), math.sin(half_theta)
+    cy, sy = math.cos(half_psi), math.sin(half_psi)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+def euler_from_quaternion(quaternion_wxyz):
+    """[phi, theta, psi] (rad) of a unit quaternion [w, x, y, z] (ZYX, |theta| <= pi/2)."""
+    qw, qx, qy, qz = quaternion_wxyz
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    sin_pitch = max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx)))
+    pitch = math.asin(sin_pitch)
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return np.array([roll, pitch, yaw])
+
+
+def wrap_angle(angle_rad):
+    """Angles wrapped into [-pi, pi)."""
+    return (np.asarray(angle_rad) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def generalized_state(position_m, quaternion_wxyz, velocity_body_mps, omega_body_radps):
+    """q = [p, w] and q_dot = [p_dot (world), w_dot] from an odometry sample (Eqs. 2, 4).
+
+    Velocity arrives in base_link (REP 105) and is rotated into the world frame.
+    """
+    euler = euler_from_quaternion(quaternion_wxyz)
+    rotation = rotation_from_quaternion(quaternion_wxyz)
+    euler_rate = euler_rate_matrix_inverse(euler) @ omega_body_radps
+    q = np.concatenate((position_m, euler))
+    q_dot = np.concatenate((rotation @ velocity_body_mps, euler_rate))
+    return q, q_dot

@@ -1,0 +1,93 @@
+"""The lockstep loop of INTERFACES.md in one Python process (no DDS).
+
+Tick k at t_k = k * period: the plant's odometry (after sensor delay/noise), the wind sample
+and the reference for t_k go to the controller, which also sees whether the allocation of
+tick k-1 saturated; its wrench goes to the allocator; the plant then integrates
+`substeps` RK4 steps to t_{k+1} holding the actuator command and the wind. The node graph
+runs the same cores in the same order, matched by stamp, so both give the same trajectory.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from vr_uav_control.allocator import Allocation
+from vr_uav_control.controllers import ControlOutput
+from vr_uav_control.kinematics import generalized_state
+from vr_uav_control.params_file import node_parameters
+from vr_uav_control.reference import reference_from_wire, reference_to_wire
+from vr_uav_control.scenario import (
+    build_allocator,
+    build_controller,
+    build_plant,
+    build_trajectory,
+    build_wind,
+    timing,
+)
+from vr_uav_sim.sensors import Measurement
+from vr_uav_sim.wind import WindSample
+
+
+@dataclass(frozen=True)
+class ActuatorState:
+    thrust_n: np.ndarray        # (4,) realized thrust, N (through the nominal s_f)
+    alpha_rad: np.ndarray       # (4,)
+    beta_rad: np.ndarray        # (4,)
+    tilt_rate_radps: np.ndarray  # (2, 4) alpha and beta rates
+
+
+@dataclass(frozen=True)
+class Tick:
+    """Everything the graph publishes for one tick (the recorder's view of t_k)."""
+
+    index: int
+    stamp_ns: int
+    odometry: Measurement
+    reference_wire: tuple          # see reference.reference_to_wire
+    wind: WindSample
+    control: ControlOutput
+    allocation: Allocation
+    actuator_state: ActuatorState
+
+
+class LockstepLoop:
+    """Builds every core from merged parameter files and runs the scenario tick by tick."""
+
+    def __init__(self, merged_params):
+        self.params = {node: node_parameters(merged_params, node)
+                       for node in ('plant', 'wind', 'setpoint', 'controller', 'allocator')}
+        self.timing = timing(self.params['plant'])
+        self.plant, self.sensors = build_plant(self.params['plant'])
+        self.wind = build_wind(self.params['wind'])
+        self.trajectory, self.warnings = build_trajectory(self.params['setpoint'])
+        self.controller = build_controller(self.params['controller'])
+        self.allocator = build_allocator(self.params['allocator'])
+
+    def ticks(self):
+        """Yield one Tick per control period until the scenario's duration."""
+        period_ns = self.timing.period_ns
+        saturated = False
+        plant, sensors = self.plant, self.sensors
+        for index in range(self.timing.tick_count):
+            stamp_ns = index * period_ns
+            t_s = stamp_ns * 1e-9
+            odometry = sensors.measure()
+            wind = self.wind.sample(t_s)
+            wire = reference_to_wire(self.trajectory.sample(t_s))
+            q, q_dot = generalized_state(odometry.position_m, odometry.quaternion_wxyz,
+                                         odometry.velocity_body_mps,
+                                         odometry.angular_velocity_body_radps)
+            control = self.controller.update(q, q_dot, reference_from_wire(*wire), saturated)
+            allocation = self.allocator.allocate(control.force_body_n, control.torque_body_nm)
+            saturated = allocation.saturated
+            realized = plant.actuators
+            state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
+                                  realized.tilt_rate_radps)
+            yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)
+            if sensors.params.perfect:
+                plant.step(allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad, wind,
+                           self.timing.substeps)
+                sensors.push(plant.measurement())
+                continue
+            for _ in range(self.timing.substeps):
+                plant.step(allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad, wind)
+                sensors.push(plant.measurement())

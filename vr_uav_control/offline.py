@@ -1,0 +1,93 @@
+"""`vr_uav_offline`: a scenario through the cores in one Python loop (no DDS), recorded to a
+rosbag2 MCAP bag with the node graph's topics, plus metrics.json computed from that bag.
+
+    vr_uav_offline --scenario paper_6_3 --controller smc --wind-scale 2 --out out/smc
+"""
+import argparse
+import json
+from pathlib import Path
+import sys
+
+from vr_uav_control.errors import ControlError
+from vr_uav_control.flight_log import load_flight
+from vr_uav_control.lockstep import LockstepLoop
+from vr_uav_control.metrics import compute_metrics, finite_or_none
+from vr_uav_control.params_file import node_parameters, read_params_files, scenario_files
+from vr_uav_control.tick_messages import resolve, tick_messages
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.bag import BagError, BagWriter
+
+GRAPH_NODES = ('plant', 'wind', 'setpoint', 'controller', 'allocator')
+
+
+def add_scenario_arguments(parser):
+    """Options shared by the offline runner, the bring-up and the campaign."""
+    parser.add_argument('--scenario', required=True,
+                        help='scenario name in config/scenarios/ or a YAML path')
+    parser.add_argument('--controller', choices=('arcfc', 'cfc', 'smc'))
+    parser.add_argument('--vehicle', choices=('vr_uav', 'quav'))
+    parser.add_argument('--wind-scale', type=float)
+    parser.add_argument('--seed', type=int)
+    parser.add_argument('--control-rate', type=float, metavar='HZ')
+    parser.add_argument('--params-file', action='append', default=[], metavar='YAML',
+                        help='extra ros__parameters file applied last (repeatable)')
+    parser.add_argument('--out', required=True, type=Path, help='output folder')
+
+
+def resolve_parameters(args):
+    """Merged parameters: base config, scenario, extra files, then the command-line options."""
+    merged = read_params_files(scenario_files(args.scenario) + list(args.params_file))
+    overrides = {'controller': ('controller', args.controller),
+                 '*': ('vehicle_kind', args.vehicle), 'wind': ('wind_scale', args.wind_scale)}
+    for node, (name, value) in overrides.items():
+        if value is not None:
+            merged.setdefault(node, {})[name] = value
+    for name, value in (('seed', args.seed), ('control_rate_hz', args.control_rate)):
+        if value is not None:
+            merged.setdefault('*', {})[name] = float(value) if name != 'seed' else int(value)
+    return merged
+
+
+def description(node, params):
+    """The JSON a node publishes on `description` (transient local)."""
+    return {'node': node, 'package': 'vr_uav_control',
+            'parameters': {name: params[name] for name in sorted(params)}}
+
+
+def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
+    """Run the scenario, write out_dir/bag and out_dir/metrics.json; return the metrics."""
+    loop = LockstepLoop(merged)
+    thrust_coeff = loop.plant.vehicle.thrust_coeff
+    with BagWriter(Path(out_dir) / 'bag') as bag:
+        for node in GRAPH_NODES:
+            document = description(node, node_parameters(merged, node))
+            bag.write_msg(resolve(namespace, topics.DESCRIPTION),
+                          conv.description_to_msg(document), 0)
+        for tick in loop.ticks():
+            for topic, msg in tick_messages(tick, thrust_coeff):
+                bag.write_msg(resolve(namespace, topic), msg, tick.stamp_ns)
+    metrics = finite_or_none(compute_metrics(load_flight(Path(out_dir) / 'bag')))
+    (Path(out_dir) / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=True)
+                                                + '\n', encoding='utf-8')
+    return metrics
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog='vr_uav_offline', description=__doc__.split('\n')[0])
+    add_scenario_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        metrics = run(resolve_parameters(args), args.out)
+    except (ControlError, BagError, ValueError) as error:
+        print(f'vr_uav_offline: {error}', file=sys.stderr)
+        return 2
+    print(json.dumps({key: metrics[key] for key in ('scenario', 'controller', 'vehicle',
+                                                    'rms_position_error_m',
+                                                    'rms_attitude_error_deg',
+                                                    'max_horizontal_drift_m')}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

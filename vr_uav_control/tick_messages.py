@@ -1,0 +1,55 @@
+"""A lockstep Tick as the messages the node graph publishes for it (for the offline bag).
+
+Each function here is the conversion the matching node performs, so the offline bag and the
+graph's bag carry the same topics, types, frames and values.
+"""
+import numpy as np
+
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+
+NAMESPACED = (topics.ODOM, topics.REFERENCE, topics.WRENCH_CMD, topics.ACTUATOR_CMD,
+              topics.ACTUATOR_STATE, topics.WIND_WRENCH, topics.WIND_VELOCITY, topics.ETA_HAT,
+              topics.CONSTRAINT_ERROR, topics.UNALLOCATED, topics.DESCRIPTION)
+
+
+def rotor_speed_radps(thrust_n, thrust_coeff):
+    """sqrt(F_i): rotor speed (rad/s) of a thrust through the nominal s_f."""
+    return np.sqrt(np.maximum(thrust_n, 0.0) / thrust_coeff)
+
+
+def tick_messages(tick, thrust_coeff):
+    """[(topic, msg)] for one tick, in the order the graph produces them."""
+    stamp = tick.stamp_ns
+    odometry = tick.odometry
+    allocation = tick.allocation
+    control = tick.control
+    realized = tick.actuator_state
+    return [
+        (topics.CLOCK, conv.clock_to_msg(stamp)),
+        (topics.ODOM, conv.odom_to_msg(stamp, odometry.position_m, odometry.quaternion_wxyz,
+                                       odometry.velocity_body_mps,
+                                       odometry.angular_velocity_body_radps)),
+        (topics.ACTUATOR_STATE, conv.actuators_to_msg(
+            stamp, realized.thrust_n, realized.alpha_rad, realized.beta_rad,
+            rotor_speed_radps(realized.thrust_n, thrust_coeff), realized.tilt_rate_radps)),
+        (topics.WIND_WRENCH, conv.wrench_to_msg(stamp, tick.wind.force_world_n,
+                                                tick.wind.torque_world_nm, topics.WORLD_FRAME)),
+        (topics.WIND_VELOCITY, conv.vector3_to_msg(stamp, tick.wind.air_velocity_world_mps,
+                                                   topics.WORLD_FRAME)),
+        (topics.REFERENCE, conv.reference_to_msg(stamp, *tick.reference_wire)),
+        (topics.WRENCH_CMD, conv.wrench_to_msg(stamp, control.force_body_n,
+                                               control.torque_body_nm, topics.BODY_FRAME)),
+        (topics.ETA_HAT, conv.float64_to_msg(control.eta_hat)),
+        (topics.CONSTRAINT_ERROR, conv.float64_array_to_msg(control.constraint_error)),
+        (topics.ACTUATOR_CMD, conv.actuators_to_msg(
+            stamp, allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad,
+            rotor_speed_radps(allocation.thrust_n, thrust_coeff))),
+        (topics.UNALLOCATED, conv.wrench_to_msg(stamp, allocation.unallocated[:3],
+                                                allocation.unallocated[3:], topics.BODY_FRAME)),
+    ]
+
+
+def resolve(namespace, topic):
+    """Absolute topic name as the graph's recorder sees it."""
+    return topics.full_name(namespace, topic)

@@ -1,0 +1,43 @@
+"""Quaternion helpers for the plant. Quaternions are [w, x, y, z], body -> world."""
+import numpy as np
+
+
+def rotation_from_quaternion(quaternion_wxyz):
+    """R_B^E (3, 3) of a unit quaternion [w, x, y, z]."""
+    qw, qx, qy, qz = quaternion_wxyz
+    return np.array([
+        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
+        [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
+        [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
+    ])
+
+
+def quaternion_rate(quaternion_wxyz, omega_body_radps):
+    """dq/dt = 0.5 q (x) [0, omega_B] for a body-frame angular velocity (rad/s)."""
+    qw, qx, qy, qz = quaternion_wxyz
+    wx, wy, wz = omega_body_radps
+    return 0.5 * np.array([
+        -qx * wx - qy * wy - qz * wz,
+        qw * wx + qy * wz - qz * wy,
+        qw * wy - qx * wz + qz * wx,
+        qw * wz + qx * wy - qy * wx,
+    ])
+
+
+def quaternion_multiply(left_wxyz, right_wxyz):
+    """Hamilton product left (x) right."""
+    aw, ax, ay, az = left_wxyz
+    bw, bx, by, bz = right_wxyz
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def cross(a, b):
+    """a x b for 3-vectors (np.cross costs ~10x more on arrays this small)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])

@@ -1,0 +1,75 @@
+"""Measurement model: delay (whole plant steps) and seeded Gaussian noise on odometry."""
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from vr_uav_sim.errors import SimError
+from vr_uav_sim.rotations import quaternion_multiply
+from vr_uav_sim.vehicle import build_dataclass, require_finite
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Odometry error model; all zero = perfect, immediate state feedback (paper)."""
+
+    delay_s: float = 0.0                   # transport + estimation delay, s (whole plant steps)
+    position_noise_m: float = 0.0          # 1-sigma per world axis, m
+    velocity_noise_mps: float = 0.0        # 1-sigma per body axis, m/s
+    attitude_noise_rad: float = 0.0        # 1-sigma small-angle rotation per body axis, rad
+    angular_rate_noise_radps: float = 0.0  # 1-sigma per body axis, rad/s
+
+    def __post_init__(self):
+        for name in self.__dataclass_fields__:
+            require_finite(f'sensors.{name}', getattr(self, name), low=0.0)
+
+    @property
+    def perfect(self):
+        return all(getattr(self, name) == 0.0 for name in self.__dataclass_fields__)
+
+    @classmethod
+    def from_mapping(cls, mapping):
+        return build_dataclass(cls, mapping, 'sensors')
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One odometry sample: world position, body->world quaternion, body velocities."""
+
+    position_m: np.ndarray
+    quaternion_wxyz: np.ndarray
+    velocity_body_mps: np.ndarray
+    angular_velocity_body_radps: np.ndarray
+
+
+class SensorModel:
+    """Delays true samples by a whole number of plant steps and adds seeded noise."""
+
+    def __init__(self, params: SensorParams, plant_dt_s, seed):
+        steps = params.delay_s / plant_dt_s
+        if abs(steps - round(steps)) > 1e-9:
+            raise SimError(f'sensors.delay_s must be a multiple of the plant step {plant_dt_s} s '
+                           f'(got {params.delay_s})')
+        self.params = params
+        self._history = deque(maxlen=int(round(steps)) + 1)
+        self._rng = np.random.default_rng(seed)
+
+    def push(self, sample: Measurement):
+        """Record the true state after each plant step (and once at t = 0)."""
+        self._history.append(sample)
+
+    def measure(self):
+        """The delayed, noisy sample (the oldest one held before the first delay elapses)."""
+        true = self._history[0]
+        if self.params.perfect:
+            return true
+        p = self.params
+        rotation_noise = self._rng.normal(0.0, p.attitude_noise_rad, 3)
+        small = np.concatenate(([1.0], 0.5 * rotation_noise))
+        quaternion = quaternion_multiply(true.quaternion_wxyz, small)
+        return Measurement(
+            true.position_m + self._rng.normal(0.0, p.position_noise_m, 3),
+            quaternion / np.linalg.norm(quaternion),
+            true.velocity_body_mps + self._rng.normal(0.0, p.velocity_noise_mps, 3),
+            true.angular_velocity_body_radps + self._rng.normal(0.0, p.angular_rate_noise_radps,
+                                                                3))
