@@ -17,6 +17,7 @@ from vr_uav_control.kinematics import (
     euler_from_quaternion,
     quaternion_from_euler,
     rotation_from_euler,
+    wrap_angle,
 )
 
 PITCH_LIMIT_RAD = math.radians(80.0)   # det T = cos(theta): Eq. 4 is singular at 90 deg
@@ -135,3 +136,34 @@ def reference_from_wire(position, quaternion_wxyz, velocity, euler_rates, accele
     q = np.concatenate((position, euler_from_quaternion(quaternion_wxyz)))
     return Reference(q, np.concatenate((velocity, euler_rates)),
                      np.concatenate((acceleration, euler_accelerations)))
+
+
+QUATERNION_NORM_TOLERANCE = 1e-3   # |‖q‖ - 1| accepted on an incoming goal
+MIN_GOAL_DURATION_S = 1.0          # shortest transition planned to an external goal
+
+
+def goal_from_pose(position_m, quaternion_wxyz):
+    """(q (6,), None) for a goal pose, or (None, reason) when it is malformed."""
+    values = np.concatenate((position_m, quaternion_wxyz))
+    if not np.all(np.isfinite(values)):
+        return None, 'goal pose must be finite (got NaN or inf in position or orientation)'
+    norm = float(np.linalg.norm(quaternion_wxyz))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return None, (f'goal orientation must be a unit quaternion (norm {norm:.6g}, allowed '
+                      f'1 +- {QUATERNION_NORM_TOLERANCE})')
+    euler = euler_from_quaternion(np.asarray(quaternion_wxyz) / norm)
+    return np.concatenate((position_m, euler)), None
+
+
+def goal_duration(current_q, goal_q, speed_mps, turn_rate_radps):
+    """Transition time to a goal: distance / speed or largest angle / rate, >= 1 s."""
+    distance = float(np.linalg.norm(goal_q[:3] - current_q[:3]))
+    turn = float(np.max(np.abs(wrap_angle(goal_q[3:] - current_q[3:]))))
+    return max(distance / speed_mps, turn / turn_rate_radps, MIN_GOAL_DURATION_S)
+
+
+def unwrapped_goal(current_q, goal_q):
+    """goal_q with its Euler angles moved to the nearest turn from current_q (no 2 pi spins)."""
+    goal = np.array(goal_q, dtype=float)
+    goal[3:] = current_q[3:] + wrap_angle(goal[3:] - current_q[3:])
+    return goal
