@@ -1,0 +1,93 @@
+"""Quadratic aerodynamic drag on the air-relative velocity (turns wind into a wrench).
+
+Body frame B is FLU, world E is z up. The plant calls `drag_wrench` inside RK4 (4 times
+per 1 ms step), so it does no input checking: DragParams is validated once at construction.
+"""
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from vr_uav_sim.errors import SimError
+
+_DRAG = 'aero.drag'
+
+
+def _vector3(name, value, low=None) -> tuple[float, float, float]:
+    """`value` as three finite floats (each >= low if given), else SimError naming `name`."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        array = None
+    if array is None or array.shape != (3,) or not np.all(np.isfinite(array)):
+        raise SimError(f'{name} must be 3 finite numbers (got {value!r})')
+    if low is not None and np.any(array < low):
+        raise SimError(f'{name} must be 3 numbers >= {low} (got {value!r})')
+    return tuple(float(x) for x in array)
+
+
+@dataclass(frozen=True)
+class DragParams:
+    """Drag F_b = 0.5 rho CdA * v_rel_b * |v_rel_b| acting at the centre of pressure.
+
+    The paper has no drag. Project decision for the 6.73 kg, d = 0.2 m quad: side and
+    front Cd*A 0.05 m^2 (Cd ~1 on ~0.05 m^2 of frame, battery and motors), top 0.10 m^2
+    (rotor disks and arms seen from above). Centre of pressure 5 cm above the CoM.
+    """
+
+    air_density_kgpm3: float = 1.225  # rho, ISA sea level, kg/m^3
+    drag_area_body_m2: tuple[float, float, float] = (0.05, 0.05, 0.10)  # Cd*A per B axis, m^2
+    center_of_pressure_body_m: tuple[float, float, float] = (0.0, 0.0, 0.05)  # from CoM, B, m
+    half_rho_cda_body: tuple[float, float, float] = field(init=False, compare=False)  # N s2/m2
+    _enabled: bool = field(init=False, repr=False, compare=False)  # any coefficient > 0
+
+    def __post_init__(self):
+        density = self.air_density_kgpm3
+        try:
+            density = float(density)
+        except (TypeError, ValueError):
+            density = math.nan
+        if not (math.isfinite(density) and density >= 0.0):
+            raise SimError(f'{_DRAG}.air_density_kgpm3 must be a finite number >= 0 '
+                           f'(got {self.air_density_kgpm3!r})')
+        area = _vector3(f'{_DRAG}.drag_area_body_m2', self.drag_area_body_m2, low=0.0)
+        centre = _vector3(f'{_DRAG}.center_of_pressure_body_m', self.center_of_pressure_body_m)
+        coefficient = tuple(0.5 * density * a for a in area)
+        object.__setattr__(self, 'air_density_kgpm3', density)
+        object.__setattr__(self, 'drag_area_body_m2', area)
+        object.__setattr__(self, 'center_of_pressure_body_m', centre)
+        object.__setattr__(self, 'half_rho_cda_body', coefficient)
+        object.__setattr__(self, '_enabled', any(c > 0.0 for c in coefficient))
+
+    @classmethod
+    def zero(cls) -> 'DragParams':
+        """No drag at all (the paper's scenarios)."""
+        return cls(drag_area_body_m2=(0.0, 0.0, 0.0))
+
+    @property
+    def enabled(self) -> bool:
+        """True when some axis has a non-zero drag coefficient."""
+        return self._enabled
+
+
+def drag_wrench(params: DragParams, air_velocity_world: np.ndarray, velocity_world: np.ndarray,
+                rotation_body_to_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drag (force_world_n (3,), torque_body_nm (3,)) on the vehicle.
+
+    air_velocity_world (3,) and velocity_world (3,) in m/s, world axes;
+    rotation_body_to_world (3,3) = R_B^E. v_rel_b = R^T (v_air - v);
+    F_b = 0.5 rho CdA * v_rel_b |v_rel_b|; torque_b = r_cp x F_b; force returned as R F_b.
+    Zero exactly when the vehicle moves with the air (still air does NOT mean no drag).
+    """
+    if not params.enabled:
+        return np.zeros(3), np.zeros(3)
+    relative_body = (air_velocity_world - velocity_world) @ rotation_body_to_world  # R^T v
+    bx, by, bz = relative_body.tolist()  # 3-vector algebra in floats: ~3x cheaper than numpy
+    speed = math.sqrt(bx * bx + by * by + bz * bz)
+    if speed == 0.0:
+        return np.zeros(3), np.zeros(3)
+    kx, ky, kz = params.half_rho_cda_body
+    fx, fy, fz = kx * bx * speed, ky * by * speed, kz * bz * speed
+    rx, ry, rz = params.center_of_pressure_body_m
+    torque_body = np.array((ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx))
+    return rotation_body_to_world @ (fx, fy, fz), torque_body
