@@ -5,7 +5,9 @@ u (Eqs. 9, 12): [F_B; tau_B] = W u, W = [I3 ...; S(r_i) + eps_i (s_m / s_f) I3 .
 rank 6). Inside the envelope u = W^+ w (W^+ precomputed) and
 F_i = |u_i| / s_f, alpha_i = atan2(n_x, n_z), beta_i = asin(-n_y) (Eq. 6).
 
-Outside it, a small convex problem is solved: minimize |W u - w|^2 over the inner
+Outside it, a small convex problem is solved: minimize the weighted error
+|D (W u - w)|^2 (D = PRIORITY_WEIGHTS: torques first, then vertical force, then lateral force,
+so attitude survives saturation) over the inner
 approximation of the limits u_z >= T_min, |u_x| <= tan(alpha_max) u_z,
 |u_y| <= sin(beta_max) u_z, |u| <= T_max (each implies the true limit). The QUAV has tilts
 locked at 0: only body-z force and the three torques are reachable.
@@ -23,6 +25,9 @@ from vr_uav_control.errors import ControlError
 from vr_uav_sim.actuators import VEHICLE_KINDS, ActuatorParams
 from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, thrust_directions
 
+# Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:
+# attitude (torque) first, then vertical force, then lateral force.
+PRIORITY_WEIGHTS = np.array([1.0, 1.0, 10.0, 100.0, 100.0, 100.0])
 SATURATION_TOLERANCE = 1e-6  # |unallocated| (N, N m) above which the allocator is saturated
 
 
@@ -99,10 +104,12 @@ class Allocator:
                 and np.abs(beta).max() <= lim.tilt_max_rad)
 
     def _solve_limited(self, wrench, start):
-        """Least-squares wrench error over the convex inner approximation of the limits."""
+        """Weighted least-squares wrench error over the convex inner approximation of the
+        limits (SLSQP; only runs when the pseudo-inverse answer breaks a limit)."""
         lim = self.limits
         t_min = max(lim.thrust_min_n, 1e-3)
         W = self.W
+        weights = PRIORITY_WEIGHTS ** 2
         linear = []
         for rotor in range(ROTOR_COUNT):
             x, y, z = 3 * rotor, 3 * rotor + 1, 3 * rotor + 2
@@ -131,8 +138,9 @@ class Allocator:
                 return jac
             constraints.append({'type': 'ineq', 'fun': ball, 'jac': ball_jac})
         x0 = self._feasible_start(start, t_min)
-        result = minimize(lambda u: 0.5 * np.sum((W @ u - wrench) ** 2), x0,
-                          jac=lambda u: W.T @ (W @ u - wrench), constraints=constraints,
+        result = minimize(lambda u: 0.5 * np.sum(weights * (W @ u - wrench) ** 2), x0,
+                          jac=lambda u: W.T @ (weights * (W @ u - wrench)),
+                          constraints=constraints,
                           method='SLSQP', options={'maxiter': 200, 'ftol': 1e-12})
         return result.x.reshape(ROTOR_COUNT, 3)
 

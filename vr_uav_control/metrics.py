@@ -10,7 +10,7 @@ from scipy.ndimage import uniform_filter1d
 
 from vr_uav_control.allocator import SATURATION_TOLERANCE
 from vr_uav_control.errors import ControlError
-from vr_uav_control.flight_log import FlightLog, Series
+from vr_uav_control.flight_data import FlightLog, Series
 from vr_uav_control.kinematics import wrap_angle
 
 HF_WINDOW_S = 0.05          # moving-mean window of thrust_hf_rms_n, s

@@ -1,0 +1,148 @@
+"""Model, kinematics and controllers: general vs reduced forms, adaptation, bad gains."""
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from vr_uav_control import kinematics
+from vr_uav_control.controllers import (
+    Controller,
+    ControllerGains,
+    Reference,
+    general_constraint_force,
+    general_robust_gain,
+)
+from vr_uav_control.errors import ControlError
+from vr_uav_control.model import NominalModel, body_wrench, generalized_input
+from vr_uav_sim.vehicle import VehicleParams
+
+VEHICLE = VehicleParams()
+MODEL = NominalModel(VEHICLE)
+HOLD = Reference(np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0]), np.zeros(6), np.zeros(6))
+
+angles = st.floats(-1.2, 1.2)
+rates = st.floats(-2.0, 2.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.tuples(angles, angles, angles), st.tuples(rates, rates, rates))
+def test_euler_terms_match_the_single_functions(euler, rate):
+    rotation, T, T_dot, T_inv = kinematics.euler_terms(euler, rate)
+    np.testing.assert_allclose(rotation, kinematics.rotation_from_euler(euler), atol=1e-14)
+    np.testing.assert_allclose(T, kinematics.euler_rate_matrix(euler), atol=1e-14)
+    np.testing.assert_allclose(T_dot, kinematics.euler_rate_matrix_dot(euler, rate), atol=1e-14)
+    np.testing.assert_allclose(T_inv @ T, np.eye(3), atol=1e-9)
+    quaternion = kinematics.quaternion_from_euler(euler)
+    np.testing.assert_allclose(kinematics.rotation_from_quaternion(quaternion), rotation,
+                               atol=1e-14)
+    np.testing.assert_allclose(kinematics.euler_from_quaternion(quaternion), euler, atol=1e-9)
+
+
+def test_T_dot_is_the_time_derivative_of_T():
+    euler, rate, h = np.array([0.3, -0.4, 1.0]), np.array([0.7, -0.2, 0.5]), 1e-6
+    numeric = (kinematics.euler_rate_matrix(euler + h * rate)
+               - kinematics.euler_rate_matrix(euler - h * rate)) / (2 * h)
+    np.testing.assert_allclose(kinematics.euler_rate_matrix_dot(euler, rate), numeric,
+                               atol=1e-8)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.tuples(angles, angles, angles), st.tuples(rates, rates, rates))
+def test_reduced_P1_and_Q_equal_the_general_forms(euler, rate):
+    q = np.concatenate(([1.0, 2.0, 3.0], euler))
+    q_dot = np.concatenate(([0.1, -0.2, 0.3], rate))
+    terms = MODEL.terms(q, q_dot)
+    M = terms.mass_matrix
+    np.testing.assert_allclose(M, M.T, atol=1e-14)
+    assert np.all(np.linalg.eigvalsh(M) > 0.0)
+    c = np.array([0.3, -0.1, 0.2, 0.5, -0.4, 0.1])
+    reduced = terms.apply_mass(c) + terms.bias
+    general = general_constraint_force(M, np.eye(6), c, terms.bias)
+    np.testing.assert_allclose(reduced, general, rtol=1e-9, atol=1e-9)
+    P = np.diag([1.0, 2.0, 3.0, 1.5, 0.5, 1.0])
+    np.testing.assert_allclose(general_robust_gain(M, np.eye(6), P), M @ np.linalg.inv(P),
+                               atol=1e-12)
+
+
+def test_symmetric_model_equals_rigid_body_rotation_dynamics():
+    # J omega_dot + omega x J omega = tau with omega = T w_dot: the T^T-premultiplied
+    # form must give the same Euler accelerations as the body-frame equations.
+    euler, rate = np.array([0.2, 0.3, -0.5]), np.array([0.4, -0.3, 0.8])
+    tau = np.array([0.05, -0.02, 0.03])
+    q = np.concatenate((np.zeros(3), euler))
+    terms = MODEL.terms(q, np.concatenate((np.zeros(3), rate)))
+    H = generalized_input(np.zeros(3), tau, terms)
+    w_ddot = np.linalg.solve(terms.mass_matrix, H - terms.bias)[3:]
+    T = kinematics.euler_rate_matrix(euler)
+    T_dot = kinematics.euler_rate_matrix_dot(euler, rate)
+    J = np.asarray(VEHICLE.inertia_kg_m2)
+    omega = T @ rate
+    omega_dot = (tau - np.cross(omega, J * omega)) / J
+    np.testing.assert_allclose(T @ w_ddot + T_dot @ rate, omega_dot, atol=1e-12)
+    force, torque = body_wrench(H, terms)
+    np.testing.assert_allclose(torque, tau, atol=1e-15)
+
+
+def test_hover_command_is_the_weight_for_every_controller():
+    for kind in ('arcfc', 'cfc', 'smc'):
+        controller = Controller(kind, MODEL, ControllerGains(), 0.004)
+        output = controller.update(HOLD.q.copy(), np.zeros(6), HOLD)
+        np.testing.assert_allclose(output.force_body_n[:2], 0.0, atol=1e-12)
+        np.testing.assert_allclose(output.torque_body_nm, 0.0, atol=1e-12)
+        expected = VEHICLE.mass_kg * VEHICLE.gravity_mps2
+        # SMC's sign(0) = 0, ARCFC's P3 vanishes with lambda: all give exactly the weight.
+        assert output.force_body_n[2] == pytest.approx(expected, rel=1e-12)
+
+
+def test_eta_hat_grows_under_a_constant_error_and_decays_without():
+    gains = ControllerGains()
+    controller = Controller('arcfc', MODEL, gains, 0.004)
+    displaced = HOLD.q + np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])   # lambda = K e = 0.4 in x
+    for _ in range(250):                                             # 1 s
+        controller.update(displaced, np.zeros(6), HOLD)
+    settled = gains.sigma1 * 0.4 / gains.sigma2                      # eta* of Eq. 61
+    expected = settled + (gains.eta_hat0 - settled) * math.exp(-gains.sigma2 * 1.0)
+    assert controller.eta_hat == pytest.approx(expected, rel=1e-9)
+    peak = controller.eta_hat
+    for _ in range(500):                                             # 2 s on target
+        controller.update(HOLD.q.copy(), np.zeros(6), HOLD)
+    assert controller.eta_hat == pytest.approx(peak * math.exp(-gains.sigma2 * 2.0), rel=1e-9)
+
+
+def test_saturation_freezes_adaptation_growth():
+    controller = Controller('arcfc', MODEL, ControllerGains(), 0.004)
+    displaced = HOLD.q + np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for _ in range(100):
+        controller.update(displaced, np.zeros(6), HOLD, saturated=True)
+    assert controller.eta_hat == pytest.approx(0.5 * math.exp(-0.5 * 0.4), rel=1e-9)
+
+
+def test_arcfc_robust_term_pushes_against_the_error():
+    arcfc = Controller('arcfc', MODEL, ControllerGains(), 0.004)
+    cfc = Controller('cfc', MODEL, ControllerGains(), 0.004)
+    displaced = HOLD.q + np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    extra = (arcfc.update(displaced, np.zeros(6), HOLD).generalized_input
+             - cfc.update(displaced, np.zeros(6), HOLD).generalized_input)
+    # ||mu|| = eta_hat ||lambda|| = 0.5 * 0.2 > xi: P3 = -M eta_hat lambda / ||lambda||.
+    np.testing.assert_allclose(extra, [0.0, -VEHICLE.mass_kg * 0.5, 0.0, 0.0, 0.0, 0.0],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize('field, value, needle', [
+    ('nu', math.nan, 'gains.nu must be finite'),
+    ('sigma1', -1.0, 'gains.sigma1 must be > 0'),
+    ('K', (1.0, 2.0), 'gains.K must have 6 entries'),
+    ('xi', 0.0, 'gains.xi must be > 0'),
+])
+def test_bad_gains_name_the_parameter(field, value, needle):
+    with pytest.raises(ControlError, match=needle):
+        ControllerGains(**{field: value})
+
+
+def test_unknown_gain_and_controller():
+    with pytest.raises(ControlError, match='gains.kp is not a known parameter'):
+        ControllerGains.from_mapping({'kp': 1.0})
+    with pytest.raises(ControlError, match='controller must be one of arcfc, cfc, smc'):
+        Controller('pid', MODEL, ControllerGains(), 0.004)

@@ -1,0 +1,45 @@
+"""Arrays of one recorded flight (filled by `flight_log.load_flight` from a bag)."""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Series:
+    """Samples of one topic: stamps (n,) int ns and values (n, ...) float64."""
+
+    stamp_ns: np.ndarray
+    values: np.ndarray
+
+    @property
+    def time_s(self):
+        return self.stamp_ns * 1e-9
+
+    def __len__(self):
+        return len(self.stamp_ns)
+
+
+@dataclass(frozen=True)
+class FlightLog:
+    """Everything the metrics and figures need from one bag; absent topics are None."""
+
+    bag_dir: str
+    namespace: str
+    descriptions: dict            # node name -> {parameter: value}
+    pose: Series | None = None    # odom: [x, y, z, roll, pitch, yaw] (m, rad)
+    reference: Series | None = None   # reference: [x, y, z, roll, pitch, yaw, vx, vy, vz]
+    thrust_cmd: Series | None = None  # actuator_cmd: thrust (4) N
+    tilt_cmd: Series | None = None    # actuator_cmd: alpha (4), beta (4) rad
+    eta_hat: Series | None = None     # controller/eta_hat
+    unallocated: Series | None = None  # allocator/unallocated: force (3), torque (3)
+    wind_wrench: Series | None = None  # wind/wrench: force (3) N, torque (3) N m, world
+    counts: dict = field(default_factory=dict)  # topic -> message count
+
+    def parameter(self, name, default=None, node=None):
+        """A resolved parameter from the description of `node` (or any node)."""
+        nodes = [node] if node else sorted(self.descriptions)
+        for candidate in nodes:
+            params = self.descriptions.get(candidate, {})
+            if name in params:
+                return params[name]
+        return default
