@@ -28,12 +28,26 @@ rates = st.floats(-2.0, 2.0)
 
 @settings(max_examples=100, deadline=None)
 @given(st.tuples(angles, angles, angles), st.tuples(rates, rates, rates))
-def test_euler_terms_match_the_single_functions(euler, rate):
-    rotation, T, T_dot, T_inv = kinematics.euler_terms(euler, rate)
-    np.testing.assert_allclose(rotation, kinematics.rotation_from_euler(euler), atol=1e-14)
-    np.testing.assert_allclose(T, kinematics.euler_rate_matrix(euler), atol=1e-14)
-    np.testing.assert_allclose(T_dot, kinematics.euler_rate_matrix_dot(euler, rate), atol=1e-14)
-    np.testing.assert_allclose(T_inv @ T, np.eye(3), atol=1e-9)
+def test_scalar_model_terms_equal_the_matrix_forms(euler, rate):
+    q = np.concatenate(([0.0, 0.0, 0.0], euler))
+    terms = MODEL.terms(q, np.concatenate(([0.0, 0.0, 0.0], rate)))
+    T = kinematics.euler_rate_matrix(euler)
+    T_dot = kinematics.euler_rate_matrix_dot(euler, rate)
+    J = np.asarray(VEHICLE.inertia_kg_m2)
+    omega = T @ np.asarray(rate)
+    np.testing.assert_allclose(terms.rotation, kinematics.rotation_from_euler(euler), atol=1e-14)
+    np.testing.assert_allclose(terms.rotational_inertia, T.T @ np.diag(J) @ T, atol=1e-14)
+    expected = T.T @ (J * (T_dot @ np.asarray(rate)) + np.cross(omega, J * omega))
+    np.testing.assert_allclose(terms.bias[3:], expected, atol=1e-13)
+    np.testing.assert_allclose(kinematics.euler_rate_matrix_inverse(euler) @ T, np.eye(3),
+                               atol=1e-9)
+    np.testing.assert_allclose(terms.torque_map @ T.T, np.eye(3), atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.tuples(angles, angles, angles))
+def test_quaternion_euler_round_trip(euler):
+    rotation = kinematics.rotation_from_euler(euler)
     quaternion = kinematics.quaternion_from_euler(euler)
     np.testing.assert_allclose(kinematics.rotation_from_quaternion(quaternion), rotation,
                                atol=1e-14)

@@ -23,7 +23,7 @@ from scipy.optimize import minimize
 
 from vr_uav_control.errors import ControlError
 from vr_uav_sim.actuators import VEHICLE_KINDS, ActuatorParams
-from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, thrust_directions
+from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip, thrust_directions
 
 # Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:
 # attitude (torque) first, then vertical force, then lateral force.
@@ -92,16 +92,16 @@ class Allocator:
             return Allocation(thrust, alpha, beta, wrench - self.W @ u)
         thrust, alpha, beta = _actuator_values(self._solve_limited(wrench, u))
         lim = self.limits
-        thrust = np.clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
-        alpha = np.clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
-        beta = np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
+        thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
+        alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
+        beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
         return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta))
 
     def _within_limits(self, thrust, alpha, beta):
         lim = self.limits
-        return (thrust.min() >= lim.thrust_min_n and thrust.max() <= lim.thrust_max_n
-                and np.abs(alpha).max() <= lim.tilt_max_rad
-                and np.abs(beta).max() <= lim.tilt_max_rad)
+        tilt = max(max(alpha), -min(alpha), max(beta), -min(beta))
+        return min(thrust) >= lim.thrust_min_n and max(thrust) <= lim.thrust_max_n and (
+            tilt <= lim.tilt_max_rad)
 
     def _solve_limited(self, wrench, start):
         """Weighted least-squares wrench error over the convex inner approximation of the
@@ -152,8 +152,8 @@ class Allocator:
         return hover.reshape(-1)
 
     def _allocate_quav(self, wrench):
-        thrust = np.clip(self._quav_inverse @ wrench[2:], self.limits.thrust_min_n,
-                         self.limits.thrust_max_n)
+        thrust = clip(self._quav_inverse @ wrench[2:], self.limits.thrust_min_n,
+                      self.limits.thrust_max_n)
         zeros = np.zeros(ROTOR_COUNT)
         return Allocation(thrust, zeros, zeros.copy(), wrench - self._quav_map @ thrust)
 
@@ -162,8 +162,12 @@ def _actuator_values(vectors):
     """(thrust N, alpha rad, beta rad) of (4, 3) rotor thrust vectors (inverse of Eq. 6).
 
     A vector pointing down (u_z <= 0) gives |alpha| > 90 deg, which every limit refuses.
+    Scalar math: four rotors are too few for numpy's per-call cost to pay off.
     """
-    thrust = np.sqrt((vectors * vectors).sum(axis=1))
-    alpha = np.arctan2(vectors[:, 0], vectors[:, 2])
-    beta = np.arcsin(np.clip(-vectors[:, 1] / np.maximum(thrust, 1e-12), -1.0, 1.0))
-    return thrust, alpha, beta
+    thrust, alpha, beta = [], [], []
+    for ux, uy, uz in vectors.tolist():
+        magnitude = math.sqrt(ux * ux + uy * uy + uz * uz)
+        thrust.append(magnitude)
+        alpha.append(math.atan2(ux, uz))
+        beta.append(math.asin(max(-1.0, min(1.0, -uy / max(magnitude, 1e-12)))))
+    return np.array(thrust), np.array(alpha), np.array(beta)

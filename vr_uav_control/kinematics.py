@@ -53,33 +53,6 @@ def euler_rate_matrix_dot(euler_rad, euler_rate_radps):
     ])
 
 
-def euler_terms(euler_rad, euler_rate_radps):
-    """(R_B^E, T, dT/dt, T^-1) of Eqs. 3-4 from one set of sines and cosines.
-
-    The controller needs all four every tick; the single-purpose functions above give the
-    same matrices (a test checks it).
-    """
-    phi, theta, psi = euler_rad
-    phi_dot, theta_dot, _ = euler_rate_radps
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    rotation = np.array([
-        [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
-        [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
-        [-st, sf * ct, cf * ct],
-    ])
-    rate = np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
-    rate_dot = np.array([
-        [0.0, 0.0, -ct * theta_dot],
-        [0.0, -sf * phi_dot, cf * ct * phi_dot - sf * st * theta_dot],
-        [0.0, -cf * phi_dot, -sf * ct * phi_dot - cf * st * theta_dot],
-    ])
-    sec, tt = 1.0 / ct, st / ct
-    rate_inverse = np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf * sec, cf * sec]])
-    return rotation, rate, rate_dot, rate_inverse
-
-
 def quaternion_from_euler(euler_rad):
     """Unit quaternion [w, x, y, z] of R = Rz(psi) Ry(theta) Rx(phi)."""
     half_phi, half_theta, half_psi = 0.5 * np.asarray(euler_rad, dtype=float)
@@ -115,8 +88,11 @@ def generalized_state(position_m, quaternion_wxyz, velocity_body_mps, omega_body
     Velocity arrives in base_link (REP 105) and is rotated into the world frame.
     """
     euler = euler_from_quaternion(quaternion_wxyz)
-    rotation = rotation_from_quaternion(quaternion_wxyz)
-    euler_rate = euler_rate_matrix_inverse(euler) @ omega_body_radps
-    q = np.concatenate((position_m, euler))
-    q_dot = np.concatenate((rotation @ velocity_body_mps, euler_rate))
-    return q, q_dot
+    phi, theta = float(euler[0]), float(euler[1])
+    sf, cf = math.sin(phi), math.cos(phi)
+    sec, tt = 1.0 / math.cos(theta), math.tan(theta)
+    wx, wy, wz = omega_body_radps.tolist()
+    velocity_world = rotation_from_quaternion(quaternion_wxyz) @ velocity_body_mps
+    q_dot = np.array((*velocity_world.tolist(), wx + (sf * wy + cf * wz) * tt,  # T^-1 omega
+                      cf * wy - sf * wz, (sf * wy + cf * wz) * sec))
+    return np.concatenate((position_m, euler)), q_dot

@@ -67,6 +67,7 @@ class LockstepLoop:
         period_ns = self.timing.period_ns
         saturated = False
         plant, sensors = self.plant, self.sensors
+        substeps, perfect_sensors = self.timing.substeps, sensors.params.perfect
         for index in range(self.timing.tick_count):
             stamp_ns = index * period_ns
             t_s = stamp_ns * 1e-9
@@ -83,11 +84,11 @@ class LockstepLoop:
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
                                   realized.tilt_rate_radps)
             yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)
-            if sensors.params.perfect:
+            if perfect_sensors:
                 plant.step(allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad, wind,
-                           self.timing.substeps)
+                           substeps)
                 sensors.push(plant.measurement())
                 continue
-            for _ in range(self.timing.substeps):
+            for _ in range(substeps):
                 plant.step(allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad, wind)
                 sensors.push(plant.measurement())

@@ -8,11 +8,11 @@ premultiplied by T^T (virtual work):
     H_L = [F_E; T^T tau_B]   (F_E world force, tau_B body torque)
 """
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
-from vr_uav_control.kinematics import euler_terms
-from vr_uav_sim.rotations import cross
+from vr_uav_control.kinematics import euler_rate_matrix
 from vr_uav_sim.vehicle import VehicleParams
 
 
@@ -20,12 +20,12 @@ from vr_uav_sim.vehicle import VehicleParams
 class ModelTerms:
     """The Eq. 14 terms at one (q, q_dot), and the maps from H_L to a body wrench."""
 
-    mass_kg: float                 # m (translational block of M is m I3)
+    mass_kg: float                  # m (translational block of M is m I3)
     rotational_inertia: np.ndarray  # T^T J T (3, 3), the rotational block of M
-    bias: np.ndarray               # C q_dot + G (+ nominal W_bar), (6,)
-    rotation: np.ndarray           # R_B^E
-    euler_rate_matrix: np.ndarray  # T
-    euler_rate_inverse: np.ndarray  # T^-1
+    bias: np.ndarray                # C q_dot + G (+ nominal W_bar), (6,)
+    rotation: np.ndarray            # R_B^E (3, 3)
+    euler_rad: np.ndarray           # w = [phi, theta, psi] the terms were evaluated at
+    torque_map: np.ndarray          # T^-T (3, 3): tau_B = T^-T H_L[3:]
 
     @property
     def mass_matrix(self):
@@ -34,6 +34,11 @@ class ModelTerms:
         mass_matrix[:3, :3] = self.mass_kg * np.eye(3)
         mass_matrix[3:, 3:] = self.rotational_inertia
         return mass_matrix
+
+    @property
+    def euler_rate_matrix(self):
+        """T(w) of Eq. 4."""
+        return euler_rate_matrix(self.euler_rad)
 
     def apply_mass(self, acceleration):
         """M @ acceleration without forming M."""
@@ -46,25 +51,53 @@ class NominalModel:
 
     def __init__(self, vehicle: VehicleParams, nominal_disturbance=(0.0,) * 6):
         self.mass_kg = vehicle.mass_kg
-        self.inertia = np.asarray(vehicle.inertia_kg_m2)
+        self.inertia = tuple(vehicle.inertia_kg_m2)
         self.gravity = np.array([0.0, 0.0, vehicle.mass_kg * vehicle.gravity_mps2])  # g_P
         self.nominal_disturbance = np.asarray(nominal_disturbance, dtype=float)     # W_bar
 
     def terms(self, q, q_dot):
-        euler_rate = q_dot[3:]
-        rotation, T, T_dot, T_inverse = euler_terms(q[3:], euler_rate)
-        omega = T @ euler_rate                                                    # Eq. 4
-        J = self.inertia
-        rotational = T.T @ (J * (T_dot @ euler_rate) + cross(omega, J * omega))
-        bias = np.concatenate((self.gravity, rotational)) + self.nominal_disturbance
-        return ModelTerms(self.mass_kg, T.T @ (J[:, None] * T), bias, rotation, T, T_inverse)
+        """M, C q_dot + G at (q, q_dot), written out in scalars.
+
+        The products T^T J T and T^T (J T_dot w_dot + omega x J omega) are expanded by hand
+        from T and dT/dt of Eq. 4 (kinematics.euler_rate_matrix[_dot]); a test checks them
+        against the matrix forms. This runs every control tick.
+        """
+        phi, theta, psi = q[3:].tolist()
+        phi_dot, theta_dot, psi_dot = q_dot[3:].tolist()
+        sf, cf = math.sin(phi), math.cos(phi)
+        st, ct = math.sin(theta), math.cos(theta)
+        sp, cp = math.sin(psi), math.cos(psi)
+        jx, jy, jz = self.inertia
+        # omega = T w_dot (Eq. 4) and T_dot w_dot.
+        wx = phi_dot - st * psi_dot
+        wy = cf * theta_dot + sf * ct * psi_dot
+        wz = -sf * theta_dot + cf * ct * psi_dot
+        dx = -ct * theta_dot * psi_dot
+        dy = -sf * phi_dot * theta_dot + (cf * ct * phi_dot - sf * st * theta_dot) * psi_dot
+        dz = -cf * phi_dot * theta_dot + (-sf * ct * phi_dot - cf * st * theta_dot) * psi_dot
+        # v = J T_dot w_dot + omega x J omega, then T^T v.
+        vx = jx * dx + (jz - jy) * wy * wz
+        vy = jy * dy + (jx - jz) * wz * wx
+        vz = jz * dz + (jy - jx) * wx * wy
+        bias = np.array((0.0, 0.0, self.gravity[2], vx, cf * vy - sf * vz,
+                         -st * vx + sf * ct * vy + cf * ct * vz)) + self.nominal_disturbance
+        m13 = -jx * st
+        m23 = (jy - jz) * sf * cf * ct
+        m22 = jy * cf * cf + jz * sf * sf
+        m33 = jx * st * st + (jy * sf * sf + jz * cf * cf) * ct * ct
+        inertia = np.array(((jx, 0.0, m13), (0.0, m22, m23), (m13, m23, m33)))  # T^T J T
+        rotation = np.array((
+            (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
+            (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
+            (-st, sf * ct, cf * ct)))                                             # Eq. 3
+        sec, tt = 1.0 / ct, st / ct
+        torque_map = np.array(((1.0, 0.0, 0.0), (sf * tt, cf, sf * sec), (cf * tt, -sf, cf * sec)))
+        return ModelTerms(self.mass_kg, inertia, bias, rotation, q[3:], torque_map)
 
 
 def body_wrench(generalized_input, terms: ModelTerms):
-    """(F_B, tau_B) in base_link from H_L = [F_E; T^T tau_B]."""
-    force_body = terms.rotation.T @ generalized_input[:3]
-    torque_body = terms.euler_rate_inverse.T @ generalized_input[3:]
-    return force_body, torque_body
+    """(F_B, tau_B) in base_link from H_L = [F_E; T^T tau_B] (tau_B = T^-T H_L[3:])."""
+    return terms.rotation.T @ generalized_input[:3], terms.torque_map @ generalized_input[3:]
 
 
 def generalized_input(force_body, torque_body, terms: ModelTerms):

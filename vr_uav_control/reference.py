@@ -50,11 +50,13 @@ class QuinticSegment:
         """(q, q_dot, q_ddot) at t_s, clamped to the segment's ends."""
         duration = self.end_s - self.start_s
         tau = min(max((t_s - self.start_s) / duration, 0.0), 1.0)
+        t2 = tau * tau
+        t3 = t2 * tau
+        t4 = t3 * tau
         c = self.coefficients
-        powers = tau ** np.arange(6)
-        position = powers @ c
-        velocity = (np.arange(1, 6) * powers[:5]) @ c[1:] / duration
-        acceleration = (np.array([2.0, 6.0, 12.0, 20.0]) * powers[:4]) @ c[2:] / duration ** 2
+        position = np.dot((1.0, tau, t2, t3, t4, t4 * tau), c)
+        velocity = np.dot((1.0, 2.0 * tau, 3.0 * t2, 4.0 * t3, 5.0 * t4), c[1:]) / duration
+        acceleration = np.dot((2.0, 6.0 * tau, 12.0 * t2, 20.0 * t3), c[2:]) / duration ** 2
         return position, velocity, acceleration
 
 

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from vr_uav_sim.errors import SimError
-from vr_uav_sim.vehicle import ROTOR_COUNT, build_dataclass, require_finite
+from vr_uav_sim.vehicle import ROTOR_COUNT, build_dataclass, clip, require_finite
 
 VEHICLE_KINDS = ('vr_uav', 'quav')
 
@@ -78,12 +78,12 @@ class ActuatorModel:
     def step(self, thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad):
         """Advance one plant step toward the commands; returns (thrust_n, alpha, beta)."""
         limits = self.params
-        thrust_target = np.clip(thrust_cmd_n, limits.thrust_min_n, limits.thrust_max_n)
+        thrust_target = clip(thrust_cmd_n, limits.thrust_min_n, limits.thrust_max_n)
         if self._ideal:
             self.thrust_n = thrust_target
             if not self.locked_tilts:
-                self.alpha_rad = np.clip(alpha_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
-                self.beta_rad = np.clip(beta_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
+                self.alpha_rad = clip(alpha_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
+                self.beta_rad = clip(beta_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
             return self.thrust_n, self.alpha_rad, self.beta_rad
         self.thrust_n = self.thrust_n + self._rotor_blend * (thrust_target - self.thrust_n)
         if not self.locked_tilts:
@@ -93,7 +93,7 @@ class ActuatorModel:
         return self.thrust_n, self.alpha_rad, self.beta_rad
 
     def _servo(self, angle, command):
-        target = np.clip(command, -self.params.tilt_max_rad, self.params.tilt_max_rad)
-        change = np.clip(self._tilt_blend * (target - angle),
+        target = clip(command, -self.params.tilt_max_rad, self.params.tilt_max_rad)
+        change = clip(self._tilt_blend * (target - angle),
                          -self._tilt_step_max, self._tilt_step_max)
         return angle + change, change / self._dt_s

@@ -54,6 +54,7 @@ class Plant:
             raise SimError('plant.state must be 13 finite numbers (p, v, q, omega)')
         self._x = state.tolist()
         self.step_index = 0
+        self._ideal_actuators = self.actuators.params.ideal
         self._rotor_positions_list = vehicle.rotor_positions_body_m.tolist()
         self._signs = REACTION_SIGNS.tolist()
         self._inv_nominal_sf = 1.0 / vehicle.thrust_coeff
@@ -102,7 +103,7 @@ class Plant:
         disturbance = (tuple(float(v) for v in wind.force_world_n),
                        tuple(float(v) for v in wind.torque_world_nm),
                        np.asarray(wind.air_velocity_world_mps, dtype=float))
-        ideal = self.actuators.params.ideal
+        ideal = self._ideal_actuators
         for index in range(steps):
             if index == 0 or not ideal:
                 thrust_n, alpha, beta = self.actuators.step(thrust_cmd_n, alpha_cmd_rad,
