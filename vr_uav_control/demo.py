@@ -1,0 +1,87 @@
+"""`make demo`: the paper's scenarios, recorded to bags, with the comparison table.
+
+Runs Section 6.2 (VR-UAV and QUAV, CFC), Section 6.3 (ARCFC, CFC, SMC) and the realistic
+variant (ARCFC, CFC, SMC), each into OUT/<date-time>/<run>/bag + metrics.json (OUT/latest
+points at the newest), then prints the table.
+
+    python -m vr_uav_control.demo --out out [--runner offline|graph]
+"""
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+import json
+from pathlib import Path
+import sys
+import time
+
+from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, run
+
+RUNS = (
+    ('6.2_vr_uav_cfc', 'paper_6_2', 'cfc', 'vr_uav'),
+    ('6.2_quav_cfc', 'paper_6_2', 'cfc', 'quav'),
+    ('6.3_arcfc', 'paper_6_3', 'arcfc', 'vr_uav'),
+    ('6.3_cfc', 'paper_6_3', 'cfc', 'vr_uav'),
+    ('6.3_smc', 'paper_6_3', 'smc', 'vr_uav'),
+    ('6.3_realistic_arcfc', 'paper_6_3_realistic', 'arcfc', 'vr_uav'),
+    ('6.3_realistic_cfc', 'paper_6_3_realistic', 'cfc', 'vr_uav'),
+    ('6.3_realistic_smc', 'paper_6_3_realistic', 'smc', 'vr_uav'),
+)
+
+
+def _arguments(scenario, controller, vehicle, out):
+    parser = argparse.ArgumentParser()
+    add_scenario_arguments(parser)
+    return parser.parse_args(['--scenario', scenario, '--controller', controller,
+                              '--vehicle', vehicle, '--out', str(out)])
+
+
+def run_offline(job):
+    name, scenario, controller, vehicle, out = job
+    args = _arguments(scenario, controller, vehicle, out)
+    return name, run(resolve_parameters(args), out)
+
+
+def comparison_table(rows):
+    """Markdown table of the headline metrics, one row per run."""
+    lines = ['| run | RMS pos x, y, z (mm) | RMS att r, p, y (deg) | max drift (mm) | '
+             'thrust HF RMS (N) | eta_hat max | saturated |', '|---' * 7 + '|']
+    for name, metrics in rows:
+        position = ', '.join(f'{1000 * v:.2f}' for v in metrics['rms_position_error_m'])
+        attitude = ', '.join(f'{v:.3f}' for v in metrics['rms_attitude_error_deg'])
+        hf = metrics['thrust_hf_rms_n']
+        eta = metrics['eta_hat_max']
+        lines.append(f'| {name} | {position} | {attitude} | '
+                     f'{1000 * metrics["max_horizontal_drift_m"]:.1f} | '
+                     f'{max(hf):.4f} | {eta:.3f} | {metrics["saturated_fraction"]:.3f} |')
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog='vr_uav_demo', description=__doc__.split('\n')[0])
+    parser.add_argument('--out', type=Path, default=Path('out'))
+    parser.add_argument('--report', type=Path, default=Path('report'))
+    parser.add_argument('--runner', choices=('offline',), default='offline')
+    parser.add_argument('--workers', type=int, default=2)
+    args = parser.parse_args(argv)
+    # Each demo run gets its own folder: recorded bags are never overwritten.
+    out = args.out / time.strftime('%Y%m%d-%H%M%S')
+    out.mkdir(parents=True)
+    latest = args.out / 'latest'
+    if latest.is_symlink():
+        latest.unlink()
+    latest.symlink_to(out.name)
+    jobs = [(name, scenario, controller, vehicle, out / name)
+            for name, scenario, controller, vehicle in RUNS]
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        rows = list(pool.map(run_offline, jobs))
+    table = comparison_table(rows)
+    args.report.mkdir(parents=True, exist_ok=True)
+    (args.report / 'comparison.md').write_text(table + '\n', encoding='utf-8')
+    (args.report / 'metrics.json').write_text(json.dumps(
+        [metrics for _, metrics in rows], indent=2, sort_keys=True) + '\n', encoding='utf-8')
+    print(table)
+    print(f'\nbags and metrics.json in {out}/, table in {args.report}/comparison.md')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
