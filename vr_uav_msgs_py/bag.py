@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import functools
 import heapq
 import importlib
+import itertools
 import json
 import os
 from pathlib import Path
@@ -400,15 +401,18 @@ class BagReader:
                 raise BagError(f"topic '{topic}' is not in bag {self._dir}")
         return selected
 
-    def raw_messages(self, topics=None):
+    def raw_messages(self, topics=None, log_time_order=True):
         """Iterator of (topic, log_time_ns, CDR bytes) in log-time order (ties: write order).
 
         topics: None for all, one topic name, or an iterable of names (BagError if unknown).
+        log_time_order=False yields file order (cheaper; per topic that is write order).
         """
         selected = self._select(topics)
-        streams = [self._file_messages(path, selected) for path in self._files]
+        streams = [self._file_messages(path, selected, log_time_order) for path in self._files]
         if len(streams) == 1:
             return streams[0]
+        if not log_time_order:
+            return itertools.chain(*streams)
         return heapq.merge(*streams, key=lambda item: item[1])
 
     def messages(self, topics=None):
@@ -426,11 +430,12 @@ class BagReader:
                                f"valid CDR of '{self.topics[topic]}'") from None
             yield topic, log_time_ns, msg
 
-    def _file_messages(self, path, topics):
+    def _file_messages(self, path, topics, log_time_order=True):
         try:
             with path.open('rb') as stream:
                 reader = make_reader(stream, validate_crcs=True)
-                for _, channel, message in reader.iter_messages(topics=topics):
+                for _, channel, message in reader.iter_messages(topics=topics,
+                                                                log_time_order=log_time_order):
                     yield channel.topic, message.log_time, message.data
         except (*_DAMAGED, OSError) as err:
             raise BagError(f'{path} is corrupt: reading its messages failed with '
