@@ -1,0 +1,346 @@
+"""recorder_node: a real recorder process on real DDS, and the bag it closes on SIGINT/SIGTERM.
+
+Each test runs on its own ROS_DOMAIN_ID, discovery kept on this host. After a handshake
+(one acknowledged probe per writer), the test process publishes a lockstep-like sequence
+unpaced; each bag must hold all of it, per topic in order, logged at sim time, readable by
+our BagReader and by the independent `rosbags` library.
+"""
+import itertools
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.bag import BagReader
+import vr_uav_sim
+from vr_uav_sim.recorder_node import HeaderlessClock, header_stamp_ns, is_stamped
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+SOURCE_ROOT = Path(vr_uav_sim.__file__).resolve().parents[1]
+NAMESPACE = '/vr_uav'
+TICKS = 500
+TICK_NS = 4_000_000  # 250 Hz
+CLOCK = '/clock'
+ODOM = '/vr_uav/odom'
+JOINTS = '/vr_uav/actuator_state'
+ETA = '/vr_uav/controller/eta_hat'
+DESCRIPTION = '/vr_uav/description'
+OTHER_NODES = ('plant', 'controller', 'allocator')  # latched descriptions before recording
+MATCH_TIMEOUT_S = 15.0
+ACK_TIMEOUT = Duration(seconds=10)  # an acknowledgement may wait for a 3 s DDS heartbeat
+PROBE_TEXT = 'handshake'
+EXIT_TIMEOUT_S = 15.0
+# Test side of `description`: latched like the graph's, deep enough to hold every string.
+STRING_QOS = QoSProfile(depth=2 * TICKS, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_domain_counter = itertools.count()
+
+
+def stamp_ns(k):
+    """Sim time of tick k; ticks start at 1 so that 0 means 'before the first clock'."""
+    return (k + 1) * TICK_NS
+
+
+@pytest.fixture
+def child_env(monkeypatch):
+    """Environment of this test's processes, set here too: a fresh domain id, this host only."""
+    domain_id = (os.getpid() + next(_domain_counter)) % 100 + 1
+    env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+           'AMENT_PREFIX_PATH': sys.prefix}
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    # Children run the same vr_uav_sim as this process, whatever their working directory.
+    python_path = os.pathsep.join(filter(None, [str(SOURCE_ROOT), os.environ.get('PYTHONPATH')]))
+    return {**os.environ, 'PYTHONPATH': python_path}
+
+
+@pytest.fixture
+def context(child_env):
+    """A private rclpy Context on the test's domain, without signal handlers."""
+    context = Context()
+    rclpy.init(context=context, domain_id=int(child_env['ROS_DOMAIN_ID']),
+               signal_handler_options=SignalHandlerOptions.NO)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def recorder_command(*ros_args):
+    return [sys.executable, '-m', 'vr_uav_sim.recorder_node', '--ros-args', *ros_args]
+
+
+@pytest.fixture
+def start_recorder(child_env):
+    """Starts recorder processes in the test's domain; kills any still running at the end."""
+    processes = []
+
+    def start(bag_dir):
+        process = subprocess.Popen(
+            recorder_command('--params-file', str(CONFIG / 'vr_uav.yaml'),
+                             '--params-file', str(CONFIG / 'scenarios' / 'paper_6_3.yaml'),
+                             '-p', f'bag_path:={bag_dir}', '-r', f'__ns:={NAMESPACE}'),
+            env=child_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        processes.append(process)
+        return process
+
+    yield start
+    for process in processes:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+
+
+class Source:
+    """The test's publishers: lockstep topics as the graph offers them, plus descriptions."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('recorder_test_source', namespace=NAMESPACE,
+                                      context=context)
+        lockstep = topics.LOCKSTEP_QOS
+        self.clock = self.node.create_publisher(Clock, CLOCK, lockstep)
+        self.odom = self.node.create_publisher(Odometry, ODOM, lockstep)
+        self.joints = self.node.create_publisher(JointState, JOINTS, lockstep)
+        self.eta = self.node.create_publisher(Float64, ETA, lockstep)
+        self.strings = self.node.create_publisher(String, DESCRIPTION, STRING_QOS)
+        self.described = [self.node.create_publisher(String, DESCRIPTION, topics.DESCRIPTION_QOS)
+                          for _ in OTHER_NODES]
+        for publisher, name in zip(self.described, OTHER_NODES, strict=True):
+            publisher.publish(conv.description_to_msg({'node': name, 'parameters': {}}))
+
+    def wait_matched(self, processes):
+        """Until every recorder subscribes to every topic (and to /clock for use_sim_time)."""
+        per_recorder = [(self.clock, 2), (self.odom, 1), (self.joints, 1), (self.eta, 1),
+                        (self.strings, 1)] + [(publisher, 1) for publisher in self.described]
+        deadline = time.monotonic() + MATCH_TIMEOUT_S
+        while any(publisher.get_subscription_count() < count * len(processes)
+                  for publisher, count in per_recorder):
+            for process in processes:
+                assert process.poll() is None, process.communicate()[1]
+            assert time.monotonic() < deadline, 'the recorders did not subscribe in time'
+            time.sleep(0.02)
+
+    def handshake(self):
+        """One probe per writer, acknowledged: then each recorder reader has matched it.
+
+        A VOLATILE reader that matches a writer late skips what that writer sent before, so a
+        probe may or may not be in the bag; whatever is published after it must be.
+        """
+        probe = np.full(4, -1.0)
+        self.clock.publish(conv.clock_to_msg(0))
+        self.odom.publish(conv.odom_to_msg(0, [-1, 0, 0], [1, 0, 0, 0], [0, 0, 0], [0, 0, 0]))
+        self.joints.publish(conv.actuators_to_msg(0, probe, probe, probe, probe))
+        self.eta.publish(Float64(data=-1.0))
+        self.strings.publish(String(data=PROBE_TEXT))
+        for publisher in (self.clock, self.odom, self.joints, self.eta, self.strings):
+            assert publisher.wait_for_all_acked(ACK_TIMEOUT), publisher.topic_name
+
+    def publish_ticks(self):
+        """TICKS ticks, unpaced: each Clock first, then stamped and header-less messages."""
+        for k in range(TICKS):
+            stamp = stamp_ns(k)
+            rotor = np.full(4, float(k))
+            self.clock.publish(conv.clock_to_msg(stamp))
+            self.odom.publish(conv.odom_to_msg(stamp, [k, 0, 0], [1, 0, 0, 0], [0, 0, 0],
+                                               [0, 0, 0]))
+            self.joints.publish(conv.actuators_to_msg(stamp, rotor, rotor, rotor, rotor))
+            self.eta.publish(Float64(data=float(k)))
+            self.strings.publish(String(data=f'tick {k}'))
+
+    def destroy(self):
+        self.node.destroy_node()
+
+
+def record(context, start_recorder, stops):
+    """Recorders (bag folder -> signal) through the published sequence; stderr per bag.
+
+    Each recorder is stopped at once after the last message: its drain must collect what is
+    still in flight.
+    """
+    source = Source(context)
+    try:
+        processes = {bag_dir: start_recorder(bag_dir) for bag_dir in stops}
+        source.wait_matched(list(processes.values()))
+        source.handshake()
+        source.publish_ticks()
+        for bag_dir, process in processes.items():
+            process.send_signal(stops[bag_dir])
+        outputs = {bag_dir: process.communicate(timeout=EXIT_TIMEOUT_S)
+                   for bag_dir, process in processes.items()}
+    finally:
+        source.destroy()
+    for bag_dir, process in processes.items():
+        assert process.returncode == 0, outputs[bag_dir][1]
+    return {bag_dir: stderr for bag_dir, (_, stderr) in outputs.items()}
+
+
+def split_descriptions(texts):
+    """(the JSON documents, the test's other strings) of the description topic."""
+    documents = [json.loads(text) for text in texts if text.startswith('{')]
+    return documents, [text for text in texts if not text.startswith('{')]
+
+
+def without_probe(entries, is_probe):
+    """The published sequence of one topic: its handshake probe, if recorded, must come first."""
+    assert not any(is_probe(entry) for entry in entries[1:])
+    return entries[1:] if entries and is_probe(entries[0]) else entries
+
+
+def check_our_reader(bag_dir):
+    """Order and log times of every published message; the JSON descriptions found."""
+    reader = BagReader(bag_dir)
+    unused = set(reader.topics) - {CLOCK, ODOM, JOINTS, ETA, DESCRIPTION}
+    assert {topic: reader.message_counts[topic] for topic in unused} == dict.fromkeys(unused, 0)
+    received = {topic: [] for topic in reader.topics}
+    for topic, log_time_ns, msg in reader.messages():
+        received[topic].append((log_time_ns, msg))
+    stamped = [(stamp_ns(k), stamp_ns(k), k) for k in range(TICKS)]  # (log, header, value)
+    clocks = [(t, conv.clock_from_msg(m)) for t, m in received[CLOCK]]
+    assert [(t, stamp, (stamp - TICK_NS) // TICK_NS)
+            for t, stamp in without_probe(clocks, lambda entry: entry[1] == 0)] == stamped
+    odoms = [(t, conv.stamp_from_msg(m.header), m.pose.pose.position.x)
+             for t, m in received[ODOM]]
+    assert without_probe(odoms, lambda entry: entry[2] == -1) == stamped
+    joints = [(t, conv.stamp_from_msg(m.header), m.effort[0]) for t, m in received[JOINTS]]
+    assert without_probe(joints, lambda entry: entry[2] == -1) == stamped
+    # Header-less: logged at the clock published just before each message.
+    etas = [(t, m.data) for t, m in received[ETA]]
+    assert without_probe(etas, lambda entry: entry[1] == -1) == [
+        (stamp_ns(k), k) for k in range(TICKS)]
+    documents, strings = split_descriptions([m.data for _, m in received[DESCRIPTION]])
+    assert without_probe(strings, PROBE_TEXT.__eq__) == [f'tick {k}' for k in range(TICKS)]
+    log_times = {m.data: t for t, m in received[DESCRIPTION]}
+    assert [log_times[f'tick {k}'] for k in range(TICKS)] == [stamp_ns(k) for k in range(TICKS)]
+    return documents
+
+
+def check_rosbags(bag_dir):
+    """The independent reader sees the same topics, counts, order and log times."""
+    with AnyReader([bag_dir]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        etas = [(time_ns, reader.deserialize(raw, c.msgtype).data)
+                for c, time_ns, raw in reader.messages(
+                    [c for c in reader.connections if c.topic == ETA])]
+        odoms = [(time_ns, reader.deserialize(raw, c.msgtype))
+                 for c, time_ns, raw in reader.messages(
+                     [c for c in reader.connections if c.topic == ODOM])]
+    assert counts == BagReader(bag_dir).message_counts
+    assert without_probe(etas, lambda entry: entry[1] == -1) == [
+        (stamp_ns(k), float(k)) for k in range(TICKS)]
+    odom_entries = [(time_ns, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                     msg.pose.pose.position.x) for time_ns, msg in odoms]
+    assert without_probe(odom_entries, lambda entry: entry[2] == -1) == [
+        (stamp_ns(k), stamp_ns(k), k) for k in range(TICKS)]
+
+
+def check_descriptions(documents, bag_dir, recorders):
+    """Latched descriptions of the other nodes and of every recorder; this one's parameters."""
+    assert sorted(document['node'] for document in documents) == sorted(
+        [*OTHER_NODES] + ['recorder'] * recorders)
+    own, = (document for document in documents
+            if document['parameters'].get('bag_path') == str(bag_dir))
+    assert (own['node'], own['package']) == ('recorder', 'vr_uav_control')
+    assert own['parameters']['use_sim_time'] is True  # from config/vr_uav.yaml
+    assert own['parameters']['drain_timeout_s'] == 0.5
+    assert own['parameters']['topics'] == [
+        topics.full_name(NAMESPACE, name) for name in topics.TOPIC_CLASSES]
+
+
+def test_sigint_and_sigterm_each_close_a_bag_holding_every_message(context, start_recorder,
+                                                                   tmp_path):
+    stops = {tmp_path / 'sigint': signal.SIGINT, tmp_path / 'sigterm': signal.SIGTERM}
+    stderr = record(context, start_recorder, stops)
+    for bag_dir in stops:
+        assert {path.name for path in bag_dir.iterdir()} == {
+            f'{bag_dir.name}_0.mcap', 'metadata.yaml'}
+        documents = check_our_reader(bag_dir)
+        check_rosbags(bag_dir)
+        check_descriptions(documents, bag_dir, len(stops))
+        counts = BagReader(bag_dir).message_counts
+        assert (f'recorded {sum(counts.values())} messages into {bag_dir}: '
+                + ', '.join(f'{topic} {count}' for topic, count in counts.items())
+                in stderr[bag_dir])
+
+
+def test_existing_bag_folder_is_refused(child_env, tmp_path):
+    bag_dir = tmp_path / 'bag'
+    bag_dir.mkdir()
+    (bag_dir / 'keep.txt').write_text('earlier flight')
+    result = subprocess.run(recorder_command('-p', f'bag_path:={bag_dir}'), env=child_env,
+                            capture_output=True, text=True, timeout=EXIT_TIMEOUT_S, check=False)
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        f'bag folder {bag_dir} already exists; refusing to overwrite a recorded bag')
+    assert [path.name for path in bag_dir.iterdir()] == ['keep.txt']
+
+
+@pytest.mark.parametrize('override', [[], ['-p', "bag_path:=''"]], ids=['absent', 'empty'])
+def test_empty_bag_path_is_refused(child_env, tmp_path, override):
+    result = subprocess.run(recorder_command(*override), env=child_env, cwd=tmp_path,
+                            capture_output=True, text=True, timeout=EXIT_TIMEOUT_S, check=False)
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        "parameter 'bag_path' is empty; give the bag folder to write, e.g. --ros-args "
+        '-p bag_path:=runs/flight1')
+    assert list(tmp_path.iterdir()) == []
+
+
+def clock_cdr(sec, nanosec):
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = sec, nanosec
+    return serialize_message(msg)
+
+
+def test_header_stamp_is_read_from_the_cdr_bytes():
+    odom = conv.odom_to_msg(12_345_678_901, [1, 2, 3], [1, 0, 0, 0], [0, 0, 0], [0, 0, 0])
+    assert header_stamp_ns(serialize_message(odom)) == 12_345_678_901
+    assert header_stamp_ns(clock_cdr(7, 9)) == 7_000_000_009
+    assert header_stamp_ns(clock_cdr(-1, 5)) == 0  # before 0: a log time is unsigned
+    big_endian = b'\x00\x00\x00\x00' + (7).to_bytes(4, 'big') + (9).to_bytes(4, 'big')
+    assert header_stamp_ns(big_endian) == 7_000_000_009
+    assert header_stamp_ns(b'\x00\x09' + clock_cdr(7, 9)[2:]) is None  # D_CDR2: not plain
+
+
+def test_stamped_types_are_those_opening_with_a_time():
+    stamped = {name for name, msg_class in topics.TOPIC_CLASSES.items() if is_stamped(msg_class)}
+    assert set(topics.TOPIC_CLASSES) - stamped == {
+        topics.ETA_HAT, topics.CONSTRAINT_ERROR, topics.DESCRIPTION}
+
+
+def test_headerless_log_time_is_the_clock_published_before_whatever_the_arrival_order():
+    stamper = HeaderlessClock()
+    # Published: clock 10 at t=100, a at t=150, clock 20 at t=200, b at t=250, clock 30 at 300.
+    # Taken: a, b before any clock (retransmitted clocks), then the clocks in their order.
+    assert stamper.add('a', 150) == ()
+    assert stamper.add('b', 250) == ()
+    assert stamper.add_clock(100, 10) == []
+    assert stamper.add_clock(200, 20) == [('a', 10)]
+    assert stamper.add_clock(300, 30) == [('b', 20)]
+    assert stamper.add('c', 310) == ()
+    assert stamper.add('d', 50) == ()  # published before every clock taken: log time 0
+    assert stamper.flush() == [('c', 30), ('d', 0)]
+    assert stamper.flush() == []
+
+
+def test_headerless_items_beyond_the_limit_leave_without_waiting():
+    stamper = HeaderlessClock(limit=2)
+    stamper.add_clock(100, 10)
+    assert [stamper.add(name, 200) for name in 'abc'] == [(), (), [('a', 10)]]
+    assert stamper.flush() == [('b', 10), ('c', 10)]

@@ -1,0 +1,346 @@
+"""recorder: every vr_uav topic, bytes exactly as rmw serialized them, into a rosbag2 MCAP bag.
+
+Subscriptions are raw (no deserialization) with the publishers' reliability and durability
+(transient local for `description`) and a reader history of RECORDER_DEPTH, deeper than the
+publishers' 1000: a recorder that falls behind a fast lockstep graph buffers the backlog
+instead of dropping the oldest messages.
+
+Log time = sim time. A message that opens with a std_msgs/Header or is a rosgraph_msgs/Clock
+is logged at the stamp read straight from its CDR bytes. A header-less message (Float64,
+Float64MultiArray, String) is logged at the newest /clock PUBLISHED before it (0 before the
+first clock), judged by the publishers' source timestamps (the system clock of the one host
+the graph runs on), so neither DDS retransmissions nor the executor's order of serving
+topics can shift it by a tick: it waits until a later clock has been taken (HeaderlessClock).
+
+Shutdown: SIGINT and SIGTERM only flag a stop (rclpy's own handlers would shut the context
+down, leaving nothing to drain with). The recorder then keeps spinning until nothing has come
+for `drain_timeout_s`, or until it takes a message published more than `drain_timeout_s`
+after the stop (the backlog is written; what follows is new traffic), or until a second
+signal. Then it closes the bag (MCAP summary and footer, metadata.yaml) exactly once, also
+after an error or an external shutdown, and logs the counts per topic.
+"""
+from collections import deque
+import functools
+from pathlib import Path
+import signal
+import struct
+import sys
+import time
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.bag import NS_PER_S, BagError, BagWriter
+from vr_uav_sim.errors import SimError
+
+NODE_NAME = 'recorder'
+MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
+POLL_S = 0.1  # s, how often the spin loop looks at the stop request
+# Reader history per topic: 40 s of 250 Hz ticks; memory is taken only by an actual backlog.
+RECORDER_DEPTH = 10_000
+# First field types whose leading builtin_interfaces/Time is the message's sim time.
+STAMPED_FIRST_FIELDS = ('std_msgs/Header', 'builtin_interfaces/Time')
+# CDR encapsulation id (its second byte; the first is 0) -> layout of (sec int32, nanosec
+# uint32): plain CDR and XCDR2 in either byte order. The stamp follows the 4-byte header.
+STAMP_LAYOUTS = {0x00: struct.Struct('>iI'), 0x01: struct.Struct('<iI'),
+                 0x06: struct.Struct('>iI'), 0x07: struct.Struct('<iI')}
+STAMP_OFFSET = 4
+STAMP_END = STAMP_OFFSET + 8
+
+
+def header_stamp_ns(cdr):
+    """Sim time (int ns) of the builtin_interfaces/Time that opens a CDR message.
+
+    None for an encapsulation other than plain CDR or XCDR2; a stamp before 0 gives 0 (a
+    bag's log time is unsigned).
+    """
+    layout = STAMP_LAYOUTS.get(cdr[1]) if cdr[0] == 0 and len(cdr) >= STAMP_END else None
+    if layout is None:
+        return None
+    sec, nanosec = layout.unpack_from(cdr, STAMP_OFFSET)
+    return max(sec * NS_PER_S + nanosec, 0)
+
+
+def is_stamped(msg_class):
+    """True if messages of msg_class open with a Header or a Time (e.g. rosgraph_msgs/Clock)."""
+    first_type = next(iter(msg_class.get_fields_and_field_types().values()), '')
+    return first_type in STAMPED_FIRST_FIELDS
+
+
+def topic_class(topic):
+    """Message class of absolute `topic`, matched on a vr_uav name in any namespace."""
+    for name, msg_class in topics.TOPIC_CLASSES.items():
+        if topic == name or topic.endswith('/' + name.lstrip('/')):
+            return msg_class
+    raise SimError(f"parameter 'topics' lists '{topic}', which is not a vr_uav topic "
+                   f"(known: {', '.join(topics.TOPIC_CLASSES)})")
+
+
+def subscription_qos(topic):
+    """The publishers' profile of `topic` with a RECORDER_DEPTH history: room for a latched
+    `description` from every node, or for seconds of lockstep ticks, arriving at once."""
+    offered = topics.qos_for(topic)
+    return QoSProfile(history=offered.history, reliability=offered.reliability,
+                      durability=offered.durability, depth=max(offered.depth, RECORDER_DEPTH))
+
+
+class HeaderlessClock:
+    """Log times of header-less messages: the stamp of the newest clock published before each.
+
+    Times are publication times (source timestamps, ns). An item waits until a clock published
+    after it has been taken: clocks come in order from one publisher, so by then every clock
+    published before it has been seen, whatever order the topics were served in. Items leave
+    in arrival order (per topic order kept); beyond `limit` waiting ones (no clock running),
+    the oldest leaves at once.
+    """
+
+    def __init__(self, limit=RECORDER_DEPTH):
+        self._clocks = deque(maxlen=limit)  # (published ns, stamp ns), oldest first
+        self._waiting = deque()  # (item, published ns), arrival order
+        self._limit = limit
+
+    def add_clock(self, published_ns, stamp_ns):
+        """Take a clock; return the (item, log time ns) it settles, in arrival order."""
+        self._clocks.append((published_ns, stamp_ns))
+        settled = []
+        while self._waiting and self._waiting[0][1] < published_ns:
+            settled.append(self._settle(*self._waiting.popleft()))
+        return settled
+
+    def add(self, item, published_ns):
+        """Queue a header-less item; return what must leave now (only past the limit)."""
+        self._waiting.append((item, published_ns))
+        if len(self._waiting) > self._limit:
+            return [self._settle(*self._waiting.popleft())]
+        return ()
+
+    def flush(self):
+        """Every waiting item with the newest clock published before it (at shutdown)."""
+        settled = [self._settle(*entry) for entry in self._waiting]
+        self._waiting.clear()
+        return settled
+
+    def _settle(self, item, published_ns):
+        for clock_published_ns, stamp_ns in reversed(self._clocks):
+            if clock_published_ns <= published_ns:
+                return item, stamp_ns
+        return item, 0
+
+
+def _descriptor(description, **limits):
+    return ParameterDescriptor(description=description, read_only=True, **limits)
+
+
+class StopRequest:
+    """Counts SIGINT and SIGTERM: the first stops recording, a second cuts the drain short.
+
+    wall_ns: system time (ns, the clock of DDS source timestamps) of the first signal.
+    """
+
+    def __init__(self):
+        self.count = 0
+        self.wall_ns = None
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        self.count += 1
+        if self.wall_ns is None:
+            self.wall_ns = time.time_ns()
+
+
+class _Channel:
+    """One recorded topic: its absolute name and the messages written so far."""
+
+    __slots__ = ('topic', 'count', 'warned')
+
+    def __init__(self, topic):
+        self.topic = topic
+        self.count = 0
+        self.warned = False
+
+
+class RecorderNode(Node):
+    """Raw subscriptions to the recorded topics, written into one BagWriter."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self._declare_parameters()
+        self._writer = self._open_bag()
+        self._headerless = HeaderlessClock()
+        self._latest_clock_ns = 0  # sim ns, for stamps of an unknown encapsulation
+        self._taken = 0  # messages taken (written or waiting for their clock)
+        self._published_ns = 0  # source timestamp (ns) of the last message taken
+        self._channels = [self._subscribe(topic, msg_class)
+                          for topic, msg_class in self._topic_classes.items()]
+        self._closed = False
+        self._description = self.create_publisher(
+            topics.TOPIC_CLASSES[topics.DESCRIPTION], topics.DESCRIPTION,
+            topics.DESCRIPTION_QOS)
+        self._description.publish(conv.description_to_msg(self._describe()))
+
+    def _declare_parameters(self):
+        namespace = self.get_namespace()
+        default_topics = [topics.full_name(namespace, name) for name in topics.TOPIC_CLASSES]
+        bag_path = self._declare('bag_path', '', _descriptor(
+            'folder of the rosbag2 MCAP bag to write (path); it must not exist yet'))
+        listed = self._declare('topics', default_topics, _descriptor(
+            'topics to record (names; relative ones resolve under the node namespace)'))
+        self._drain_timeout_s = self._declare('drain_timeout_s', 0.5, _descriptor(
+            'on shutdown, keep recording until no message arrived for this long (s)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_DRAIN_S)]))
+        if not bag_path:
+            raise SimError("parameter 'bag_path' is empty; give the bag folder to write, e.g. "
+                           '--ros-args -p bag_path:=runs/flight1')
+        if not listed:
+            raise SimError("parameter 'topics' is empty; list at least one topic to record")
+        self._bag_path = Path(bag_path).expanduser()
+        # Checked before the bag folder is created, so a bad list leaves nothing behind.
+        resolved = dict.fromkeys(topics.full_name(namespace, topic) for topic in listed)
+        self._topic_classes = {topic: topic_class(topic) for topic in resolved}
+
+    def _declare(self, name, default, descriptor):
+        """Value of a declared parameter; SimError naming it if rclpy rejects the override."""
+        try:
+            return self.declare_parameter(name, default, descriptor).value
+        except ParameterException as err:
+            raise SimError(f"parameter '{name}' is invalid ({err})") from None
+
+    def _open_bag(self):
+        try:
+            return BagWriter(self._bag_path)
+        except OSError as err:
+            raise SimError(f'bag folder {self._bag_path} cannot be created '
+                           f'({err.strerror})') from None
+
+    def _subscribe(self, topic, msg_class):
+        self._writer.add_topic(topic, topics.type_name(msg_class))
+        channel = _Channel(topic)
+        if msg_class is Clock:
+            callback = self._on_clock
+        elif is_stamped(msg_class):
+            callback = self._on_stamped
+        else:
+            callback = self._on_headerless
+        self.create_subscription(msg_class, topic, functools.partial(callback, channel),
+                                 subscription_qos(topic), raw=True)
+        return channel
+
+    def _describe(self):
+        """The `description` document: this node's resolved parameters."""
+        names = ('bag_path', 'drain_timeout_s', 'topics', 'use_sim_time')
+        return {'node': NODE_NAME, 'package': 'vr_uav_control',
+                'parameters': {name: self.get_parameter(name).value for name in names}}
+
+    def _take(self, info):
+        """Book-keeping of one taken message; its publication time (source timestamp, ns)."""
+        self._taken += 1
+        self._published_ns = info['source_timestamp']
+        return self._published_ns
+
+    def _write(self, channel, cdr, log_time_ns):
+        self._writer.write(channel.topic, cdr, log_time_ns)
+        channel.count += 1
+
+    def _write_settled(self, settled):
+        for (channel, cdr), log_time_ns in settled:
+            self._write(channel, cdr, log_time_ns)
+
+    def _stamp_ns(self, channel, cdr):
+        stamp_ns = header_stamp_ns(cdr)
+        if stamp_ns is not None:
+            return stamp_ns
+        if not channel.warned:
+            channel.warned = True
+            self.get_logger().warning(
+                f'{channel.topic}: CDR encapsulation {cdr[:2].hex()} is not plain CDR/XCDR2; '
+                'its messages are logged at the latest clock')
+        return self._latest_clock_ns
+
+    def _on_stamped(self, channel, cdr, info):
+        """Header (or Time) first: logged at its own stamp."""
+        self._take(info)
+        self._write(channel, cdr, self._stamp_ns(channel, cdr))
+
+    def _on_clock(self, channel, cdr, info):
+        """A /clock: logged at its stamp; settles the header-less messages published before."""
+        published_ns = self._take(info)
+        self._latest_clock_ns = self._stamp_ns(channel, cdr)
+        self._write(channel, cdr, self._latest_clock_ns)
+        self._write_settled(self._headerless.add_clock(published_ns, self._latest_clock_ns))
+
+    def _on_headerless(self, channel, cdr, info):
+        """No stamp: waits for the clock that fixes its log time."""
+        self._write_settled(self._headerless.add((channel, cdr), self._take(info)))
+
+    def _message_count(self):
+        return sum(channel.count for channel in self._channels)
+
+    def record(self, executor, stop):
+        """Spin until a stop is requested, then drain."""
+        while not stop.count:
+            executor.spin_once(timeout_sec=POLL_S)
+        self._drain(executor, stop)
+
+    def _drain(self, executor, stop):
+        """Write the backlog and what is published within drain_timeout_s of the stop request.
+
+        Ends when nothing came for drain_timeout_s, when the message just taken was published
+        later than drain_timeout_s after the stop request, or at a second signal.
+        """
+        published_by_ns = stop.wall_ns + int(self._drain_timeout_s * NS_PER_S)
+        quiet_since_s = time.monotonic()
+        seen = self._taken
+        while stop.count < 2 and self._published_ns <= published_by_ns:
+            executor.spin_once(timeout_sec=min(POLL_S, self._drain_timeout_s))
+            if self._taken != seen:
+                seen, quiet_since_s = self._taken, time.monotonic()
+            elif time.monotonic() - quiet_since_s >= self._drain_timeout_s:
+                return
+
+    def close_bag(self):
+        """Write what still waits for a clock, finish the bag, log the counts; runs once."""
+        if self._closed:
+            return
+        self._closed = True
+        self._write_settled(self._headerless.flush())
+        self._writer.close()
+        counts = ', '.join(f'{channel.topic} {channel.count}' for channel in self._channels)
+        self.get_logger().info(
+            f'recorded {self._message_count()} messages into {self._bag_path}: {counts}')
+
+
+def main(args=None):
+    """Record until SIGINT/SIGTERM; exit 0, or 2 with one sentence for a bad parameter."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
+    executor = SingleThreadedExecutor()
+    node = None
+    try:
+        node = RecorderNode()
+        executor.add_node(node)
+        node.record(executor, stop)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (SimError, BagError) as err:
+        print(err, file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.close_bag()
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
