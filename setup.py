@@ -5,9 +5,10 @@ console scripts there through setup.cfg; pip ignores setup.cfg's `install_script
 them in `bin/`, so the same executables are also shipped as `data_files` wrappers under
 `lib/vr_uav_control/` (a plain `pip install .` installs data_files with their exec bits).
 """
+from glob import glob
 import os
 import stat
-from glob import glob
+import sys
 
 from setuptools import setup
 
@@ -15,15 +16,29 @@ PACKAGE = 'vr_uav_control'
 
 # Executables that `ros2 run vr_uav_control <name>` must find, and their modules.
 ROS_EXECUTABLES = {
+    'plant_node': 'vr_uav_sim.plant_node:main',
+    'wind_node': 'vr_uav_sim.wind_node:main',
+    'setpoint_node': 'vr_uav_control.setpoint_node:main',
+    'arcfc_node': 'vr_uav_control.arcfc_node:main',
+    'allocator_node': 'vr_uav_control.allocator_node:main',
+    'recorder_node': 'vr_uav_sim.recorder_node:main',
+    'bag_player': 'vr_uav_control.bag_player:main',
 }
 # Command-line tools for pip users (bin/ only).
 CLI_TOOLS = {
     'vr_uav_offline': 'vr_uav_control.offline:main',
+    'vr_uav_bringup': 'vr_uav_control.bringup:main',
+    'vr_uav_analyze': 'vr_uav_control.analyze:main',
+    'vr_uav_campaign': 'vr_uav_control.campaign:main',
 }
 
 
 def _ros_exec_wrappers():
-    """Write one small launcher per ROS executable into build/ and list them."""
+    """Write one small launcher per ROS executable into build/ and list them.
+
+    The shebang is the interpreter running this build (the venv's python for a pip install,
+    the system python3 under colcon), so `ros2 run` works without an activated venv.
+    """
     out_dir = os.path.join('build', 'ros_exec')
     os.makedirs(out_dir, exist_ok=True)
     paths = []
@@ -32,7 +47,7 @@ def _ros_exec_wrappers():
         path = os.path.join(out_dir, name)
         with open(path, 'w', encoding='utf-8') as handle:
             handle.write(
-                '#!/usr/bin/env python3\n'
+                f'#!{sys.executable}\n'
                 f'"""ros2 run {PACKAGE} {name}"""\n'
                 'import sys\n\n'
                 f'from {module} import {func}\n\n'
@@ -63,6 +78,7 @@ setup(
         'scipy>=1.11',
         'mcap>=1.1',
         'pyyaml>=6.0',
+        'matplotlib>=3.9',
     ],
     extras_require={
         'test': ['pytest>=8.0', 'hypothesis>=6.100', 'ruff>=0.5', 'rosbags>=0.10'],

@@ -40,7 +40,10 @@ class Allocation:
 
     @property
     def saturated(self):
-        return bool(np.max(np.abs(self.unallocated)) > SATURATION_TOLERANCE)
+        """max |unallocated| > SATURATION_TOLERANCE; False if any entry is NaN, as with numpy's
+        max. Python's max over 6 floats: numpy's reduction costs several times more."""
+        values = np.asarray(self.unallocated, dtype=float).tolist()
+        return max(map(abs, values)) > SATURATION_TOLERANCE and not any(map(math.isnan, values))
 
 
 def skew(vector):
@@ -82,14 +85,15 @@ class Allocator:
     def allocate(self, force_body_n, torque_body_nm):
         """Actuator commands for a body wrench; non-finite input raises ControlError."""
         wrench = np.concatenate((force_body_n, torque_body_nm))
-        if not np.all(np.isfinite(wrench)):
+        if not all(map(math.isfinite, wrench.tolist())):   # 6 floats: cheaper than np.isfinite
             raise ControlError('wrench_cmd must be finite (got NaN or inf)')
         if self.vehicle_kind == 'quav':
             return self._allocate_quav(wrench)
-        u = self.W_pinv @ wrench
-        thrust, alpha, beta = _actuator_values(u.reshape(ROTOR_COUNT, 3))
+        u = self.W_pinv.dot(wrench)   # ndarray.dot: the BLAS call of `@`, less overhead
+        thrust, alpha, beta = _actuator_lists(u.reshape(ROTOR_COUNT, 3))
         if self._within_limits(thrust, alpha, beta):
-            return Allocation(thrust, alpha, beta, wrench - self.W @ u)
+            return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
+                              wrench - self.W.dot(u))
         thrust, alpha, beta = _actuator_values(self._solve_limited(wrench, u))
         lim = self.limits
         thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
@@ -98,6 +102,7 @@ class Allocator:
         return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta))
 
     def _within_limits(self, thrust, alpha, beta):
+        """True when lists of 4 floats (N, rad, rad) respect every limit."""
         lim = self.limits
         tilt = max(max(alpha), -min(alpha), max(beta), -min(beta))
         return min(thrust) >= lim.thrust_min_n and max(thrust) <= lim.thrust_max_n and (
@@ -159,7 +164,13 @@ class Allocator:
 
 
 def _actuator_values(vectors):
-    """(thrust N, alpha rad, beta rad) of (4, 3) rotor thrust vectors (inverse of Eq. 6).
+    """(thrust N, alpha rad, beta rad) arrays (4,) of (4, 3) rotor thrust vectors."""
+    thrust, alpha, beta = _actuator_lists(vectors)
+    return np.array(thrust), np.array(alpha), np.array(beta)
+
+
+def _actuator_lists(vectors):
+    """`_actuator_values` as lists of 4 floats (the inverse of Eq. 6).
 
     A vector pointing down (u_z <= 0) gives |alpha| > 90 deg, which every limit refuses.
     Scalar math: four rotors are too few for numpy's per-call cost to pay off.
@@ -170,4 +181,4 @@ def _actuator_values(vectors):
         thrust.append(magnitude)
         alpha.append(math.atan2(ux, uz))
         beta.append(math.asin(max(-1.0, min(1.0, -uy / max(magnitude, 1e-12)))))
-    return np.array(thrust), np.array(alpha), np.array(beta)
+    return thrust, alpha, beta

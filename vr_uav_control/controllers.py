@@ -12,12 +12,18 @@ import math
 import numpy as np
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.kinematics import wrap_angle
-from vr_uav_control.model import ModelTerms, NominalModel, body_wrench
+from vr_uav_control.kinematics import wrap_angle, wrap_angle_value
+from vr_uav_control.model import (
+    ModelTerms,
+    NominalModel,
+    body_wrench,
+    inverse_dynamics,
+)
 from vr_uav_sim.vehicle import build_dataclass
 
 CONTROLLER_KINDS = ('arcfc', 'cfc', 'smc')
 SIX = 6
+_IS_ANGLE = (False, False, False, True, True, True)   # q = [p, w]: the Euler part wraps
 
 
 @dataclass(frozen=True)
@@ -84,6 +90,11 @@ def tracking_error(q, reference: Reference):
     return error
 
 
+def _floats(vector):
+    """A vector (array or sequence) as a list of floats."""
+    return np.asarray(vector, dtype=float).tolist()
+
+
 def general_constraint_force(mass_matrix, A, c, bias):
     """P1 = M^(1/2) (A M^(-1/2))^+ [c + A M^-1 bias] (Eq. 20), via eigh of the SPD M."""
     eigenvalues, eigenvectors = np.linalg.eigh(mass_matrix)
@@ -115,44 +126,68 @@ class Controller:
     def set_gains(self, gains: ControllerGains):
         """Swap gains at run time (eta_hat is kept)."""
         self.gains = gains
-        self._K = np.asarray(gains.K)
-        self._p_inv = 1.0 / np.asarray(gains.P)
+        self._K = gains.K
+        self._p_inv = tuple(1.0 / p for p in gains.P)
         self._leak = math.exp(-gains.sigma2 * self.control_dt_s)
 
     def reset_adaptation(self):
         self.eta_hat = self.gains.eta_hat0
 
     def update(self, q, q_dot, reference: Reference, saturated=False):
-        """Control input for state (q, q_dot); `saturated` freezes eta_hat growth."""
-        terms = self.model.terms(q, q_dot)
-        error = tracking_error(q, reference)
-        error_rate = q_dot - reference.q_dot
-        constraint_error = error_rate + self._K * error                       # lambda, Eq. 17
+        """Control input for state q (6,) [m, rad], q_dot (6,) [m/s, rad/s]; `saturated`
+        freezes eta_hat growth.
+
+        Entry-wise arithmetic runs in one pass over the six axes on Python floats (numpy's
+        per-call cost exceeds the work on 6-vectors); matrix products and norms stay numpy
+        calls, so every number is the one the vector form gives, bit for bit.
+        """
+        q_values, q_dot_values = q.tolist(), q_dot.tolist()
+        error, error_rate, constraint_error, c = self._servo_terms(q_values, q_dot_values,
+                                                                   reference)
+        lambda_vector = np.array(constraint_error)
         if self.kind == 'smc':
-            command = self._smc(terms, reference, error, error_rate)
+            terms = self.model.terms(q, q_dot)
+            command = self._smc(terms, reference, np.array(error), np.array(error_rate))
         else:
-            command = self._constraint_following(terms, reference, error_rate, constraint_error)
+            terms = self.model.term_values(q_values[3:], q_dot_values[3:])
+            acceleration = self._constraint_following_acceleration(c, constraint_error)
+            command = inverse_dynamics(terms, acceleration)                  # P1, Eq. 20
         eta_used = self.eta_hat
         if self.kind == 'arcfc':
-            self._adapt(constraint_error, saturated)
+            self._adapt(lambda_vector, saturated)
         force_body, torque_body = body_wrench(command, terms)
-        return ControlOutput(force_body, torque_body, command, constraint_error, eta_used)
+        return ControlOutput(force_body, torque_body, command, lambda_vector, eta_used)
 
-    def _constraint_following(self, terms: ModelTerms, reference, error_rate, constraint_error):
-        """P1 + P2 (+ P3): M [c - P^-1 (nu lambda + gamma mu Pi)] + C q_dot + G."""
-        c = reference.q_ddot - self._K * error_rate                           # Eq. 16
-        correction = self.gains.nu * constraint_error                          # P2, Eq. 23
-        if self.kind == 'arcfc':
-            correction = correction + self._robust_direction(constraint_error)  # P3, Eq. 29
-        return terms.apply_mass(c - self._p_inv * correction) + terms.bias   # P1, Eq. 20
+    def _servo_terms(self, q_values, q_dot_values, reference):
+        """(E, E_dot, lambda = E_dot + K E (Eq. 17), c = qd_ddot - K E_dot (Eq. 16)), each a
+        list of 6 floats, from q and q_dot (6 floats each); E as in `tracking_error`."""
+        error, error_rate, constraint_error, c = [], [], [], []
+        for value, rate, desired, desired_rate, desired_acceleration, k, wraps in zip(
+                q_values, q_dot_values, _floats(reference.q), _floats(reference.q_dot),
+                _floats(reference.q_ddot), self._K, _IS_ANGLE, strict=True):
+            e = wrap_angle_value(value - desired) if wraps else value - desired
+            e_dot = rate - desired_rate
+            error.append(e)
+            error_rate.append(e_dot)
+            constraint_error.append(e_dot + k * e)
+            c.append(desired_acceleration - k * e_dot)
+        return error, error_rate, constraint_error, c
 
-    def _robust_direction(self, constraint_error):
-        """gamma mu Pi of Eq. 29, with Pi = eta_hat ||A|| (Eq. 60) and gamma of Eq. 31."""
-        bound = self.eta_hat
-        mu = constraint_error * bound                                          # Eq. 30
-        mu_norm = math.sqrt(mu @ mu)
-        gamma = 1.0 / mu_norm if mu_norm > self.gains.xi else 1.0 / self.gains.xi
-        return (gamma * bound) * mu
+    def _constraint_following_acceleration(self, c, constraint_error):
+        """c - P^-1 (nu lambda + gamma mu Pi) (6 floats): P1's acceleration with P2 (Eq. 23)
+        and, for ARCFC, P3 (Eq. 29); c and lambda are lists of 6 floats."""
+        nu = self.gains.nu
+        if self.kind != 'arcfc':
+            return [a - p * (nu * value)
+                    for a, p, value in zip(c, self._p_inv, constraint_error, strict=True)]
+        bound = self.eta_hat                                                   # Pi, Eq. 60
+        mu = [value * bound for value in constraint_error]                     # Eq. 30
+        mu_vector = np.array(mu)
+        mu_norm = math.sqrt(mu_vector.dot(mu_vector))
+        gamma = 1.0 / mu_norm if mu_norm > self.gains.xi else 1.0 / self.gains.xi  # Eq. 31
+        scale = gamma * bound                                    # gamma mu Pi = scale mu
+        return [a - p * (nu * value + scale * m)
+                for a, p, value, m in zip(c, self._p_inv, constraint_error, mu, strict=True)]
 
     def _adapt(self, constraint_error, saturated):
         """eta_hat_dot = sigma1 ||A|| ||lambda|| - sigma2 eta_hat (Eq. 61), exact over dt.
@@ -160,7 +195,7 @@ class Controller:
         While the allocator reports saturation the growth term is dropped (anti-windup).
         """
         growth = 0.0 if saturated else self.gains.sigma1 * math.sqrt(
-            constraint_error @ constraint_error)
+            constraint_error.dot(constraint_error))
         settled = growth / self.gains.sigma2
         self.eta_hat = min(settled + (self.eta_hat - settled) * self._leak,
                            self.gains.eta_hat_max)

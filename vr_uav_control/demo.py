@@ -1,18 +1,23 @@
-"""`make demo`: the paper's scenarios, recorded to bags, with the comparison table.
+"""`make demo`: the paper's scenarios through the ROS graph, recorded to bags, analysed.
 
 Runs Section 6.2 (VR-UAV and QUAV, CFC), Section 6.3 (ARCFC, CFC, SMC) and the realistic
-variant (ARCFC, CFC, SMC), each into OUT/<date-time>/<run>/bag + metrics.json (OUT/latest
-points at the newest), then prints the table.
+variant (ARCFC, CFC, SMC), each through `vr_uav_bringup` (six node processes, lockstep) into
+OUT/<date-time>/<run>/bag + metrics.json (OUT/latest points at the newest), then runs
+`vr_uav_analyze` on every bag (figures, report.md in REPORT/) and prints the comparison table.
+`--runner offline` uses the one-process offline runner instead (same cores, same bags).
 
-    python -m vr_uav_control.demo --out out [--runner offline|graph]
+    python -m vr_uav_control.demo --out out --report report [--runner graph|offline]
 """
 import argparse
 from concurrent.futures import ProcessPoolExecutor
 import json
+import os
 from pathlib import Path
+import subprocess
 import sys
 import time
 
+from vr_uav_control import analyze
 from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, run
 
 RUNS = (
@@ -32,6 +37,22 @@ def _arguments(scenario, controller, vehicle, out):
     add_scenario_arguments(parser)
     return parser.parse_args(['--scenario', scenario, '--controller', controller,
                               '--vehicle', vehicle, '--out', str(out)])
+
+
+def run_graph(job):
+    """One scenario through vr_uav_bringup in its own process tree."""
+    name, scenario, controller, vehicle, out = job
+    env = dict(os.environ)
+    env.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 90 + 5))
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    command = [sys.executable, '-m', 'vr_uav_control.bringup', '--scenario', scenario,
+               '--controller', controller, '--vehicle', vehicle, '--out', str(out)]
+    print(f'vr_uav_demo: {name}: {" ".join(command[2:])}', file=sys.stderr, flush=True)
+    result = subprocess.run(command, env=env, check=False)
+    if result.returncode != 0:
+        raise SystemExit(f'vr_uav_demo: {name} failed (exit {result.returncode}); its node '
+                         f'logs are in {out}/logs')
+    return name, json.loads((out / 'metrics.json').read_text(encoding='utf-8'))
 
 
 def run_offline(job):
@@ -59,7 +80,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog='vr_uav_demo', description=__doc__.split('\n')[0])
     parser.add_argument('--out', type=Path, default=Path('out'))
     parser.add_argument('--report', type=Path, default=Path('report'))
-    parser.add_argument('--runner', choices=('offline',), default='offline')
+    parser.add_argument('--runner', choices=('graph', 'offline'), default='graph')
     parser.add_argument('--workers', type=int, default=2)
     args = parser.parse_args(argv)
     # Each demo run gets its own folder: recorded bags are never overwritten.
@@ -71,16 +92,20 @@ def main(argv=None):
     latest.symlink_to(out.name)
     jobs = [(name, scenario, controller, vehicle, out / name)
             for name, scenario, controller, vehicle in RUNS]
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        rows = list(pool.map(run_offline, jobs))
+    if args.runner == 'graph':   # one graph at a time: six processes share two cores
+        rows = [run_graph(job) for job in jobs]
+    else:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            rows = list(pool.map(run_offline, jobs))
     table = comparison_table(rows)
     args.report.mkdir(parents=True, exist_ok=True)
     (args.report / 'comparison.md').write_text(table + '\n', encoding='utf-8')
-    (args.report / 'metrics.json').write_text(json.dumps(
-        [metrics for _, metrics in rows], indent=2, sort_keys=True) + '\n', encoding='utf-8')
+    code = analyze.main([*(str(out / name / 'bag') for name, *_ in RUNS),
+                         '--out', str(args.report)])
     print(table)
-    print(f'\nbags and metrics.json in {out}/, table in {args.report}/comparison.md')
-    return 0
+    print(f'\nbags and metrics.json in {out}/; figures, report.md and metrics.json in '
+          f'{args.report}/')
+    return code
 
 
 if __name__ == '__main__':

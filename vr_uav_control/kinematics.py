@@ -55,26 +55,40 @@ def euler_rate_matrix_dot(euler_rad, euler_rate_radps):
 
 def quaternion_from_euler(euler_rad):
     """Unit quaternion [w, x, y, z] of R = Rz(psi) Ry(theta) Rx(phi)."""
-    half_phi, half_theta, half_psi = 0.5 * np.asarray(euler_rad, dtype=float)
+    return np.array(quaternion_values(np.asarray(euler_rad, dtype=float).tolist()))
+
+
+def quaternion_values(euler_rad):
+    """`quaternion_from_euler` as 4 floats, from 3 floats [phi, theta, psi] (rad).
+
+    Python floats, not numpy scalars: scalar arithmetic on numpy float64 costs several times
+    more, and this runs every control tick.
+    """
+    phi, theta, psi = euler_rad
+    half_phi, half_theta, half_psi = 0.5 * phi, 0.5 * theta, 0.5 * psi
     cr, sr = math.cos(half_phi), math.sin(half_phi)
     cp, sp = math.cos(half_theta), math.sin(half_theta)
     cy, sy = math.cos(half_psi), math.sin(half_psi)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
+    return (cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
 
 
 def euler_from_quaternion(quaternion_wxyz):
     """[phi, theta, psi] (rad) of a unit quaternion [w, x, y, z] (ZYX, |theta| <= pi/2)."""
+    return np.array(euler_values(np.asarray(quaternion_wxyz, dtype=float).tolist()))
+
+
+def euler_values(quaternion_wxyz):
+    """`euler_from_quaternion` as 3 floats (rad), from 4 floats [w, x, y, z] (see
+    `quaternion_values` for why floats)."""
     qw, qx, qy, qz = quaternion_wxyz
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
     sin_pitch = max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx)))
     pitch = math.asin(sin_pitch)
     yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return np.array([roll, pitch, yaw])
+    return roll, pitch, yaw
 
 
 def wrap_angle(angle_rad):
@@ -82,17 +96,26 @@ def wrap_angle(angle_rad):
     return (np.asarray(angle_rad) + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def wrap_angle_value(angle_rad):
+    """One float angle (rad) wrapped into [-pi, pi); bit-identical to `wrap_angle`."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def generalized_state(position_m, quaternion_wxyz, velocity_body_mps, omega_body_radps):
     """q = [p, w] and q_dot = [p_dot (world), w_dot] from an odometry sample (Eqs. 2, 4).
 
-    Velocity arrives in base_link (REP 105) and is rotated into the world frame.
+    Inputs (3,) m, (4,) [w, x, y, z], (3,) m/s base_link, (3,) rad/s base_link; returns two
+    (6,) arrays (m, rad) and (m/s, rad/s). Velocity arrives in base_link (REP 105) and is
+    rotated into the world frame. Scalar floats between numpy calls: on 3-vectors numpy's
+    per-call cost exceeds the arithmetic.
     """
-    euler = euler_from_quaternion(quaternion_wxyz)
-    phi, theta = float(euler[0]), float(euler[1])
+    quaternion = np.asarray(quaternion_wxyz, dtype=float).tolist()
+    euler = euler_values(quaternion)
+    phi, theta, _ = euler
     sf, cf = math.sin(phi), math.cos(phi)
     sec, tt = 1.0 / math.cos(theta), math.tan(theta)
-    wx, wy, wz = omega_body_radps.tolist()
-    velocity_world = rotation_from_quaternion(quaternion_wxyz) @ velocity_body_mps
+    wx, wy, wz = np.asarray(omega_body_radps, dtype=float).tolist()
+    velocity_world = rotation_from_quaternion(quaternion).dot(velocity_body_mps)  # `@`, cheaper
     q_dot = np.array((*velocity_world.tolist(), wx + (sf * wy + cf * wz) * tt,  # T^-1 omega
                       cf * wy - sf * wz, (sf * wy + cf * wz) * sec))
-    return np.concatenate((position_m, euler)), q_dot
+    return np.array((*np.asarray(position_m, dtype=float).tolist(), *euler)), q_dot

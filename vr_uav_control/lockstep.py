@@ -63,32 +63,40 @@ class LockstepLoop:
         self.allocator = build_allocator(self.params['allocator'])
 
     def ticks(self):
-        """Yield one Tick per control period until the scenario's duration."""
+        """Yield one Tick per control period until the scenario's duration.
+
+        The cores' bound methods are looked up once: at 1 kHz the loop's own overhead is a
+        visible share of a tick.
+        """
         period_ns = self.timing.period_ns
         saturated = False
         plant, sensors = self.plant, self.sensors
         substeps, perfect_sensors = self.timing.substeps, sensors.params.perfect
+        measure, push = sensors.measure, sensors.push
+        step, true_sample = plant.step, plant.measurement
+        sample_wind, sample_reference = self.wind.sample, self.trajectory.sample
+        update, allocate = self.controller.update, self.allocator.allocate
+        realized = plant.actuators
         for index in range(self.timing.tick_count):
             stamp_ns = index * period_ns
             t_s = stamp_ns * 1e-9
-            odometry = sensors.measure()
-            wind = self.wind.sample(t_s)
-            wire = reference_to_wire(self.trajectory.sample(t_s))
+            odometry = measure()
+            wind = sample_wind(t_s)
+            wire = reference_to_wire(sample_reference(t_s))
             q, q_dot = generalized_state(odometry.position_m, odometry.quaternion_wxyz,
                                          odometry.velocity_body_mps,
                                          odometry.angular_velocity_body_radps)
-            control = self.controller.update(q, q_dot, reference_from_wire(*wire), saturated)
-            allocation = self.allocator.allocate(control.force_body_n, control.torque_body_nm)
+            control = update(q, q_dot, reference_from_wire(*wire), saturated)
+            allocation = allocate(control.force_body_n, control.torque_body_nm)
             saturated = allocation.saturated
-            realized = plant.actuators
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
                                   realized.tilt_rate_radps)
             yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)
+            thrust, alpha, beta = allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad
             if perfect_sensors:
-                plant.step(allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad, wind,
-                           substeps)
-                sensors.push(plant.measurement())
+                step(thrust, alpha, beta, wind, substeps)
+                push(true_sample())
                 continue
             for _ in range(substeps):
-                plant.step(allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad, wind)
-                sensors.push(plant.measurement())
+                step(thrust, alpha, beta, wind)
+                push(true_sample())

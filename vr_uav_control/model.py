@@ -9,6 +9,7 @@ premultiplied by T^T (virtual work):
 """
 from dataclasses import dataclass
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,7 +44,26 @@ class ModelTerms:
     def apply_mass(self, acceleration):
         """M @ acceleration without forming M."""
         return np.concatenate((self.mass_kg * acceleration[:3],
-                               self.rotational_inertia @ acceleration[3:]))
+                               self.rotational_inertia.dot(acceleration[3:])))
+
+
+class TermValues(NamedTuple):
+    """The Eq. 14 terms in the form the controller reads every tick (no 6 x 6 arrays)."""
+
+    mass_kg: float                  # m
+    rotational_inertia: np.ndarray  # T^T J T (3, 3)
+    bias: list                      # C q_dot + G (+ nominal W_bar), 6 floats
+    rotation: np.ndarray            # R_B^E (3, 3)
+    torque_map: np.ndarray          # T^-T (3, 3)
+
+
+def inverse_dynamics(terms: TermValues, acceleration):
+    """H_L = M acceleration + C q_dot + G (Eq. 14), (6,), from 6 floats (m/s^2, rad/s^2)."""
+    mass = terms.mass_kg
+    ax, ay, az, _, _, _ = acceleration
+    tx, ty, tz = terms.rotational_inertia.dot(np.array(acceleration)[3:]).tolist()
+    bx, by, bz, bp, bq, br = terms.bias
+    return np.array((mass * ax + bx, mass * ay + by, mass * az + bz, tx + bp, ty + bq, tz + br))
 
 
 class NominalModel:
@@ -56,14 +76,20 @@ class NominalModel:
         self.nominal_disturbance = np.asarray(nominal_disturbance, dtype=float)     # W_bar
 
     def terms(self, q, q_dot):
-        """M, C q_dot + G at (q, q_dot), written out in scalars.
+        """M, C q_dot + G at q (6,) [m, rad], q_dot (6,) [m/s, rad/s] as ModelTerms."""
+        values = self.term_values(q.tolist()[3:], q_dot.tolist()[3:])
+        return ModelTerms(self.mass_kg, values.rotational_inertia, np.array(values.bias),
+                          values.rotation, q[3:], values.torque_map)
+
+    def term_values(self, euler_rad, euler_rate_radps):
+        """The Eq. 14 terms at w, w_dot (3 floats each, rad and rad/s), written out in scalars.
 
         The products T^T J T and T^T (J T_dot w_dot + omega x J omega) are expanded by hand
         from T and dT/dt of Eq. 4 (kinematics.euler_rate_matrix[_dot]); a test checks them
         against the matrix forms. This runs every control tick.
         """
-        phi, theta, psi = q[3:].tolist()
-        phi_dot, theta_dot, psi_dot = q_dot[3:].tolist()
+        phi, theta, psi = euler_rad
+        phi_dot, theta_dot, psi_dot = euler_rate_radps
         sf, cf = math.sin(phi), math.cos(phi)
         st, ct = math.sin(theta), math.cos(theta)
         sp, cp = math.sin(psi), math.cos(psi)
@@ -79,25 +105,33 @@ class NominalModel:
         vx = jx * dx + (jz - jy) * wy * wz
         vy = jy * dy + (jx - jz) * wz * wx
         vz = jz * dz + (jy - jx) * wx * wy
-        bias = np.array((0.0, 0.0, self.gravity[2], vx, cf * vy - sf * vz,
-                         -st * vx + sf * ct * vy + cf * ct * vz)) + self.nominal_disturbance
+        # C q_dot + G, plus the nominal W_bar entry by entry (as the vector sum did).
+        w0, w1, w2, w3, w4, w5 = self.nominal_disturbance.tolist()
+        bias = [0.0 + w0, 0.0 + w1, float(self.gravity[2]) + w2, vx + w3,
+                (cf * vy - sf * vz) + w4, (-st * vx + sf * ct * vy + cf * ct * vz) + w5]
         m13 = -jx * st
         m23 = (jy - jz) * sf * cf * ct
         m22 = jy * cf * cf + jz * sf * sf
         m33 = jx * st * st + (jy * sf * sf + jz * cf * cf) * ct * ct
-        inertia = np.array(((jx, 0.0, m13), (0.0, m22, m23), (m13, m23, m33)))  # T^T J T
-        rotation = np.array((
-            (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
-            (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
-            (-st, sf * ct, cf * ct)))                                             # Eq. 3
         sec, tt = 1.0 / ct, st / ct
-        torque_map = np.array(((1.0, 0.0, 0.0), (sf * tt, cf, sf * sec), (cf * tt, -sf, cf * sec)))
-        return ModelTerms(self.mass_kg, inertia, bias, rotation, q[3:], torque_map)
+        # The three 3 x 3 matrices from one flat array: numpy's cost is per call, not per entry.
+        block = np.fromiter((
+            jx, 0.0, m13, 0.0, m22, m23, m13, m23, m33,                           # T^T J T
+            ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp,              # Eq. 3
+            ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp,
+            -st, sf * ct, cf * ct,
+            1.0, 0.0, 0.0, sf * tt, cf, sf * sec, cf * tt, -sf, cf * sec,         # T^-T
+        ), float, 27).reshape(3, 3, 3)
+        return TermValues(self.mass_kg, block[0], bias, block[1], block[2])
 
 
-def body_wrench(generalized_input, terms: ModelTerms):
-    """(F_B, tau_B) in base_link from H_L = [F_E; T^T tau_B] (tau_B = T^-T H_L[3:])."""
-    return terms.rotation.T @ generalized_input[:3], terms.torque_map @ generalized_input[3:]
+def body_wrench(generalized_input, terms: ModelTerms | TermValues):
+    """(F_B, tau_B) in base_link from H_L = [F_E; T^T tau_B] (tau_B = T^-T H_L[3:]).
+
+    ndarray.dot is the BLAS call `@` makes (same bits) at about half the call overhead.
+    """
+    return (terms.rotation.T.dot(generalized_input[:3]),
+            terms.torque_map.dot(generalized_input[3:]))
 
 
 def generalized_input(force_body, torque_body, terms: ModelTerms):

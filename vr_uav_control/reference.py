@@ -15,7 +15,8 @@ from vr_uav_control.controllers import Reference
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import (
     euler_from_quaternion,
-    quaternion_from_euler,
+    euler_values,
+    quaternion_values,
     rotation_from_euler,
     wrap_angle,
 )
@@ -54,9 +55,11 @@ class QuinticSegment:
         t3 = t2 * tau
         t4 = t3 * tau
         c = self.coefficients
-        position = np.dot((1.0, tau, t2, t3, t4, t4 * tau), c)
-        velocity = np.dot((1.0, 2.0 * tau, 3.0 * t2, 4.0 * t3, 5.0 * t4), c[1:]) / duration
-        acceleration = np.dot((2.0, 6.0 * tau, 12.0 * t2, 20.0 * t3), c[2:]) / duration ** 2
+        # ndarray.dot: the BLAS call np.dot makes (same bits) with less call overhead.
+        position = np.array((1.0, tau, t2, t3, t4, t4 * tau)).dot(c)
+        velocity = np.array((1.0, 2.0 * tau, 3.0 * t2, 4.0 * t3, 5.0 * t4)).dot(c[1:]) / duration
+        acceleration = (np.array((2.0, 6.0 * tau, 12.0 * t2, 20.0 * t3)).dot(c[2:])
+                        / duration ** 2)
         return position, velocity, acceleration
 
 
@@ -128,14 +131,16 @@ def check_pose(position_m, euler_rad, allocator, vehicle, geofence=None):
 def reference_to_wire(reference: Reference):
     """The `reference` topic's fields: (position, quaternion_wxyz, velocity_world,
     euler_rates, acceleration_world, euler_accelerations)."""
-    return (reference.q[:3], quaternion_from_euler(reference.q[3:]), reference.q_dot[:3],
+    quaternion = np.array(quaternion_values(np.asarray(reference.q, dtype=float).tolist()[3:]))
+    return (reference.q[:3], quaternion, reference.q_dot[:3],
             reference.q_dot[3:], reference.q_ddot[:3], reference.q_ddot[3:])
 
 
 def reference_from_wire(position, quaternion_wxyz, velocity, euler_rates, acceleration,
                         euler_accelerations):
     """Inverse of `reference_to_wire`; both the graph and the offline loop pass through it."""
-    q = np.concatenate((position, euler_from_quaternion(quaternion_wxyz)))
+    euler = euler_values(np.asarray(quaternion_wxyz, dtype=float).tolist())
+    q = np.array((*np.asarray(position, dtype=float).tolist(), *euler))
     return Reference(q, np.concatenate((velocity, euler_rates)),
                      np.concatenate((acceleration, euler_accelerations)))
 

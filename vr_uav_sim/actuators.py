@@ -48,6 +48,19 @@ class ActuatorParams:
         return build_dataclass(cls, mapping, 'actuators')
 
 
+def _limit(values, low, high):
+    """clip(values, low, high) as a new float array.
+
+    Inside the limits (strictly, so signed zeros and NaN follow numpy) this is a copy: two
+    Python comparisons on four floats cost less than numpy's two ufunc calls at 1 kHz.
+    """
+    values = np.asarray(values, dtype=float)
+    listed = values.tolist()
+    if low < min(listed) and max(listed) < high:
+        return values.copy()
+    return clip(values, low, high)
+
+
 def _positive_or_inf(name, value):
     if not (math.isinf(value) and value > 0):
         require_finite(name, value, low=0.0, low_open=True)
@@ -78,12 +91,12 @@ class ActuatorModel:
     def step(self, thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad):
         """Advance one plant step toward the commands; returns (thrust_n, alpha, beta)."""
         limits = self.params
-        thrust_target = clip(thrust_cmd_n, limits.thrust_min_n, limits.thrust_max_n)
+        thrust_target = _limit(thrust_cmd_n, limits.thrust_min_n, limits.thrust_max_n)
         if self._ideal:
             self.thrust_n = thrust_target
             if not self.locked_tilts:
-                self.alpha_rad = clip(alpha_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
-                self.beta_rad = clip(beta_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
+                self.alpha_rad = _limit(alpha_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
+                self.beta_rad = _limit(beta_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
             return self.thrust_n, self.alpha_rad, self.beta_rad
         self.thrust_n = self.thrust_n + self._rotor_blend * (thrust_target - self.thrust_n)
         if not self.locked_tilts:

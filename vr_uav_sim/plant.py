@@ -58,9 +58,14 @@ class Plant:
         self._rotor_positions_list = vehicle.rotor_positions_body_m.tolist()
         self._signs = REACTION_SIGNS.tolist()
         self._inv_nominal_sf = 1.0 / vehicle.thrust_coeff
-        self._constant_truth = self.uncertainty.constant
-        self._truth = self.uncertainty.at(0.0)
-        self._truth_time = 0.0
+        self._drag_enabled = self.drag.enabled
+        self._gravity_mps2 = vehicle.gravity_mps2
+        profile = self.uncertainty
+        self._truth_terms = (profile.mass_kg, profile.jxx, profile.jyy, profile.jzz,
+                             profile.thrust_coeff, profile.torque_coeff)
+        self._constant_truth = profile.constant
+        self._truth_time = None
+        self._truth = self._truth_values(0.0)
 
     @property
     def time_s(self):
@@ -90,9 +95,10 @@ class Plant:
     def measurement(self):
         """The true state as an odometry sample (velocity in body axes, REP 105)."""
         x = self._x
+        state = np.array(x)   # one array and three views: cheaper than three small arrays
         rotation = rotation_from_quaternion(x[_Q])
-        return Measurement(np.array(x[_P]), np.array(x[_Q]), rotation.T @ np.array(x[_V]),
-                           np.array(x[_W]))
+        # ndarray.dot: the BLAS call of `@` (same bits) at about half the call overhead.
+        return Measurement(state[_P], state[_Q], rotation.T.dot(x[_V]), state[_W])
 
     def step(self, thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad, wind, steps=1):
         """Advance `steps` steps of dt_s under held actuator commands and a held wind sample.
@@ -100,21 +106,23 @@ class Plant:
         thrust_cmd_n (4,) N through the nominal s_f; tilts (4,) rad; `wind` has
         force_world_n, torque_world_nm, air_velocity_world_mps (world axes).
         """
-        disturbance = (tuple(float(v) for v in wind.force_world_n),
-                       tuple(float(v) for v in wind.torque_world_nm),
+        disturbance = (_floats(wind.force_world_n), _floats(wind.torque_world_nm),
                        np.asarray(wind.air_velocity_world_mps, dtype=float))
         ideal = self._ideal_actuators
+        actuators = self.actuators
         for index in range(steps):
             if index == 0 or not ideal:
-                thrust_n, alpha, beta = self.actuators.step(thrust_cmd_n, alpha_cmd_rad,
-                                                            beta_cmd_rad)
+                thrust_n, alpha, beta = actuators.step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad)
                 rotor_sums = self._rotor_sums(thrust_n, alpha, beta)
             self._rk4(rotor_sums, disturbance)
 
     def _rotor_sums(self, thrust_n, alpha, beta):
-        """(sum F_i n_i, sum r_i x F_i n_i, sum eps_i F_i n_i), each 3 floats (Eqs. 6, 9, 12)."""
+        """(sum F_i n_i, sum r_i x F_i n_i, sum eps_i F_i n_i), each 3 floats (Eqs. 6, 9, 12).
+
+        Scalar locals, not numpy: four rotors are too few for numpy's per-call cost to pay.
+        """
         inv_sf = self._inv_nominal_sf
-        sums = [0.0] * 9
+        nx = ny = nz = ax = ay = az = ex = ey = ez = 0.0
         for (rx, ry, rz), sign, thrust, a, b in zip(self._rotor_positions_list, self._signs,
                                                     thrust_n.tolist(), alpha.tolist(),
                                                     beta.tolist(), strict=True):
@@ -123,16 +131,16 @@ class Plant:
             ux = rotor_sq_speed * math.sin(a) * cos_b                               # F_i n_i
             uy = -rotor_sq_speed * math.sin(b)
             uz = rotor_sq_speed * math.cos(a) * cos_b
-            sums[0] += ux
-            sums[1] += uy
-            sums[2] += uz
-            sums[3] += ry * uz - rz * uy                                            # r_i x F_i n_i
-            sums[4] += rz * ux - rx * uz
-            sums[5] += rx * uy - ry * ux
-            sums[6] += sign * ux                                                    # eps_i F_i n_i
-            sums[7] += sign * uy
-            sums[8] += sign * uz
-        return tuple(sums[0:3]), tuple(sums[3:6]), tuple(sums[6:9])
+            nx += ux
+            ny += uy
+            nz += uz
+            ax += ry * uz - rz * uy                                                 # r_i x F_i n_i
+            ay += rz * ux - rx * uz
+            az += rx * uy - ry * ux
+            ex += sign * ux                                                         # eps_i F_i n_i
+            ey += sign * uy
+            ez += sign * uz
+        return (nx, ny, nz), (ax, ay, az), (ex, ey, ez)
 
     def _rk4(self, rotor_sums, disturbance):
         t0, h = self.time_s, self.dt_s
@@ -145,26 +153,26 @@ class Plant:
         sixth = h / 6.0
         x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4)
              for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
-        quaternion = x[_Q]
-        norm = math.sqrt(sum(value * value for value in quaternion))
-        x[_Q] = [value / norm for value in quaternion]
+        qw, qx, qy, qz = x[_Q]
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        x[_Q] = (qw / norm, qx / norm, qy / norm, qz / norm)
         self._x = x
         self.step_index += 1
 
-    def _truth_at(self, t_s):
-        """TrueParams at t_s; RK4's two mid-point stages share one evaluation."""
+    def _truth_values(self, t_s):
+        """[m kg, Jxx, Jyy, Jzz kg m^2, s_f, s_m] at t_s; RK4's two mid-point stages share one
+        evaluation. Floats, not TrueParams: it is read four times per step."""
         if t_s != self._truth_time:
-            self._truth_time, self._truth = t_s, self.uncertainty.at(t_s)
+            self._truth_time = t_s
+            self._truth = [term.at(t_s) for term in self._truth_terms]
         return self._truth
 
     def _derivative(self, t_s, x, rotor_sums, disturbance):
         """dx/dt (13 floats). Scalar arithmetic: numpy calls on 3-vectors cost more than
         the math itself, and this runs four times per 1 ms step."""
         _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = x
-        truth = self._truth if self._constant_truth else self._truth_at(t_s)
-        mass = truth.mass_kg
-        jx, jy, jz = truth.inertia_kg_m2
-        sf, sm = truth.thrust_coeff, truth.torque_coeff
+        truth = self._truth if self._constant_truth else self._truth_values(t_s)
+        mass, jx, jy, jz, sf, sm = truth
         (nx, ny, nz), (ax, ay, az), (ex, ey, ez) = rotor_sums
         (dfx, dfy, dfz), (dtx, dty, dtz), air_velocity = disturbance
         # R_B^E of the quaternion.
@@ -181,7 +189,7 @@ class Plant:
         tx = sf * ax + sm * ex + r00 * dtx + r10 * dty + r20 * dtz              # Eq. 12 + R^T tau
         ty = sf * ay + sm * ey + r01 * dtx + r11 * dty + r21 * dtz
         tz = sf * az + sm * ez + r02 * dtx + r12 * dty + r22 * dtz
-        if self.drag.enabled:
+        if self._drag_enabled:
             rotation = np.array(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)))
             drag_force, drag_torque = drag_wrench(self.drag, air_velocity,
                                                   np.array((vx, vy, vz)), rotation)
@@ -189,7 +197,7 @@ class Plant:
             tx, ty, tz = tx + drag_torque[0], ty + drag_torque[1], tz + drag_torque[2]
         return [
             vx, vy, vz,
-            fx / mass, fy / mass, fz / mass - self.vehicle.gravity_mps2,
+            fx / mass, fy / mass, fz / mass - self._gravity_mps2,
             0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
             (tx - (jz - jy) * wy * wz) / jx,                                    # Eq. 13
@@ -199,12 +207,17 @@ class Plant:
 
     def energy_j(self):
         """Kinetic + potential energy of the nominal body (for conservation checks), J."""
-        truth = self._truth
+        mass_kg, jxx, jyy, jzz, _, _ = self._truth
         state = self.state
         velocity, omega = state[_V], state[_W]
-        return (0.5 * truth.mass_kg * velocity @ velocity
-                + 0.5 * omega @ (np.asarray(truth.inertia_kg_m2) * omega)
-                + truth.mass_kg * self.vehicle.gravity_mps2 * state[_P][2])
+        return (0.5 * mass_kg * velocity @ velocity
+                + 0.5 * omega @ (np.asarray((jxx, jyy, jzz)) * omega)
+                + mass_kg * self.vehicle.gravity_mps2 * state[_P][2])
+
+
+def _floats(vector):
+    """A 3-vector (array or sequence) as a tuple of floats (cheaper than a generator)."""
+    return tuple(np.asarray(vector, dtype=float).tolist())
 
 
 def _axpy(x, scale, k):

@@ -3,13 +3,17 @@ import numpy as np
 
 
 def rotation_from_quaternion(quaternion_wxyz):
-    """R_B^E (3, 3) of a unit quaternion [w, x, y, z]."""
+    """R_B^E (3, 3) of a unit quaternion [w, x, y, z].
+
+    Built from one flat tuple: numpy's nested-sequence parsing costs more than the math.
+    Pass a list of floats in hot loops (numpy scalars make the arithmetic slower).
+    """
     qw, qx, qy, qz = quaternion_wxyz
-    return np.array([
-        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
-        [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
-        [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
-    ])
+    return np.array((
+        1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy),
+        2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx),
+        2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy),
+    )).reshape(3, 3)
 
 
 def quaternion_rate(quaternion_wxyz, omega_body_radps):

@@ -51,6 +51,7 @@ class SensorModel:
             raise SimError(f'sensors.delay_s must be a multiple of the plant step {plant_dt_s} s '
                            f'(got {params.delay_s})')
         self.params = params
+        self._perfect = params.perfect   # params are frozen: evaluate the property once
         self._history = deque(maxlen=int(round(steps)) + 1)
         self._rng = np.random.default_rng(seed)
 
@@ -61,7 +62,7 @@ class SensorModel:
     def measure(self):
         """The delayed, noisy sample (the oldest one held before the first delay elapses)."""
         true = self._history[0]
-        if self.params.perfect:
+        if self._perfect:
             return true
         p = self.params
         rotation_noise = self._rng.normal(0.0, p.attitude_noise_rad, 3)

@@ -194,7 +194,8 @@ class PaperWindProfile:
         envelope = self.envelope(t_s)
         if envelope == 0.0:
             return _NO_WIND
-        wrench = envelope * (self._peak + np.sin(self._omega * t_s + self._phase) @ self._mix)
+        # ndarray.dot: the same BLAS product as `@` at half the call overhead.
+        wrench = envelope * (self._peak + np.sin(self._omega * t_s + self._phase).dot(self._mix))
         return WindSample(wrench[:3], wrench[3:], _ZERO3)
 
 

@@ -1,0 +1,69 @@
+"""Speed of the six-process lockstep graph (not a test: it prints figures).
+
+    python bench/graph_speed.py [--runs 3] [--scenario paper_6_3] [--out bench_out]
+
+Each run is one `vr_uav_bringup` of the scenario (paper_6_3: 20 s at 250 Hz) with the plant's
+`latency_log_path` on. Per run: the real-time factor the plant reports (sim time / wall time
+from tick 0 to the last tick, start-up and shutdown excluded) and the p50 / p99 of the wall
+latency from the plant's odom publish to the matching actuator_cmd arriving at the plant.
+The median over the runs is printed last. Targets: RTF >= 1.0, p99 <= 3 ms.
+"""
+import argparse
+import os
+from pathlib import Path
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+FINISHED = re.compile(r'finished: (\d+) ticks, ([\d.]+) s of sim time in ([\d.]+) s wall')
+
+
+def one_run(scenario, out_dir, domain_id):
+    """(real-time factor, p50 ms, p99 ms, ticks per wall s, bring-up wall s) of one run."""
+    latency_path = out_dir / 'latency_us.txt'
+    settings = out_dir / 'bench.yaml'
+    out_dir.mkdir(parents=True)
+    settings.write_text('/**/plant:\n  ros__parameters:\n'
+                        f'    latency_log_path: {latency_path}\n', encoding='utf-8')
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id)}
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    command = [str(Path(sys.prefix) / 'bin' / 'vr_uav_bringup'), '--scenario', scenario,
+               '--params-file', str(settings), '--out', str(out_dir / 'run')]
+    start = time.monotonic()
+    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
+    wall_s = time.monotonic() - start
+    match = FINISHED.search((out_dir / 'run' / 'logs' / 'plant.log').read_text())
+    ticks, sim_s, run_s = int(match.group(1)), float(match.group(2)), float(match.group(3))
+    latency_ms = np.loadtxt(latency_path) * 1e-3
+    return (sim_s / run_s, float(np.nanpercentile(latency_ms, 50)),
+            float(np.nanpercentile(latency_ms, 99)), ticks / run_s, wall_s)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--runs', type=int, default=3)
+    parser.add_argument('--scenario', default='paper_6_3')
+    parser.add_argument('--out', type=Path, help='keep the runs here (default: a temp dir)')
+    args = parser.parse_args(argv)
+    root = args.out or Path(tempfile.mkdtemp(prefix='graph_speed_'))
+    first_domain = int(os.environ.get('ROS_DOMAIN_ID', os.getpid() % 90 + 1))
+    results = []
+    for index in range(args.runs):
+        rtf, p50, p99, rate, wall_s = one_run(args.scenario, root / f'run{index}',
+                                              (first_domain + index) % 100 or 1)
+        results.append((rtf, p50, p99))
+        print(f'run {index}: real-time factor {rtf:.2f} ({rate:.0f} ticks/s), odom -> '
+              f'actuator_cmd latency p50 {p50:.2f} ms, p99 {p99:.2f} ms (whole bring-up '
+              f'{wall_s:.1f} s wall)', flush=True)
+    rtf, p50, p99 = (statistics.median(column) for column in zip(*results, strict=True))
+    print(f'median of {args.runs}: real-time factor {rtf:.2f} (target >= 1.0), latency p50 '
+          f'{p50:.2f} ms, p99 {p99:.2f} ms (target <= 3 ms); runs in {root}')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,112 @@
+"""`allocator_node` (node 'allocator'): wrench_cmd -> per-rotor thrust and tilts, with limits.
+
+For each wrench_cmd stamped t_k (`base_link` axes) it publishes actuator_cmd (JointState:
+thrust N and rotor speed rad/s per rotor, tilts alpha, beta rad) and allocator/unallocated
+(the part of the command the limits refused, `base_link`), both stamped t_k. `vehicle_kind`
+quav locks the tilts at 0.
+
+A non-finite wrench_cmd never reaches the rotors: the node publishes the hover-hold command
+(thrust m g / 4 per rotor, tilts 0), reports the whole command as unallocated, logs the
+sentence and reports it on /diagnostics ('allocator: wrench_cmd', ERROR) when the fault
+starts (and OK when it clears).
+"""
+import sys
+
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from vr_uav_control.errors import ControlError
+from vr_uav_control.node_common import (
+    LOCKSTEP_QOS,
+    SCENARIO,
+    VEHICLE_KIND,
+    WAIT_FOR_RECORDER,
+    Diagnostics,
+    RoleNode,
+    actuator_specs,
+    declare_parameters,
+    publish_description,
+    run,
+    vehicle_specs,
+)
+from vr_uav_control.scenario import build_allocator, vehicle
+from vr_uav_control.tick_messages import rotor_speed_radps
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+
+SPECS = (SCENARIO, VEHICLE_KIND, WAIT_FOR_RECORDER, *vehicle_specs(), *actuator_specs())
+STATUS = 'allocator: wrench_cmd'
+
+
+class AllocatorNode(RoleNode):
+    """wrench_cmd(t_k) -> actuator_cmd(t_k), allocator/unallocated(t_k)."""
+
+    ROLE = 'allocator'
+
+    def configure(self):
+        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.allocator = build_allocator(self.params)
+        config = vehicle(self.params)
+        self._thrust_coeff = config.thrust_coeff
+        self._hover = (np.full(topics.ROTOR_COUNT, config.hover_thrust_n),
+                       np.zeros(topics.ROTOR_COUNT), np.zeros(topics.ROTOR_COUNT))
+        self._holding = False
+        self._pending = []      # wrench_cmd messages held until the output gate opens
+        self._command_pub = self.create_publisher(JointState, topics.ACTUATOR_CMD, LOCKSTEP_QOS)
+        self._unallocated_pub = self.create_publisher(WrenchStamped, topics.UNALLOCATED,
+                                                      LOCKSTEP_QOS)
+        self._diagnostics = Diagnostics(self, STATUS)
+        self._description_pub = publish_description(self, self.ROLE, self.params)
+        self.gate_outputs({topics.ACTUATOR_CMD: self._command_pub,
+                           topics.UNALLOCATED: self._unallocated_pub},
+                          self.params['wait_for_recorder'], self._allocate_pending)
+        self.create_subscription(WrenchStamped, topics.WRENCH_CMD, self._on_wrench, LOCKSTEP_QOS)
+
+    def _on_wrench(self, msg):
+        if not self.outputs_matched:
+            self._pending.append(msg)
+            return
+        self._allocate(msg)
+
+    def _allocate_pending(self):
+        for msg in self._pending:
+            self._allocate(msg)
+        self._pending.clear()
+
+    def _allocate(self, msg):
+        stamp_ns, force, torque = conv.wrench_from_msg(msg)
+        try:
+            allocation = self.allocator.allocate(force, torque)
+        except ControlError as error:
+            self._hold_hover(stamp_ns, force, torque, error)
+            return
+        if self._holding:
+            self._holding = False
+            self._diagnostics.report(Diagnostics.OK, 'wrench_cmd is finite again')
+        self._publish(stamp_ns, allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad,
+                      allocation.unallocated[:3], allocation.unallocated[3:])
+
+    def _hold_hover(self, stamp_ns, force, torque, error):
+        thrust, alpha, beta = self._hover
+        self._publish(stamp_ns, thrust, alpha, beta, force, torque)
+        sentence = (f'{error}: holding hover thrust {thrust[0]:.3f} N per rotor with tilts 0 '
+                    f'at t = {stamp_ns * 1e-9:.3f} s')
+        self.get_logger().error(sentence, throttle_duration_sec=1.0)
+        if not self._holding:
+            self._holding = True
+            self._diagnostics.report(Diagnostics.ERROR, sentence)
+
+    def _publish(self, stamp_ns, thrust, alpha, beta, unallocated_force, unallocated_torque):
+        self._command_pub.publish(conv.actuators_to_msg(
+            stamp_ns, thrust, alpha, beta, rotor_speed_radps(thrust, self._thrust_coeff)))
+        self._unallocated_pub.publish(conv.wrench_to_msg(
+            stamp_ns, unallocated_force, unallocated_torque, topics.BODY_FRAME))
+
+
+def main(args=None):
+    return run(AllocatorNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,278 @@
+"""`vr_uav_bringup`: a scenario through the six-process node graph, recorded to OUT/bag, with
+OUT/metrics.json computed from that bag by the offline runner's code.
+
+    vr_uav_bringup --scenario paper_6_3 --controller smc --out out/graph_smc
+
+1. Parameters resolve as in `vr_uav_offline`. OUT/params/ receives copies of the base,
+   scenario and extra files, then overrides.yaml (the options, plus the plant's `mode` and
+   every node's `wait_for_recorder: true`), numbered in the order every node reads them.
+2. Every node runs as its own process, recorder first: `<prefix>/lib/vr_uav_control/<exe>
+   --ros-args --params-file ... -r __ns:=/vr_uav` (the recorder also gets `bag_path`), with
+   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set, the caller's ROS_DOMAIN_ID and
+   AMENT_PREFIX_PATH defaulting to this prefix. Output goes to OUT/logs/<node>.log; the
+   plant's progress lines (sim time, real-time factor) are echoed on stderr.
+3. The plant ends the run. Then the producers get SIGINT, then the recorder (which drains
+   and closes the bag); a process still alive after its grace period gets SIGTERM, then
+   SIGKILL, and the bring-up says so.
+4. A node that exits early or with an error ends the run: one sentence naming it and its
+   last output line, exit code 1.
+"""
+import argparse
+from collections import deque
+import json
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+import yaml
+
+from vr_uav_control.errors import ControlError
+from vr_uav_control.flight_log import load_flight
+from vr_uav_control.metrics import compute_metrics, finite_or_none
+from vr_uav_control.offline import add_scenario_arguments, resolve_parameters
+from vr_uav_control.params_file import read_params_files, scenario_files
+from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.bag import BagError
+
+PACKAGE = 'vr_uav_control'
+# (role, executable) in start order; the producers stop before the recorder.
+NODES = (('recorder', 'recorder_node'), ('plant', 'plant_node'), ('wind', 'wind_node'),
+         ('setpoint', 'setpoint_node'), ('controller', 'arcfc_node'),
+         ('allocator', 'allocator_node'))
+PRODUCERS = ('wind', 'setpoint', 'controller', 'allocator')
+STOP_GRACE_S = {'recorder': 10.0}   # SIGINT -> exit, s; others STOP_GRACE_DEFAULT_S
+STOP_GRACE_DEFAULT_S = 5.0
+ESCALATION_GRACE_S = 3.0            # SIGTERM -> exit, s
+POLL_S = 0.05
+SUMMARY_KEYS = ('scenario', 'controller', 'vehicle', 'rms_position_error_m',
+                'rms_attitude_error_deg', 'max_horizontal_drift_m')
+
+
+class BringupError(RuntimeError):
+    """The graph failed: one sentence naming the node and what it last said."""
+
+
+def parameter_files(args, params_dir):
+    """Write OUT/params/ and return its files in reading order (base, scenario, extras,
+    overrides)."""
+    sources = scenario_files(args.scenario) + [Path(path) for path in args.params_file]
+    merged = resolve_parameters(args)
+    overrides = _difference(merged, read_params_files(sources))
+    overrides.setdefault('plant', {})['mode'] = args.mode
+    overrides.setdefault('*', {})['wait_for_recorder'] = True
+    params_dir.mkdir(parents=True, exist_ok=True)
+    files = []
+    for index, source in enumerate(sources):
+        files.append(params_dir / f'{index:02d}_{Path(source).name}')
+        shutil.copyfile(source, files[-1])
+    files.append(params_dir / f'{len(sources):02d}_overrides.yaml')
+    document = {('/**' if node == '*' else f'/**/{node}'): {'ros__parameters': _nested(params)}
+                for node, params in overrides.items()}
+    files[-1].write_text('# vr_uav_bringup command-line options and run settings\n'
+                         + yaml.safe_dump(document, sort_keys=True), encoding='utf-8')
+    return files
+
+
+def _difference(merged, base):
+    """{node: {name: value}} of `merged` entries that `base` lacks or holds differently."""
+    out = {}
+    for node, params in merged.items():
+        changed = {name: value for name, value in params.items()
+                   if base.get(node, {}).get(name, ...) != value}
+        if changed:
+            out[node] = changed
+    return out
+
+
+def _nested(flat):
+    """{'a.b': 1} -> {'a': {'b': 1}} (the ros__parameters form)."""
+    tree = {}
+    for name, value in flat.items():
+        *parents, leaf = name.split('.')
+        branch = tree
+        for parent in parents:
+            branch = branch.setdefault(parent, {})
+        branch[leaf] = value
+    return tree
+
+
+def child_environment(out_dir):
+    """The caller's environment with the DDS, ament and logging defaults of the graph."""
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env.setdefault('ROS_LOG_DIR', str(out_dir / 'logs' / 'ros'))
+    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    return env
+
+
+def executable(name, env):
+    """<prefix>/lib/vr_uav_control/<name>, found through the ament index as `ros2 run` does."""
+    previous = os.environ.get('AMENT_PREFIX_PATH')
+    os.environ['AMENT_PREFIX_PATH'] = env['AMENT_PREFIX_PATH']
+    try:
+        path = Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE / name
+    except (PackageNotFoundError, ValueError) as error:
+        raise BringupError(f'package {PACKAGE} is not in the ament index at '
+                           f'AMENT_PREFIX_PATH={env["AMENT_PREFIX_PATH"]} ({error})') from None
+    finally:
+        if previous is None:
+            del os.environ['AMENT_PREFIX_PATH']
+        else:
+            os.environ['AMENT_PREFIX_PATH'] = previous
+    if not os.access(path, os.X_OK):
+        raise BringupError(f'executable {path} is missing; reinstall the package')
+    return path
+
+
+class NodeProcess:
+    """One node's process, its output copied to a log file by a reader thread."""
+
+    def __init__(self, role, command, env, log_path, echo):
+        self.role = role
+        self.lines = deque(maxlen=20)
+        self.process = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL,
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                        text=True, start_new_session=True)
+        self._reader = threading.Thread(target=self._copy, args=(log_path, echo), daemon=True)
+        self._reader.start()
+
+    def _copy(self, log_path, echo):
+        with open(log_path, 'w', encoding='utf-8') as log:
+            for line in self.process.stdout:
+                log.write(line)
+                log.flush()
+                self.lines.append(line.rstrip())
+                if echo(line):
+                    print(f'vr_uav_bringup: {self.role}: {line.rstrip()}', file=sys.stderr)
+
+    def last_line(self):
+        self._reader.join(timeout=1.0)
+        return self.lines[-1] if self.lines else '(no output)'
+
+    def stop(self):
+        """SIGINT, then SIGTERM, then SIGKILL; returns (exit code, signal that ended it)."""
+        grace = STOP_GRACE_S.get(self.role, STOP_GRACE_DEFAULT_S)
+        for signum, wait_s in ((signal.SIGINT, grace), (signal.SIGTERM, ESCALATION_GRACE_S),
+                               (signal.SIGKILL, None)):
+            if self.process.poll() is not None:
+                return self.process.returncode, None
+            self.process.send_signal(signum)
+            try:
+                return self.process.wait(timeout=wait_s), signum
+            except subprocess.TimeoutExpired:
+                print(f'vr_uav_bringup: {self.role} did not stop within {wait_s} s of '
+                      f'{signum.name}', file=sys.stderr)
+        return self.process.returncode, signal.SIGKILL
+
+
+def start_graph(out_dir, files, env):
+    """Start every node (recorder first); returns {role: NodeProcess}."""
+    logs = out_dir / 'logs'
+    logs.mkdir(parents=True, exist_ok=True)
+    ros_args = ['--ros-args']
+    for path in files:
+        ros_args += ['--params-file', str(path)]
+    ros_args += ['-r', f'__ns:={topics.DEFAULT_NAMESPACE}']
+    graph = {}
+    for role, name in NODES:
+        extra = ['-p', f'bag_path:={(out_dir / "bag").resolve()}'] if role == 'recorder' else []
+        graph[role] = NodeProcess(role, [str(executable(name, env)), *ros_args, *extra], env,
+                                  logs / f'{role}.log', _echo_filter(role))
+    return graph
+
+
+def _echo_filter(role):
+    if role != 'plant':
+        return lambda line: False
+    return lambda line: 'progress:' in line or 'finished:' in line
+
+
+def wait_for_plant(graph):
+    """Until the plant exits; BringupError if it fails or another node exits first."""
+    while True:
+        for role, node in graph.items():
+            code = node.process.poll()
+            if code is None:
+                continue
+            if role == 'plant' and code == 0:
+                return
+            when = '' if role == 'plant' else ' before the plant finished'
+            raise BringupError(f'{role} exited with code {code}{when}: {node.last_line()}')
+        time.sleep(POLL_S)
+
+
+def stop_graph(graph):
+    """Producers first, then the recorder; returns the sentences of nodes that failed."""
+    failures = []
+    for roles in (PRODUCERS, ('recorder',)):
+        for role in roles:
+            node = graph[role]
+            code, signum = node.stop()
+            if signum not in (None, signal.SIGINT):
+                failures.append(f'{role} had to be stopped with {signum.name}')
+            elif code != 0:
+                failures.append(f'{role} exited with code {code}: {node.last_line()}')
+    return failures
+
+
+def write_metrics(out_dir):
+    """OUT/metrics.json from OUT/bag, exactly as offline.run writes it; returns the metrics."""
+    metrics = finite_or_none(compute_metrics(load_flight(Path(out_dir) / 'bag')))
+    (Path(out_dir) / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=True)
+                                                + '\n', encoding='utf-8')
+    return metrics
+
+
+def run(args):
+    """The whole bring-up; returns the metrics. Raises BringupError, ControlError, BagError."""
+    out_dir = Path(args.out)
+    if (out_dir / 'bag').exists():
+        raise BringupError(f'{out_dir / "bag"} already exists; refusing to overwrite a bag')
+    files = parameter_files(args, out_dir / 'params')
+    graph = start_graph(out_dir, files, child_environment(out_dir))
+    try:
+        wait_for_plant(graph)
+    except BaseException:
+        stop_graph(graph)
+        raise
+    failures = stop_graph(graph)
+    if failures:
+        raise BringupError('; '.join(failures))
+    return write_metrics(out_dir)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog='vr_uav_bringup', description=__doc__.split('\n')[0])
+    add_scenario_arguments(parser)
+    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        metrics = run(args)
+    except (ControlError, BagError, ValueError) as error:
+        print(f'vr_uav_bringup: {error}', file=sys.stderr)
+        return 2
+    except BringupError as error:
+        print(f'vr_uav_bringup: {error}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('vr_uav_bringup: interrupted; the graph was stopped', file=sys.stderr)
+        return 130
+    print(json.dumps({key: metrics[key] for key in SUMMARY_KEYS}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

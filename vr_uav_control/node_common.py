@@ -1,0 +1,385 @@
+"""Plumbing shared by the vr_uav nodes: parameters, description, diagnostics, lockstep QoS and
+graph, the plant's stepping pattern, and the Jazzy main(). No equations live here.
+
+Parameters. Each node lists its parameters as `ParamSpec` rows and declares them with a
+ParameterDescriptor (description with unit, range, read-only). Default values are the
+package's base config (config/vr_uav.yaml resolved for the node's role exactly as
+`params_file` resolves it, the same file the bring-up passes first), so `ros2 run` without a
+params file flies the base config. A parameter the base config does not set (e.g. the Dryden
+wind model's `wind.dryden.*`) is declared typed but unset: it stays out of the flat dict and
+the core's own default applies, as in the offline runner. `declare_parameters` returns the
+flat {dotted name: value} dict that the `scenario.build_*` builders take.
+"""
+from array import array
+from dataclasses import dataclass
+import math
+import re
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node, NodeNameNonExistentError
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from std_msgs.msg import String
+
+from vr_uav_control.allocator import Allocation
+from vr_uav_control.errors import ControlError
+from vr_uav_control.offline import description
+from vr_uav_control.params_file import config_dir, node_parameters, read_params_files
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+
+DOUBLE = Parameter.Type.DOUBLE
+INTEGER = Parameter.Type.INTEGER
+STRING = Parameter.Type.STRING
+BOOL = Parameter.Type.BOOL
+DOUBLES = Parameter.Type.DOUBLE_ARRAY
+STRINGS = Parameter.Type.STRING_ARRAY
+_TYPE_WORDS = {DOUBLE: 'a floating-point number (write 1.0, not 1)', INTEGER: 'an integer',
+               STRING: 'a string', BOOL: 'true or false',
+               DOUBLES: 'a list of floating-point numbers (write 1.0, not 1)',
+               STRINGS: 'a list of strings'}
+
+# Lockstep publishers and their subscribers in this graph are transient local: a reader that
+# matches after a writer's first messages (discovery is not symmetric) still gets them, so no
+# tick is lost at start-up. Reliable, depth and history are topics.LOCKSTEP_QOS's.
+LOCKSTEP_QOS = QoSProfile(history=topics.LOCKSTEP_QOS.history, depth=topics.LOCKSTEP_QOS.depth,
+                          reliability=topics.LOCKSTEP_QOS.reliability,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# The lockstep graph: (topic, publishing role, subscribing roles); the recorder takes all.
+LOCKSTEP_TOPICS = (
+    (topics.CLOCK, 'plant', ('wind', 'setpoint')),
+    (topics.ODOM, 'plant', ('controller',)),
+    (topics.ACTUATOR_STATE, 'plant', ()),
+    (topics.WIND_WRENCH, 'wind', ('plant',)),
+    (topics.WIND_VELOCITY, 'wind', ('plant',)),
+    (topics.REFERENCE, 'setpoint', ('controller',)),
+    (topics.WRENCH_CMD, 'controller', ('allocator',)),
+    (topics.ETA_HAT, 'controller', ()),
+    (topics.CONSTRAINT_ERROR, 'controller', ()),
+    (topics.ACTUATOR_CMD, 'allocator', ('plant',)),
+    (topics.UNALLOCATED, 'allocator', ('controller',)),
+)
+RECORDER = 'recorder'
+GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared parameter: ROS type, unit, meaning, inclusive range, run-time policy."""
+
+    name: str
+    type: Parameter.Type
+    unit: str
+    text: str
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = True       # read once at start; False: changeable at run time
+    choices: tuple = ()          # allowed strings
+    default: object = None       # for node-only settings the base config does not hold
+
+    def descriptor(self):
+        text = f'{self.text} [{self.unit}]' if self.unit else self.text
+        descriptor = ParameterDescriptor(description=text, read_only=self.read_only)
+        if self.choices:
+            descriptor.additional_constraints = f'one of: {", ".join(self.choices)}'
+        if self.low is not None or self.high is not None:
+            low = -math.inf if self.low is None else self.low
+            high = math.inf if self.high is None else self.high
+            if self.type == INTEGER:
+                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                         step=0)]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(
+                    from_value=float(low), to_value=float(high), step=0.0)]
+        return descriptor
+
+    def limit(self):
+        """The range as words: '>= 0.0 m', 'within [0.0, 90.0] deg'."""
+        if self.high is None or self.high == math.inf:
+            words = f'>= {self.low}'
+        elif self.low is None or self.low == -math.inf:
+            words = f'<= {self.high}'
+        else:
+            words = f'within [{self.low}, {self.high}]'
+        return f'{words} {self.unit}'.rstrip()
+
+
+def vehicle_specs():
+    """vehicle.*: read-only geometry and constants (Table 1)."""
+    rows = (('mass_kg', DOUBLE, 'kg', 'vehicle mass m'),
+            ('inertia_kg_m2', DOUBLES, 'kg m^2', 'principal inertia Jxx, Jyy, Jzz, body axes'),
+            ('arm_length_m', DOUBLE, 'm', 'arm length d (rotor offset a = c = d / sqrt 2)'),
+            ('rotor_height_m', DOUBLE, 'm', 'rotor plane above the CoM, h'),
+            ('gravity_mps2', DOUBLE, 'm/s^2', 'gravity g'),
+            ('thrust_coeff', DOUBLE, 'N/(rad/s)^2', 'thrust coefficient s_f'),
+            ('torque_coeff', DOUBLE, 'N m/(rad/s)^2', 'reaction torque coefficient s_m'))
+    low = {'mass_kg': 0.0, 'arm_length_m': 0.0, 'gravity_mps2': 0.0, 'thrust_coeff': 0.0,
+           'torque_coeff': 0.0}
+    return tuple(ParamSpec(f'vehicle.{name}', kind, unit, text, low=low.get(name))
+                 for name, kind, unit, text in rows)
+
+
+def actuator_specs():
+    """actuators.*: limits (allocator, plant, setpoint feasibility) and dynamics (plant)."""
+    return (
+        ParamSpec('actuators.thrust_min_n', DOUBLE, 'N', 'per-rotor thrust floor', low=0.0),
+        ParamSpec('actuators.thrust_max_n', DOUBLE, 'N', 'per-rotor thrust ceiling; 0 = none',
+                  low=0.0),
+        ParamSpec('actuators.tilt_max_deg', DOUBLE, 'deg',
+                  'servo stop of |alpha_i| and |beta_i|; 0 = none', low=0.0, high=90.0),
+        ParamSpec('actuators.rotor_time_constant_s', DOUBLE, 's',
+                  'rotor thrust lag; 0 = ideal', low=0.0),
+        ParamSpec('actuators.tilt_bandwidth_hz', DOUBLE, 'Hz',
+                  'tilt servo bandwidth; 0 = ideal', low=0.0),
+        ParamSpec('actuators.tilt_rate_limit_dps', DOUBLE, 'deg/s',
+                  'tilt servo slew limit; 0 = none', low=0.0),
+    )
+
+
+def timing_specs():
+    """The lockstep timing every time-aware node resolves (scenario.timing)."""
+    return (
+        ParamSpec('control_rate_hz', DOUBLE, 'Hz', 'lockstep tick rate (/clock, odom, ...)',
+                  low=0.0),
+        ParamSpec('plant_dt_s', DOUBLE, 's', 'RK4 step of the truth; divides the control period',
+                  low=0.0),
+        ParamSpec('duration_s', DOUBLE, 's', 'scenario length', low=0.0),
+    )
+
+
+SCENARIO = ParamSpec('scenario', STRING, '', 'scenario name written into descriptions/metrics')
+SEED = ParamSpec('seed', INTEGER, '', 'root seed of every random draw (wind, sensor noise)',
+                 low=0, high=2 ** 63 - 1)
+VEHICLE_KIND = ParamSpec('vehicle_kind', STRING, '', 'tilting rotors (vr_uav) or locked (quav)',
+                         choices=('vr_uav', 'quav'))
+WAIT_FOR_RECORDER = ParamSpec('wait_for_recorder', BOOL, '',
+                              'lockstep outputs (and tick 0) also wait for the recorder',
+                              default=False)
+INITIAL_POSITION = ParamSpec('initial_position_m', DOUBLES, 'm',
+                             'start position x, y, z in world, at rest and level')
+
+
+def plain(value):
+    """A parameter value as the flat dict holds it (lists for arrays, like params_file)."""
+    if isinstance(value, (list, tuple, array)):
+        return list(value)
+    return value
+
+
+def base_defaults(role):
+    """{name: value} the package's base config gives node `role`."""
+    return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), role)
+
+
+def declare_parameters(node, role, specs):
+    """Declare `specs` on `node`; return the flat dict of every set parameter (+ use_sim_time).
+
+    Raises ControlError with one sentence naming the parameter and its limit when an override
+    has the wrong type, is out of range or is not one of the allowed strings.
+    """
+    defaults = base_defaults(role)
+    params = {'use_sim_time': node.get_parameter('use_sim_time').value}
+    for spec in specs:
+        value = _declare(node, spec, defaults.get(spec.name, spec.default))
+        if value is not None:
+            params[spec.name] = value
+    return params
+
+
+def _declare(node, spec, default):
+    if default is not None and Parameter.Type.from_parameter_value(default) != spec.type:
+        raise ControlError(f'{spec.name} in the base config {config_dir() / "vr_uav.yaml"} '
+                           f'must be {_TYPE_WORDS[spec.type]} (got {default!r})')
+    try:
+        value = plain(node.declare_parameter(
+            spec.name, spec.type if default is None else default, spec.descriptor()).value)
+    except InvalidParameterTypeException as error:
+        got = re.search(r"to '(.*)' of type '(\w+)'", str(error))
+        detail = f' (got {got.group(1)}, {got.group(2).lower()})' if got else ''
+        raise ControlError(f'{spec.name} must be {_TYPE_WORDS[spec.type]}{detail}') from None
+    except InvalidParameterValueException as error:
+        raise ControlError(_range_sentence(spec, str(error))) from None
+    if spec.choices and value is not None and value not in spec.choices:
+        raise ControlError(f'{spec.name} must be one of {", ".join(spec.choices)} '
+                           f'(got {value!r})')
+    return value
+
+
+def _range_sentence(spec, message):
+    got = re.search(r'value \((.*)\) for parameter', message)
+    value = got.group(1) if got else '?'
+    finite = '' if value.lstrip('-') not in ('nan', 'inf') else 'a finite number '
+    return f'{spec.name} must be {finite}{spec.limit()} (got {value})'
+
+
+def publish_description(node, role, params):
+    """Publish description(role, params) once, latched; keep the returned publisher alive."""
+    publisher = node.create_publisher(String, topics.DESCRIPTION, topics.DESCRIPTION_QOS)
+    publisher.publish(conv.description_to_msg(description(role, params)))
+    return publisher
+
+
+class Diagnostics:
+    """One DiagnosticStatus per report on /diagnostics, named e.g. 'setpoint: goal'."""
+
+    OK = DiagnosticStatus.OK
+    WARN = DiagnosticStatus.WARN
+    ERROR = DiagnosticStatus.ERROR
+
+    def __init__(self, node, name):
+        self._node = node
+        self._name = name
+        self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                topics.qos_for(topics.DIAGNOSTICS))
+
+    def report(self, level, message):
+        """Publish `message` at `level` (OK, WARN, ERROR), stamped with the node's sim time."""
+        msg = DiagnosticArray(status=[DiagnosticStatus(
+            level=level, name=self._name, message=message,
+            hardware_id=self._node.get_namespace())])
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self._publisher.publish(msg)
+
+
+def pose_from_msg(msg):
+    """(position_m (3,), quaternion_wxyz (4,)) of a geometry_msgs/PoseStamped goal.
+
+    vr_uav_msgs_py.conversions has no PoseStamped conversion yet; this belongs there.
+    """
+    position, orientation = msg.pose.position, msg.pose.orientation
+    return (np.array((position.x, position.y, position.z)),
+            np.array((orientation.w, orientation.x, orientation.y, orientation.z)))
+
+
+def allocation_saturated(unallocated):
+    """Allocation.saturated of a received allocator/unallocated (6,) [force; torque]."""
+    return Allocation(None, None, None, unallocated).saturated
+
+
+def advance_plant(plant, sensors, thrust_n, alpha_rad, beta_rad, wind, substeps):
+    """One control period of the plant under a held command and wind sample, feeding the
+    sensor model exactly as LockstepLoop.ticks does (one push per period when perfect)."""
+    if sensors.params.perfect:
+        plant.step(thrust_n, alpha_rad, beta_rad, wind, substeps)
+        sensors.push(plant.measurement())
+        return
+    for _ in range(substeps):
+        plant.step(thrust_n, alpha_rad, beta_rad, wind)
+        sensors.push(plant.measurement())
+
+
+def missing_endpoints(node, with_recorder):
+    """What the lockstep graph still lacks, seen from `node`: a list of short phrases.
+
+    Namespaced topics are checked with count_publishers / count_subscribers (expected: the
+    roles of LOCKSTEP_TOPICS, plus the recorder); /clock by node name, because rclpy's
+    TimeSource of every node with use_sim_time subscribes it too and makes its count useless.
+    """
+    namespace = node.get_namespace()
+    missing = []
+    for topic, publisher, subscribers in LOCKSTEP_TOPICS:
+        roles = subscribers + ((RECORDER,) if with_recorder else ())
+        if topic == topics.CLOCK:
+            missing += [f'{role} subscribed to {topic}' for role in roles
+                        if not _subscribes(node, role, namespace, topic)]
+            continue
+        name = topics.full_name(namespace, topic)
+        if node.count_publishers(name) < 1:
+            missing.append(f'{publisher} publishing {name}')
+        if node.count_subscribers(name) < len(roles):
+            missing.append(f'{len(roles)} subscribers of {name} ({", ".join(roles)})')
+    return missing
+
+
+def _subscribes(node, role, namespace, topic):
+    try:
+        found = node.get_subscriber_names_and_types_by_node(role, namespace)
+    except NodeNameNonExistentError:
+        return False
+    return any(name == topic for name, _ in found)
+
+
+def expected_readers(topic, with_recorder):
+    """How many subscriptions a lockstep `topic` (relative name) has in the graph."""
+    subscribers = next(roles for name, _, roles in LOCKSTEP_TOPICS if name == topic)
+    return len(subscribers) + (1 if with_recorder else 0)
+
+
+class RoleNode(Node):
+    """A node of the graph named after its role; `configure()` builds it, `spin()` runs it.
+
+    Output gate: a producer holds its first lockstep output until each of its publishers has
+    matched the readers the graph expects (`expected_readers`, the recorder too when
+    `wait_for_recorder`). The plant sees only its own matches, and a volatile reader (the
+    recorder's) that matches a writer late misses what came before; once matched, a reliable
+    writer delivers everything. Held work runs when the gate opens; lockstep waits for it.
+    """
+
+    ROLE = ''
+
+    def __init__(self):
+        super().__init__(self.ROLE)
+        self.exit_code = 0
+        self.outputs_matched = False
+
+    def gate_outputs(self, publishers, with_recorder, on_open):
+        """Open the output gate once publishers {relative topic: Publisher} have matched their
+        expected readers, then call on_open(); polled on the wall clock until then."""
+        self._gated = [(publisher, expected_readers(topic, with_recorder))
+                       for topic, publisher in publishers.items()]
+        self._on_open = on_open
+        self._gate_timer = self.create_timer(
+            GATE_POLL_S, self._poll_outputs, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _poll_outputs(self):
+        if all(publisher.get_subscription_count() >= count for publisher, count in self._gated):
+            self._gate_timer.cancel()
+            self.outputs_matched = True
+            self._on_open()
+
+    def configure(self):
+        raise NotImplementedError
+
+    def spin(self):
+        """Process callbacks until shutdown (the plant overrides: until its last tick)."""
+        executor = SingleThreadedExecutor()
+        executor.add_node(self)
+        executor.spin()
+
+
+def run(node_class, args=None):
+    """The Jazzy main(): 0 when done, node.exit_code if it set one, 2 for a bad config.
+
+    `node_class()` only creates the rclpy node; `configure()` declares parameters and builds
+    the cores, so a ValueError there (ControlError, SimError) is a bad config: one sentence
+    on the log, no traceback. `spin()` returns when the node is done.
+    """
+    rclpy.init(args=args)
+    node = node_class()
+    exit_code = 2
+    try:
+        if _configure(node):
+            node.spin()
+            exit_code = node.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        exit_code = 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return exit_code
+
+
+def _configure(node):
+    try:
+        node.configure()
+    except ValueError as error:
+        node.get_logger().fatal(str(error))
+        return False
+    return True

@@ -1,0 +1,168 @@
+"""`setpoint_node` (node 'setpoint'): the inspection-pose manager.
+
+On each /clock stamp t_k it publishes `reference` stamped t_k: the mission trajectory
+(scenario.build_trajectory, quintic segments through `mission.*`) sampled at t_k, with Euler
+rates and accelerations as the angular parts (see conversions.reference_to_msg).
+
+External goals arrive on `setpoint` (geometry_msgs/PoseStamped, `world` frame). A goal is
+checked (finite, unit quaternion, |pitch| < 80 deg, inside the geofence, holdable within the
+thrust and tilt limits) and then flown as a new segment starting from the reference state at
+the next tick, timed by goal_speed_mps and goal_turn_rate_dps. A refused goal is logged (one
+sentence naming the field and the limit) and reported on /diagnostics ('setpoint: goal',
+WARN); the last valid goal stays. An accepted one is reported at level OK.
+"""
+import math
+import sys
+
+from geometry_msgs.msg import PoseStamped
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from vr_uav_control.errors import ControlError
+from vr_uav_control.node_common import (
+    DOUBLE,
+    DOUBLES,
+    INITIAL_POSITION,
+    LOCKSTEP_QOS,
+    SCENARIO,
+    STRING,
+    VEHICLE_KIND,
+    WAIT_FOR_RECORDER,
+    Diagnostics,
+    ParamSpec,
+    RoleNode,
+    actuator_specs,
+    declare_parameters,
+    pose_from_msg,
+    publish_description,
+    run,
+    timing_specs,
+    vehicle_specs,
+)
+from vr_uav_control.reference import (
+    check_pose,
+    goal_duration,
+    goal_from_pose,
+    reference_to_wire,
+    unwrapped_goal,
+)
+from vr_uav_control.scenario import (
+    MISSION_COLUMNS,
+    build_allocator,
+    build_trajectory,
+    geofence,
+    timing,
+    vehicle,
+)
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+
+_MISSION_UNITS = {'start_s': 's', 'end_s': 's', 'x_m': 'm', 'y_m': 'm', 'z_m': 'm',
+                  'roll_deg': 'deg', 'pitch_deg': 'deg', 'yaw_deg': 'deg'}
+
+SPECS = (
+    SCENARIO, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(), *vehicle_specs(),
+    *actuator_specs(),
+    *(ParamSpec(f'mission.{column}', DOUBLES, _MISSION_UNITS[column],
+                f'mission column {column}: segment i moves the pose over [start_s, end_s]')
+      for column in MISSION_COLUMNS),
+    ParamSpec('mission_feasibility', STRING, '',
+              'enforce: refuse an infeasible mission pose; warn: fly it',
+              choices=('enforce', 'warn')),
+    ParamSpec('geofence_min_m', DOUBLES, 'm', 'lower corner x, y, z of allowed goals, world'),
+    ParamSpec('geofence_max_m', DOUBLES, 'm', 'upper corner x, y, z of allowed goals, world'),
+    ParamSpec('goal_speed_mps', DOUBLE, 'm/s', 'average speed that times a goal transition',
+              low=0.01, high=100.0),
+    ParamSpec('goal_turn_rate_dps', DOUBLE, 'deg/s', 'average attitude rate of the same',
+              low=0.1, high=3600.0),
+)
+GOAL_STATUS = 'setpoint: goal'
+
+
+class SetpointNode(RoleNode):
+    """Mission + external goals -> one `reference` per /clock tick."""
+
+    ROLE = 'setpoint'
+
+    def configure(self):
+        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.timing = timing(self.params)
+        self.vehicle = vehicle(self.params)
+        self.allocator = build_allocator(self.params)
+        self.geofence = geofence(self.params)
+        self.trajectory, warnings = build_trajectory(self.params, self.allocator)
+        for warning in warnings:
+            self.get_logger().warn(warning)
+        self._next_stamp_ns = 0        # the tick answered next; a goal starts there
+        self._pending_ns = []          # stamps held until the output gate opens
+        self._reference_pub = self.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE,
+                                                    LOCKSTEP_QOS)
+        self._diagnostics = Diagnostics(self, GOAL_STATUS)
+        self._description_pub = publish_description(self, self.ROLE, self.params)
+        self.gate_outputs({topics.REFERENCE: self._reference_pub},
+                          self.params['wait_for_recorder'], self._answer)
+        self.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS)
+        self.create_subscription(PoseStamped, topics.SETPOINT, self._on_goal,
+                                 topics.qos_for(topics.SETPOINT))
+
+    def _on_clock(self, msg):
+        stamp_ns = conv.clock_from_msg(msg)
+        if stamp_ns < self._next_stamp_ns:
+            return
+        self._next_stamp_ns = stamp_ns + self.timing.period_ns
+        self._pending_ns.append(stamp_ns)
+        if self.outputs_matched:
+            self._answer()
+
+    def _answer(self):
+        for stamp_ns in self._pending_ns:
+            wire = reference_to_wire(self.trajectory.sample(stamp_ns * 1e-9))
+            self._reference_pub.publish(conv.reference_to_msg(stamp_ns, *wire))
+        self._pending_ns.clear()
+
+    def _on_goal(self, msg):
+        try:
+            accepted = self._plan_goal(msg)
+        except ControlError as error:
+            sentence = f'goal refused, the last valid goal stays: {error}'
+            self.get_logger().warn(sentence)
+            self._diagnostics.report(Diagnostics.WARN, sentence)
+            return
+        self.get_logger().info(accepted)
+        self._diagnostics.report(Diagnostics.OK, accepted)
+
+    def _plan_goal(self, msg):
+        """Add the goal's segment and return a sentence saying so; ControlError if refused."""
+        frame = msg.header.frame_id
+        if frame not in ('', topics.WORLD_FRAME):
+            raise ControlError(f"goal header.frame_id must be '{topics.WORLD_FRAME}' or empty "
+                               f'(got {frame!r})')
+        goal_q, reason = goal_from_pose(*pose_from_msg(msg))
+        if reason is None:
+            reason = check_pose(goal_q[:3], goal_q[3:], self.allocator, self.vehicle,
+                                self.geofence)
+        if reason is not None:
+            raise ControlError(reason)
+        start_s = self._next_stamp_ns * 1e-9
+        current_q = self.trajectory.sample(start_s).q
+        target_q = unwrapped_goal(current_q, goal_q)
+        duration_s = goal_duration(current_q, target_q, self.params['goal_speed_mps'],
+                                   math.radians(self.params['goal_turn_rate_dps']))
+        self.trajectory.add_segment(start_s, start_s + duration_s, target_q)
+        return self._accepted_sentence(goal_q, start_s, start_s + duration_s)
+
+    @staticmethod
+    def _accepted_sentence(goal_q, start_s, end_s):
+        x, y, z = goal_q[:3]
+        roll, pitch, yaw = (math.degrees(angle) for angle in goal_q[3:])
+        return (f'goal accepted: position ({x:.3f}, {y:.3f}, {z:.3f}) m, attitude (roll '
+                f'{roll:.2f}, pitch {pitch:.2f}, yaw {yaw:.2f}) deg, flown from t = '
+                f'{start_s:.3f} s to {end_s:.3f} s')
+
+
+def main(args=None):
+    return run(SetpointNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,306 @@
+"""`plant_node` (node 'plant'): owns simulation time and integrates the true vehicle.
+
+Lockstep (default, `mode: lockstep`), tick k at t_k = k * period:
+  1. publish /clock(t_k), odom(t_k) (the sensor model's measurement: pose in `world`, twist in
+     `base_link`) and actuator_state(t_k) (the actuators as realized, before stepping);
+  2. wait for actuator_cmd, wind/wrench and wind/velocity stamped t_k (kept by stamp, never
+     "latest");
+  3. step the plant `substeps` RK4 steps to t_{k+1} holding them (node_common.advance_plant,
+     the pattern of LockstepLoop.ticks), then tick k+1.
+It exits by itself after `duration_s` (code 0). If an input of tick k is missing for
+`lockstep_timeout_s` of wall time it logs one sentence naming it and exits with code 1.
+
+Start gate: tick 0 waits until every lockstep topic has had its publishers and subscribers
+for GATE_SETTLE_S (node_common.missing_endpoints; the recorder too if `wait_for_recorder`)
+and the plant's own odom and actuator_state writers have matched their readers (the other
+producers hold their first output the same way: node_common.RoleNode.gate_outputs);
+`start_timeout_s` bounds the wait (0: forever), with a line every 5 s naming what is still
+missing. Lockstep topics are transient local (node_common.LOCKSTEP_QOS), so a match that
+completes after tick 0 still delivers it.
+
+Realtime (`mode: realtime`): a wall-clock timer at control_rate_hz publishes tick k and steps
+with the newest inputs received so far (zero-order hold; zero thrust and wind before any).
+
+`latency_log_path` (off when empty) writes, per tick, the wall time in microseconds from the
+odom publish to the matching actuator_cmd arriving here.
+"""
+import sys
+import time
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.clock import Clock as WallClock
+from rclpy.clock import ClockType
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from vr_uav_control.node_common import (
+    DOUBLE,
+    DOUBLES,
+    INITIAL_POSITION,
+    LOCKSTEP_QOS,
+    SCENARIO,
+    SEED,
+    STRING,
+    VEHICLE_KIND,
+    WAIT_FOR_RECORDER,
+    ParamSpec,
+    RoleNode,
+    actuator_specs,
+    advance_plant,
+    declare_parameters,
+    expected_readers,
+    missing_endpoints,
+    publish_description,
+    run,
+    timing_specs,
+    vehicle_specs,
+)
+from vr_uav_control.scenario import build_plant, timing
+from vr_uav_control.tick_messages import rotor_speed_radps
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py import topics
+from vr_uav_sim.wind import WindSample
+
+SPECS = (
+    SCENARIO, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(),
+    *vehicle_specs(), *actuator_specs(),
+    ParamSpec('uncertainty_profile', STRING, '', 'truth vs nominal: none or paper_6_3'),
+    ParamSpec('sensors.delay_s', DOUBLE, 's', 'odometry delay, whole plant steps', low=0.0),
+    ParamSpec('sensors.position_noise_m', DOUBLE, 'm', '1-sigma, world axes', low=0.0),
+    ParamSpec('sensors.velocity_noise_mps', DOUBLE, 'm/s', '1-sigma, body axes', low=0.0),
+    ParamSpec('sensors.attitude_noise_deg', DOUBLE, 'deg', '1-sigma small rotation', low=0.0),
+    ParamSpec('sensors.angular_rate_noise_dps', DOUBLE, 'deg/s', '1-sigma, body axes',
+              low=0.0),
+    ParamSpec('drag.air_density_kgpm3', DOUBLE, 'kg/m^3', 'air density', low=0.0),
+    ParamSpec('drag.cd_area_m2', DOUBLES, 'm^2', 'Cd*A per body axis; 0 = no drag'),
+    ParamSpec('drag.center_of_pressure_m', DOUBLES, 'm', 'centre of pressure, body axes'),
+    ParamSpec('mode', STRING, '', 'lockstep (deterministic) or realtime (wall clock, ZOH)',
+              choices=('lockstep', 'realtime'), default='lockstep'),
+    ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input may be missing',
+              low=0.001, default=10.0),
+    ParamSpec('start_timeout_s', DOUBLE, 's', 'wall time to wait for the graph; 0 = forever',
+              low=0.0, default=60.0),
+    ParamSpec('latency_log_path', STRING, '',
+              'file of per-tick odom -> actuator_cmd wall latencies (us); empty = off',
+              default=''),
+)
+GATE_PERIOD_S = 0.02        # start-gate poll
+# The graph must look complete this long before tick 0: the plant sees its own matches only,
+# and the other participants' matches (e.g. setpoint -> recorder) settle within this.
+GATE_SETTLE_S = 0.5
+GATE_REPORT_S = 5.0         # a line naming what is missing, this often
+ACK_TIMEOUT = Duration(seconds=2.0)
+_ZERO3 = np.zeros(3)
+
+
+class PlantNode(RoleNode):
+    """The truth, the sensor model and sim time; see the module docstring."""
+
+    ROLE = 'plant'
+
+    def configure(self):
+        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.timing = timing(self.params)
+        self.plant, self.sensors = build_plant(self.params)
+        self.done = Future()
+        self._tick = 0
+        self._commands = {}     # stamp_ns -> (thrust N, alpha rad, beta rad), each (4,)
+        self._wrenches = {}     # stamp_ns -> (force N, torque N m), world
+        self._velocities = {}   # stamp_ns -> air velocity m/s, world
+        self._held = ((np.zeros(topics.ROTOR_COUNT),) * 3, WindSample(_ZERO3, _ZERO3, _ZERO3))
+        self._latency_us = (np.full(self.timing.tick_count, np.nan)   # nan: not measured
+                            if self.params['latency_log_path'] else None)
+        self._clock_pub = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP_QOS)
+        self._odom_pub = self.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS)
+        self._state_pub = self.create_publisher(JointState, topics.ACTUATOR_STATE, LOCKSTEP_QOS)
+        self._description_pub = publish_description(self, self.ROLE, self.params)
+        self.create_subscription(JointState, topics.ACTUATOR_CMD, self._on_command, LOCKSTEP_QOS)
+        self.create_subscription(WrenchStamped, topics.WIND_WRENCH, self._on_wind_wrench,
+                                 LOCKSTEP_QOS)
+        self.create_subscription(Vector3Stamped, topics.WIND_VELOCITY, self._on_wind_velocity,
+                                 LOCKSTEP_QOS)
+        self._wall = WallClock(clock_type=ClockType.STEADY_TIME)
+        self._created_s = self._gate_report_s = self._started_s = time.monotonic()
+        self._progress_s = self._created_s
+        self._complete_since_s = None
+        self._odom_sent_ns = 0
+        self._timer = self.create_timer(GATE_PERIOD_S, self._check_gate, clock=self._wall)
+
+    def spin(self):
+        executor = SingleThreadedExecutor()
+        executor.add_node(self)
+        executor.spin_until_future_complete(self.done)
+
+    # --- start gate ---------------------------------------------------------------------
+
+    def _check_gate(self):
+        with_recorder = self.params['wait_for_recorder']
+        missing = missing_endpoints(self, with_recorder) + [
+            f'{expected_readers(topic, with_recorder)} readers matched on {topic}'
+            for topic, publisher in ((topics.ODOM, self._odom_pub),
+                                     (topics.ACTUATOR_STATE, self._state_pub))
+            if publisher.get_subscription_count() < expected_readers(topic, with_recorder)]
+        now = time.monotonic()
+        if not missing:
+            if self._complete_since_s is None:
+                self._complete_since_s = now
+            elif now - self._complete_since_s >= GATE_SETTLE_S:
+                self._timer.cancel()
+                self._start()
+            return
+        self._complete_since_s = None
+        timeout = self.params['start_timeout_s']
+        if timeout and now - self._created_s > timeout:
+            self._fail(f'the lockstep graph was not complete within start_timeout_s = '
+                       f'{timeout} s; missing: {"; ".join(missing)}')
+        elif now - self._gate_report_s > GATE_REPORT_S:
+            self._gate_report_s = now
+            self.get_logger().info(f'waiting for: {"; ".join(missing)}')
+
+    def _start(self):
+        self.get_logger().info(f'graph complete: {self.params["mode"]} run of '
+                               f'{self.timing.tick_count} ticks')
+        self._started_s = self._progress_s = time.monotonic()
+        if self.timing.tick_count == 0:
+            self._finish()
+        elif self.params['mode'] == 'realtime':
+            self._timer = self.create_timer(self.timing.control_dt_s, self._realtime_tick,
+                                            clock=self._wall)
+        else:
+            self._timer = self.create_timer(min(1.0, self.params['lockstep_timeout_s'] / 4),
+                                            self._watchdog, clock=self._wall)
+            self._publish_tick()
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def _on_command(self, msg):
+        stamp_ns, thrust, alpha, beta, _ = conv.actuators_from_msg(msg)
+        self._commands[stamp_ns] = (thrust, alpha, beta)
+        if self._latency_us is not None and stamp_ns == self._stamp_ns():
+            self._latency_us[self._tick] = (time.perf_counter_ns() - self._odom_sent_ns) * 1e-3
+        self._lockstep_step()
+
+    def _on_wind_wrench(self, msg):
+        stamp_ns, force, torque = conv.wrench_from_msg(msg)
+        self._wrenches[stamp_ns] = (force, torque)
+        self._lockstep_step()
+
+    def _on_wind_velocity(self, msg):
+        stamp_ns, velocity = conv.vector3_from_msg(msg)
+        self._velocities[stamp_ns] = velocity
+        self._lockstep_step()
+
+    # --- ticks --------------------------------------------------------------------------
+
+    def _stamp_ns(self):
+        return self._tick * self.timing.period_ns
+
+    def _publish_tick(self):
+        """/clock, odom and actuator_state of the current tick, in that order."""
+        stamp_ns = self._stamp_ns()
+        odometry = self.sensors.measure()
+        realized = self.plant.actuators
+        self._clock_pub.publish(conv.clock_to_msg(stamp_ns))
+        odom = conv.odom_to_msg(stamp_ns, odometry.position_m, odometry.quaternion_wxyz,
+                                odometry.velocity_body_mps, odometry.angular_velocity_body_radps)
+        self._odom_sent_ns = time.perf_counter_ns()
+        self._odom_pub.publish(odom)
+        self._state_pub.publish(conv.actuators_to_msg(
+            stamp_ns, realized.thrust_n, realized.alpha_rad, realized.beta_rad,
+            rotor_speed_radps(realized.thrust_n, self.plant.vehicle.thrust_coeff),
+            realized.tilt_rate_radps))
+
+    def _lockstep_step(self):
+        """Step to the next tick once all three inputs of this one are here."""
+        stamp_ns = self._stamp_ns()
+        if self.params['mode'] != 'lockstep' or not (
+                stamp_ns in self._commands and stamp_ns in self._wrenches
+                and stamp_ns in self._velocities):
+            return
+        force, torque = self._wrenches.pop(stamp_ns)
+        wind = WindSample(force, torque, self._velocities.pop(stamp_ns))
+        self._advance(self._commands.pop(stamp_ns), wind)
+        if not self.done.done():
+            self._publish_tick()
+
+    def _realtime_tick(self):
+        self._publish_tick()
+        self._held = self._newest_inputs()
+        self._advance(*self._held)
+
+    def _newest_inputs(self):
+        """(command, wind) from the newest stamp of each input; the held ones otherwise."""
+        command, wind = self._held
+        force, torque = wind.force_world_n, wind.torque_world_nm
+        velocity = wind.air_velocity_world_mps
+        if self._commands:
+            command = self._commands[max(self._commands)]
+        if self._wrenches:
+            force, torque = self._wrenches[max(self._wrenches)]
+        if self._velocities:
+            velocity = self._velocities[max(self._velocities)]
+        for inputs in (self._commands, self._wrenches, self._velocities):
+            inputs.clear()
+        return command, WindSample(force, torque, velocity)
+
+    def _advance(self, command, wind):
+        advance_plant(self.plant, self.sensors, *command, wind, self.timing.substeps)
+        self._tick += 1
+        self._progress_s = time.monotonic()
+        if self._tick % max(1, round(self.timing.control_rate_hz)) == 0:
+            self.get_logger().info(f'progress: t = {self._tick * self.timing.control_dt_s:.1f} '
+                                   f's of {self.params["duration_s"]} s, real-time factor '
+                                   f'{self._real_time_factor():.2f}')
+        if self._tick == self.timing.tick_count:
+            self._finish()
+
+    def _real_time_factor(self):
+        return self._tick * self.timing.control_dt_s / max(time.monotonic() - self._started_s,
+                                                           1e-9)
+
+    # --- end ----------------------------------------------------------------------------
+
+    def _watchdog(self):
+        timeout = self.params['lockstep_timeout_s']
+        if self.done.done() or time.monotonic() - self._progress_s <= timeout:
+            return
+        stamp_ns = self._stamp_ns()
+        missing = [name for name, inputs in ((topics.ACTUATOR_CMD, self._commands),
+                                             (topics.WIND_WRENCH, self._wrenches),
+                                             (topics.WIND_VELOCITY, self._velocities))
+                   if stamp_ns not in inputs]
+        self._fail(f'lockstep stalled at tick {self._tick} (t = {stamp_ns * 1e-9:.3f} s): no '
+                   f'{", ".join(missing)} stamped t within lockstep_timeout_s = {timeout} s')
+
+    def _finish(self):
+        wall_s = time.monotonic() - self._started_s
+        self._timer.cancel()
+        self.get_logger().info(f'finished: {self._tick} ticks, '
+                               f'{self._tick * self.timing.control_dt_s:.3f} s of sim time in '
+                               f'{wall_s:.3f} s wall, real-time factor '
+                               f'{self._real_time_factor():.3f}')
+        if self._latency_us is not None:
+            np.savetxt(self.params['latency_log_path'], self._latency_us[:self._tick], fmt='%.1f',
+                       header='odom publish -> actuator_cmd arrival at the plant, us, per tick')
+        for publisher in (self._clock_pub, self._odom_pub, self._state_pub):
+            publisher.wait_for_all_acked(ACK_TIMEOUT)
+        self.done.set_result(True)
+
+    def _fail(self, sentence):
+        self.get_logger().error(sentence)
+        self._timer.cancel()
+        self.exit_code = 1
+        self.done.set_result(False)
+
+
+def main(args=None):
+    return run(PlantNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
