@@ -103,30 +103,23 @@ def _nested(flat):
 
 
 def child_environment(out_dir):
-    """The caller's environment with the DDS, ament and logging defaults of the graph."""
+    """The caller's environment (AMENT_PREFIX_PATH already defaulted by main) with the DDS
+    and logging defaults of the graph."""
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('ROS_LOG_DIR', str(out_dir / 'logs' / 'ros'))
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     env.setdefault('PYTHONUNBUFFERED', '1')
     return env
 
 
-def executable(name, env):
+def executable(name):
     """<prefix>/lib/vr_uav_control/<name>, found through the ament index as `ros2 run` does."""
-    previous = os.environ.get('AMENT_PREFIX_PATH')
-    os.environ['AMENT_PREFIX_PATH'] = env['AMENT_PREFIX_PATH']
     try:
         path = Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE / name
     except (PackageNotFoundError, ValueError) as error:
-        raise BringupError(f'package {PACKAGE} is not in the ament index at '
-                           f'AMENT_PREFIX_PATH={env["AMENT_PREFIX_PATH"]} ({error})') from None
-    finally:
-        if previous is None:
-            del os.environ['AMENT_PREFIX_PATH']
-        else:
-            os.environ['AMENT_PREFIX_PATH'] = previous
+        raise BringupError(f'package {PACKAGE} is not in the ament index at AMENT_PREFIX_PATH='
+                           f'{os.environ["AMENT_PREFIX_PATH"]} ({error})') from None
     if not os.access(path, os.X_OK):
         raise BringupError(f'executable {path} is missing; reinstall the package')
     return path
@@ -184,7 +177,7 @@ def start_graph(out_dir, files, env):
     graph = {}
     for role, name in NODES:
         extra = ['-p', f'bag_path:={(out_dir / "bag").resolve()}'] if role == 'recorder' else []
-        graph[role] = NodeProcess(role, [str(executable(name, env)), *ros_args, *extra], env,
+        graph[role] = NodeProcess(role, [str(executable(name)), *ros_args, *extra], env,
                                   logs / f'{role}.log', _echo_filter(role))
     return graph
 
@@ -258,6 +251,7 @@ def main(argv=None):
     add_scenario_arguments(parser)
     parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     args = parser.parse_args(argv)
+    os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)   # the ament index of this prefix
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         metrics = run(args)

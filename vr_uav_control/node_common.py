@@ -1,5 +1,6 @@
 """Plumbing shared by the vr_uav nodes: parameters, description, diagnostics, lockstep QoS and
-graph, the plant's stepping pattern, and the Jazzy main(). No equations live here.
+graph, the producers' output gate (RoleNode), the plant's stepping pattern, and the Jazzy
+main(). No equations live here.
 
 Parameters. Each node lists its parameters as `ParamSpec` rows and declares them with a
 ParameterDescriptor (description with unit, range, read-only). Default values are the
