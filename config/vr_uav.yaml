@@ -13,6 +13,7 @@
     control_rate_hz: 250.0      # Hz, lockstep tick (/clock, odom, wrench_cmd...); ours
     plant_dt_s: 0.001           # s, RK4 step of the truth; must divide the control period; ours
     seed: 0                     # root seed of every random draw (wind, sensor noise)
+    initial_position_m: [0.0, 0.0, 0.0]  # m, world, start at rest (Sec. 6.1); plant + setpoint
     vehicle_kind: vr_uav        # vr_uav (tilting rotors) or quav (tilts locked at 0, Sec. 6.2)
     vehicle:                    # read-only geometry and constants
       mass_kg: 6.73             # kg, m2, Table 1
@@ -33,7 +34,6 @@
 /**/plant:
   ros__parameters:
     uncertainty_profile: none   # none (truth = Table 1) or paper_6_3 (Sec. 6.3 profiles)
-    initial_position_m: [0.0, 0.0, 0.0]  # m, world; Sec. 6.1 starts at rest at the origin
     sensors:
       delay_s: 0.0              # s, odometry delay, whole plant steps; 0 = none (paper)
       position_noise_m: 0.0     # m, 1-sigma; 0 = none (paper)

@@ -1,4 +1,5 @@
 """vr_uav_msgs_py: exact message <-> numpy round trips (through CDR) and the topic contract."""
+from geometry_msgs.msg import PoseStamped
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -256,3 +257,13 @@ def test_qos_profiles():
 ])
 def test_full_name(namespace, topic, expected):
     assert topics.full_name(namespace, topic) == expected
+
+
+def test_pose_stamped_goal_fields_map_to_position_and_wxyz():
+    msg = PoseStamped()
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = 1.5, -2.0, 3.25
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = 0.1, 0.2, 0.3, 0.9
+    position, quaternion = conv.pose_from_msg(msg)
+    assert position.tolist() == [1.5, -2.0, 3.25]
+    assert quaternion.tolist() == [0.9, 0.1, 0.2, 0.3]

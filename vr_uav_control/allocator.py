@@ -40,10 +40,16 @@ class Allocation:
 
     @property
     def saturated(self):
-        """max |unallocated| > SATURATION_TOLERANCE; False if any entry is NaN, as with numpy's
-        max. Python's max over 6 floats: numpy's reduction costs several times more."""
-        values = np.asarray(self.unallocated, dtype=float).tolist()
-        return max(map(abs, values)) > SATURATION_TOLERANCE and not any(map(math.isnan, values))
+        return is_saturated(self.unallocated)
+
+
+def is_saturated(unallocated):
+    """max |unallocated| > SATURATION_TOLERANCE for a (6,) [force N; torque N m]; False if any
+    entry is NaN, as with numpy's max. Python's max over 6 floats: numpy's reduction costs
+    several times more. The controller node judges a received allocator/unallocated with it.
+    """
+    values = np.asarray(unallocated, dtype=float).tolist()
+    return max(map(abs, values)) > SATURATION_TOLERANCE and not any(map(math.isnan, values))
 
 
 def skew(vector):

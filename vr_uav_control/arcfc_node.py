@@ -20,6 +20,7 @@ from rcl_interfaces.msg import SetParametersResult
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from vr_uav_control.allocator import is_saturated
 from vr_uav_control.controllers import ControllerGains
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import generalized_state
@@ -32,7 +33,6 @@ from vr_uav_control.node_common import (
     WAIT_FOR_RECORDER,
     ParamSpec,
     RoleNode,
-    allocation_saturated,
     declare_parameters,
     plain,
     publish_description,
@@ -122,7 +122,7 @@ class ControllerNode(RoleNode):
         if stamp_ns not in self._references or (
                 previous is not None and previous not in self._unallocated):
             return
-        saturated = previous is not None and allocation_saturated(
+        saturated = previous is not None and is_saturated(
             self._unallocated.pop(previous))
         q, q_dot = generalized_state(*self._odometry.pop(stamp_ns))
         reference = reference_from_wire(*self._references.pop(stamp_ns))

@@ -33,9 +33,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 import yaml
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.flight_log import load_flight
-from vr_uav_control.metrics import compute_metrics, finite_or_none
-from vr_uav_control.offline import add_scenario_arguments, resolve_parameters
+from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, write_metrics
 from vr_uav_control.params_file import read_params_files, scenario_files
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagError
@@ -214,14 +212,6 @@ def stop_graph(graph):
             elif code != 0:
                 failures.append(f'{role} exited with code {code}: {node.last_line()}')
     return failures
-
-
-def write_metrics(out_dir):
-    """OUT/metrics.json from OUT/bag, exactly as offline.run writes it; returns the metrics."""
-    metrics = finite_or_none(compute_metrics(load_flight(Path(out_dir) / 'bag')))
-    (Path(out_dir) / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=True)
-                                                + '\n', encoding='utf-8')
-    return metrics
 
 
 def run(args):

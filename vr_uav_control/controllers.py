@@ -23,6 +23,7 @@ from vr_uav_sim.vehicle import build_dataclass
 
 CONTROLLER_KINDS = ('arcfc', 'cfc', 'smc')
 SIX = 6
+MAY_BE_ZERO = frozenset({'smc_phi'})   # Phi = 0 is pure switching SMC; every other gain > 0
 _IS_ANGLE = (False, False, False, True, True, True)   # q = [p, w]: the Euler part wraps
 
 
@@ -51,8 +52,10 @@ class ControllerGains:
             for number in values:
                 if not math.isfinite(float(number)):
                     raise ControlError(f'gains.{field.name} must be finite (got {number!r})')
-                low_ok = float(number) >= 0.0 if field.name in ('smc_phi',) else number > 0.0
-                if not low_ok:
+                if field.name in MAY_BE_ZERO:
+                    if number < 0.0:
+                        raise ControlError(f'gains.{field.name} must be >= 0 (got {number!r})')
+                elif not number > 0.0:
                     raise ControlError(f'gains.{field.name} must be > 0 (got {number!r})')
         if self.eta_hat0 > self.eta_hat_max:
             raise ControlError(f'gains.eta_hat0 must be <= eta_hat_max ({self.eta_hat_max}) '

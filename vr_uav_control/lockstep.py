@@ -49,6 +49,22 @@ class Tick:
     actuator_state: ActuatorState
 
 
+def advance(plant, sensors, thrust_n, alpha_rad, beta_rad, wind, substeps):
+    """One control period: `substeps` plant steps under a held command and wind sample.
+
+    The sensor model gets every plant step's true state when it delays or adds noise, and
+    only the period's last one when it is perfect (nothing else can be read). The offline
+    loop and plant_node both step through here, so they stay identical.
+    """
+    if sensors.perfect:
+        plant.step(thrust_n, alpha_rad, beta_rad, wind, substeps)
+        sensors.push(plant.measurement())
+        return
+    for _ in range(substeps):
+        plant.step(thrust_n, alpha_rad, beta_rad, wind)
+        sensors.push(plant.measurement())
+
+
 class LockstepLoop:
     """Builds every core from merged parameter files and runs the scenario tick by tick."""
 
@@ -71,9 +87,7 @@ class LockstepLoop:
         period_ns = self.timing.period_ns
         saturated = False
         plant, sensors = self.plant, self.sensors
-        substeps, perfect_sensors = self.timing.substeps, sensors.params.perfect
-        measure, push = sensors.measure, sensors.push
-        step, true_sample = plant.step, plant.measurement
+        substeps, measure = self.timing.substeps, sensors.measure
         sample_wind, sample_reference = self.wind.sample, self.trajectory.sample
         update, allocate = self.controller.update, self.allocator.allocate
         realized = plant.actuators
@@ -92,11 +106,5 @@ class LockstepLoop:
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
                                   realized.tilt_rate_radps)
             yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)
-            thrust, alpha, beta = allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad
-            if perfect_sensors:
-                step(thrust, alpha, beta, wind, substeps)
-                push(true_sample())
-                continue
-            for _ in range(substeps):
-                step(thrust, alpha, beta, wind)
-                push(true_sample())
+            advance(plant, sensors, allocation.thrust_n, allocation.alpha_rad,
+                    allocation.beta_rad, wind, substeps)

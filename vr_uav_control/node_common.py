@@ -17,7 +17,6 @@ import math
 import re
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -28,7 +27,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import String
 
-from vr_uav_control.allocator import Allocation
 from vr_uav_control.errors import ControlError
 from vr_uav_control.offline import description
 from vr_uav_control.params_file import config_dir, node_parameters, read_params_files
@@ -247,33 +245,6 @@ class Diagnostics:
             hardware_id=self._node.get_namespace())])
         msg.header.stamp = self._node.get_clock().now().to_msg()
         self._publisher.publish(msg)
-
-
-def pose_from_msg(msg):
-    """(position_m (3,), quaternion_wxyz (4,)) of a geometry_msgs/PoseStamped goal.
-
-    vr_uav_msgs_py.conversions has no PoseStamped conversion yet; this belongs there.
-    """
-    position, orientation = msg.pose.position, msg.pose.orientation
-    return (np.array((position.x, position.y, position.z)),
-            np.array((orientation.w, orientation.x, orientation.y, orientation.z)))
-
-
-def allocation_saturated(unallocated):
-    """Allocation.saturated of a received allocator/unallocated (6,) [force; torque]."""
-    return Allocation(None, None, None, unallocated).saturated
-
-
-def advance_plant(plant, sensors, thrust_n, alpha_rad, beta_rad, wind, substeps):
-    """One control period of the plant under a held command and wind sample, feeding the
-    sensor model exactly as LockstepLoop.ticks does (one push per period when perfect)."""
-    if sensors.params.perfect:
-        plant.step(thrust_n, alpha_rad, beta_rad, wind, substeps)
-        sensors.push(plant.measurement())
-        return
-    for _ in range(substeps):
-        plant.step(thrust_n, alpha_rad, beta_rad, wind)
-        sensors.push(plant.measurement())
 
 
 def missing_endpoints(node, with_recorder):

@@ -67,6 +67,11 @@ def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
         for tick in loop.ticks():
             for topic, msg in tick_messages(tick, thrust_coeff):
                 bag.write_msg(resolve(namespace, topic), msg, tick.stamp_ns)
+    return write_metrics(out_dir)
+
+
+def write_metrics(out_dir):
+    """out_dir/metrics.json from out_dir/bag (any runner's bag); returns the metrics."""
     metrics = finite_or_none(compute_metrics(load_flight(Path(out_dir) / 'bag')))
     (Path(out_dir) / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=True)
                                                 + '\n', encoding='utf-8')

@@ -33,7 +33,6 @@ from vr_uav_control.node_common import (
     RoleNode,
     actuator_specs,
     declare_parameters,
-    pose_from_msg,
     publish_description,
     run,
     timing_specs,
@@ -137,7 +136,7 @@ class SetpointNode(RoleNode):
         if frame not in ('', topics.WORLD_FRAME):
             raise ControlError(f"goal header.frame_id must be '{topics.WORLD_FRAME}' or empty "
                                f'(got {frame!r})')
-        goal_q, reason = goal_from_pose(*pose_from_msg(msg))
+        goal_q, reason = goal_from_pose(*conv.pose_from_msg(msg))
         if reason is None:
             reason = check_pose(goal_q[:3], goal_q[3:], self.allocator, self.vehicle,
                                 self.geofence)

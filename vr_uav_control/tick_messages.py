@@ -8,10 +8,6 @@ import numpy as np
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 
-NAMESPACED = (topics.ODOM, topics.REFERENCE, topics.WRENCH_CMD, topics.ACTUATOR_CMD,
-              topics.ACTUATOR_STATE, topics.WIND_WRENCH, topics.WIND_VELOCITY, topics.ETA_HAT,
-              topics.CONSTRAINT_ERROR, topics.UNALLOCATED, topics.DESCRIPTION)
-
 
 def rotor_speed_radps(thrust_n, thrust_coeff):
     """sqrt(F_i): rotor speed (rad/s) of a thrust through the nominal s_f."""

@@ -80,6 +80,11 @@ def _floats(values):
     return np.asarray(values, dtype=np.float64).tolist()
 
 
+def pose_from_msg(msg):
+    """(position_m (3,), quaternion_wxyz (4,)) of a geometry_msgs/PoseStamped (e.g. a goal)."""
+    return _xyz(msg.pose.position), _wxyz(msg.pose.orientation)
+
+
 def odom_to_msg(stamp_ns, position_m, quaternion_wxyz, velocity_body_mps,
                 angular_velocity_body_radps):
     """nav_msgs/Odometry: pose in 'world', twist in 'base_link' (REP 105), covariances zero.

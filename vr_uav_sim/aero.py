@@ -9,21 +9,9 @@ import math
 import numpy as np
 
 from vr_uav_sim.errors import SimError
+from vr_uav_sim.vehicle import require_vector3
 
 _DRAG = 'aero.drag'
-
-
-def _vector3(name, value, low=None) -> tuple[float, float, float]:
-    """`value` as three finite floats (each >= low if given), else SimError naming `name`."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        array = None
-    if array is None or array.shape != (3,) or not np.all(np.isfinite(array)):
-        raise SimError(f'{name} must be 3 finite numbers (got {value!r})')
-    if low is not None and np.any(array < low):
-        raise SimError(f'{name} must be 3 numbers >= {low} (got {value!r})')
-    return tuple(float(x) for x in array)
 
 
 @dataclass(frozen=True)
@@ -50,8 +38,9 @@ class DragParams:
         if not (math.isfinite(density) and density >= 0.0):
             raise SimError(f'{_DRAG}.air_density_kgpm3 must be a finite number >= 0 '
                            f'(got {self.air_density_kgpm3!r})')
-        area = _vector3(f'{_DRAG}.drag_area_body_m2', self.drag_area_body_m2, low=0.0)
-        centre = _vector3(f'{_DRAG}.center_of_pressure_body_m', self.center_of_pressure_body_m)
+        area = require_vector3(f'{_DRAG}.drag_area_body_m2', self.drag_area_body_m2, low=0.0)
+        centre = require_vector3(f'{_DRAG}.center_of_pressure_body_m',
+                                 self.center_of_pressure_body_m)
         coefficient = tuple(0.5 * density * a for a in area)
         object.__setattr__(self, 'air_density_kgpm3', density)
         object.__setattr__(self, 'drag_area_body_m2', area)

@@ -5,7 +5,7 @@ Lockstep (default, `mode: lockstep`), tick k at t_k = k * period:
      `base_link`) and actuator_state(t_k) (the actuators as realized, before stepping);
   2. wait for actuator_cmd, wind/wrench and wind/velocity stamped t_k (kept by stamp, never
      "latest");
-  3. step the plant `substeps` RK4 steps to t_{k+1} holding them (node_common.advance_plant,
+  3. step the plant `substeps` RK4 steps to t_{k+1} holding them (lockstep.advance,
      the pattern of LockstepLoop.ticks), then tick k+1.
 It exits by itself after `duration_s` (code 0). If an input of tick k is missing for
 `lockstep_timeout_s` of wall time it logs one sentence naming it and exits with code 1.
@@ -38,6 +38,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from vr_uav_control.lockstep import advance
 from vr_uav_control.node_common import (
     DOUBLE,
     DOUBLES,
@@ -51,7 +52,6 @@ from vr_uav_control.node_common import (
     ParamSpec,
     RoleNode,
     actuator_specs,
-    advance_plant,
     declare_parameters,
     expected_readers,
     missing_endpoints,
@@ -249,7 +249,7 @@ class PlantNode(RoleNode):
         return command, WindSample(force, torque, velocity)
 
     def _advance(self, command, wind):
-        advance_plant(self.plant, self.sensors, *command, wind, self.timing.substeps)
+        advance(self.plant, self.sensors, *command, wind, self.timing.substeps)
         self._tick += 1
         self._progress_s = time.monotonic()
         if self._tick % max(1, round(self.timing.control_rate_hz)) == 0:

@@ -16,18 +16,6 @@ def rotation_from_quaternion(quaternion_wxyz):
     )).reshape(3, 3)
 
 
-def quaternion_rate(quaternion_wxyz, omega_body_radps):
-    """dq/dt = 0.5 q (x) [0, omega_B] for a body-frame angular velocity (rad/s)."""
-    qw, qx, qy, qz = quaternion_wxyz
-    wx, wy, wz = omega_body_radps
-    return 0.5 * np.array([
-        -qx * wx - qy * wy - qz * wz,
-        qw * wx + qy * wz - qz * wy,
-        qw * wy - qx * wz + qz * wx,
-        qw * wz + qx * wy - qy * wx,
-    ])
-
-
 def quaternion_multiply(left_wxyz, right_wxyz):
     """Hamilton product left (x) right."""
     aw, ax, ay, az = left_wxyz
@@ -38,10 +26,3 @@ def quaternion_multiply(left_wxyz, right_wxyz):
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
     ])
-
-
-def cross(a, b):
-    """a x b for 3-vectors (np.cross costs ~10x more on arrays this small)."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])

@@ -55,6 +55,11 @@ class SensorModel:
         self._history = deque(maxlen=int(round(steps)) + 1)
         self._rng = np.random.default_rng(seed)
 
+    @property
+    def perfect(self):
+        """True when measure() returns the true sample unchanged (no delay, no noise)."""
+        return self._perfect
+
     def push(self, sample: Measurement):
         """Record the true state after each plant step (and once at t = 0)."""
         self._history.append(sample)

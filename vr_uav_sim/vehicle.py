@@ -32,6 +32,19 @@ def require_finite(name, value, *, low=None, high=None, low_open=False, error=Si
     return number
 
 
+def require_vector3(name, value, low=None, error=SimError):
+    """`value` as three finite floats (each >= low if given), else `error` naming `name`."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        array = None
+    if array is None or array.shape != (3,) or not np.all(np.isfinite(array)):
+        raise error(f'{name} must be 3 finite numbers (got {value!r})')
+    if low is not None and np.any(array < low):
+        raise error(f'{name} must be 3 numbers >= {low} (got {value!r})')
+    return tuple(float(x) for x in array)
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     """Rigid-body and rotor constants (Table 1 unless noted)."""

@@ -15,6 +15,7 @@ from scipy.linalg import block_diag, cholesky, expm, solve_discrete_lyapunov
 from scipy.signal import lfilter
 
 from vr_uav_sim.errors import SimError
+from vr_uav_sim.vehicle import require_vector3
 
 FT_M = 0.3048  # metres per foot (MIL-F-8785C works in ft)
 LOW_ALTITUDE_MAX_M = 1000.0 * FT_M  # MIL-F-8785C low-altitude model holds below 1000 ft
@@ -65,17 +66,6 @@ def _number(name, value, low=None, strict=False, high=None, low_name=None) -> fl
     return number
 
 
-def _vector3(name, value) -> tuple[float, float, float]:
-    """`value` as three finite floats, else SimError naming `name`."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        array = None
-    if array is None or array.shape != (3,) or not np.all(np.isfinite(array)):
-        raise SimError(f'{name} must be 3 finite numbers (got {value!r})')
-    return tuple(float(x) for x in array)
-
-
 def _set(obj, name, value) -> None:
     object.__setattr__(obj, name, value)
 
@@ -102,7 +92,7 @@ class ConstantWind:
     """Uniform steady air velocity `velocity_world_mps` (3,), world axes, m/s; no wrench."""
 
     def __init__(self, velocity_world_mps):
-        velocity = _vector3('wind.constant.velocity_world_mps', velocity_world_mps)
+        velocity = require_vector3('wind.constant.velocity_world_mps', velocity_world_mps)
         self._sample = WindSample(_ZERO3, _ZERO3, _readonly(velocity))
 
     def sample(self, t_s: float) -> WindSample:
@@ -133,8 +123,9 @@ class PaperWindParams:
     scale: float = 1.0  # multiplies the whole wrench (the scenario sweeps it), 1
 
     def __post_init__(self):
-        _set(self, 'peak_force_n', _vector3(f'{_PAPER}.peak_force_n', self.peak_force_n))
-        _set(self, 'peak_torque_nm', _vector3(f'{_PAPER}.peak_torque_nm', self.peak_torque_nm))
+        _set(self, 'peak_force_n', require_vector3(f'{_PAPER}.peak_force_n', self.peak_force_n))
+        _set(self, 'peak_torque_nm',
+             require_vector3(f'{_PAPER}.peak_torque_nm', self.peak_torque_nm))
         times = ('ramp_start_s', 'ramp_end_s', 'hold_end_s', 'decay_end_s')
         low, low_name = 0.0, None  # each time >= the one before it
         for name in times:
@@ -222,7 +213,7 @@ class DrydenParams:
         _set(self, 'altitude_m', _number(f'{_DRYDEN}.altitude_m', self.altitude_m, 0.0,
                                          strict=True, high=LOW_ALTITUDE_MAX_M))
         _set(self, 'mean_wind_world_mps',
-             _vector3(f'{_DRYDEN}.mean_wind_world_mps', self.mean_wind_world_mps))
+             require_vector3(f'{_DRYDEN}.mean_wind_world_mps', self.mean_wind_world_mps))
         for name in ('sigma_u_mps', 'sigma_v_mps', 'sigma_w_mps'):
             if getattr(self, name) is not None:
                 _set(self, name, _number(f'{_DRYDEN}.{name}', getattr(self, name), 0.0))
@@ -377,7 +368,7 @@ class GustParams:
 
     def __post_init__(self):
         _set(self, 'amplitude_world_mps',
-             _vector3(f'{_GUST}.amplitude_world_mps', self.amplitude_world_mps))
+             require_vector3(f'{_GUST}.amplitude_world_mps', self.amplitude_world_mps))
         _set(self, 'start_s', _number(f'{_GUST}.start_s', self.start_s, 0.0))
         _set(self, 'duration_s', _number(f'{_GUST}.duration_s', self.duration_s, 0.0, True))
 
@@ -472,7 +463,7 @@ def _build_gust(spec, dt_s, seed, scale, path):
 
 def _build_constant(spec, dt_s, seed, scale, path):
     velocity = _keys(spec, path, ('velocity_world_mps',)).get('velocity_world_mps', _ZERO3)
-    return ConstantWind(scale * np.array(_vector3(f'{path}.velocity_world_mps', velocity)))
+    return ConstantWind(scale * np.array(require_vector3(f'{path}.velocity_world_mps', velocity)))
 
 
 def _build_none(spec, dt_s, seed, scale, path):
