@@ -30,6 +30,7 @@ CLI_TOOLS = {
     'vr_uav_bringup': 'vr_uav_control.bringup:main',
     'vr_uav_analyze': 'vr_uav_control.analyze:main',
     'vr_uav_campaign': 'vr_uav_control.campaign:main',
+    'vr_uav_bag_recover': 'vr_uav_msgs_py.recover:main',
 }
 
 

@@ -158,6 +158,7 @@ class _Topic:
     channel_id: int
     type_name: str
     qos: list
+    type_hash: str
     count: int = 0
 
     def info(self):
@@ -168,19 +169,52 @@ class _Topic:
                 'type': self.type_name,
                 'serialization_format': MESSAGE_ENCODING,
                 'offered_qos_profiles': self.qos,
-                'type_description_hash': type_hash(self.type_name),
+                'type_description_hash': self.type_hash,
             },
             'message_count': self.count,
         }
 
 
 def _profiles(topic, qos):
-    """qos_to_dict list of None (this project's profile for topic), a profile or profiles."""
+    """qos_to_dict list of None (this project's profile for topic), a profile or profiles.
+
+    A profile may also be a qos_to_dict mapping already (as read back from a bag).
+    """
     if qos is None:
         qos = qos_for(topic)
-    if isinstance(qos, QoSProfile):
+    if isinstance(qos, QoSProfile | dict):
         qos = [qos]
-    return [qos_to_dict(profile) for profile in qos]
+    return [dict(profile) if isinstance(profile, dict) else qos_to_dict(profile)
+            for profile in qos]
+
+
+class _WriteThrough:
+    """Unbuffered binary file for the mcap Writer: each write() is in the OS when it returns.
+
+    With chunking on, the Writer writes only when a chunk fills (the chunk record, then its
+    message indexes), so every completed chunk reaches the file as it completes: a process
+    killed by SIGKILL loses at most the chunk still open in memory. (Not an fsync: a power
+    cut may lose what the OS had not put on the disk yet.) Not a RawIOBase on purpose, so
+    the Writer does not wrap it in a BufferedWriter.
+    """
+
+    def __init__(self, path):
+        self._file = open(path, 'wb', buffering=0)
+
+    def write(self, data):
+        view = memoryview(data)
+        while view:
+            view = view[self._file.write(view):]
+        return len(data)
+
+    def tell(self):
+        return self._file.tell()
+
+    def flush(self):
+        """Nothing is buffered here."""
+
+    def close(self):
+        self._file.close()
 
 
 class BagWriter:
@@ -189,6 +223,10 @@ class BagWriter:
     Topics are absolute names ('/vr_uav/odom'); log times are sim time in integer ns and may
     go back and forth between topics. Messages are stored as given (CDR bytes). Not
     thread-safe: call it from one thread (or behind one lock).
+
+    chunk_size: bytes of records after which a chunk is closed and written to the file
+    (unbuffered, so the file holds every completed chunk even if the process is killed;
+    vr_uav_msgs_py.recover rebuilds a bag from them).
     """
 
     def __init__(self, bag_dir, *, chunk_size=1 << 20):
@@ -199,7 +237,7 @@ class BagWriter:
             raise BagError(f'bag folder {self._dir} already exists; refusing to overwrite a '
                            'recorded bag') from None
         self._file_name = f'{self._dir.name}_0.mcap'
-        self._stream = open(self._dir / self._file_name, 'wb')
+        self._stream = _WriteThrough(self._dir / self._file_name)
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=CompressionType.NONE)
         self._writer.start(profile=PROFILE, library=LIBRARY)
@@ -215,9 +253,14 @@ class BagWriter:
     def __exit__(self, *exc_info):
         self.close()
 
-    def add_topic(self, name, type_name, qos=None):
+    def add_topic(self, name, type_name, qos=None, *, definition=None, hash_string=None):
         """Declare topic `name` of 'pkg/msg/Type' offered with `qos` (a QoSProfile, a list of
-        them, or None for this project's profile of that topic). Re-adding is a no-op."""
+        them, or None for this project's profile of that topic). Re-adding is a no-op.
+
+        definition (bytes, the 'ros2msg' schema) and hash_string (RIHS01) default to what the
+        installed .msg gives; pass them to copy a topic of another bag as it was recorded.
+        qos may then also be that bag's list of qos_to_dict mappings.
+        """
         self._check_open()
         known = self._topics.get(name)
         if known is not None:
@@ -226,18 +269,22 @@ class BagWriter:
                                f"'{known.type_name}', not '{type_name}'")
             return
         profiles = _profiles(name, qos)
+        if definition is None:
+            definition = message_definition(type_name).encode()
+        if hash_string is None:
+            hash_string = type_hash(type_name)
         channel_id = self._writer.register_channel(
-            topic=name, message_encoding=MESSAGE_ENCODING, schema_id=self._schema_id(type_name),
-            metadata={'offered_qos_profiles': _dump(profiles),
-                      'topic_type_hash': type_hash(type_name)})
-        self._topics[name] = _Topic(name, channel_id, type_name, profiles)
+            topic=name, message_encoding=MESSAGE_ENCODING,
+            schema_id=self._schema_id(type_name, bytes(definition)),
+            metadata={'offered_qos_profiles': _dump(profiles), 'topic_type_hash': hash_string})
+        self._topics[name] = _Topic(name, channel_id, type_name, profiles, hash_string)
 
-    def _schema_id(self, msg_type):
-        if msg_type not in self._schema_ids:
-            self._schema_ids[msg_type] = self._writer.register_schema(
-                name=msg_type, encoding=SCHEMA_ENCODING,
-                data=message_definition(msg_type).encode())
-        return self._schema_ids[msg_type]
+    def _schema_id(self, msg_type, definition):
+        key = (msg_type, definition)
+        if key not in self._schema_ids:
+            self._schema_ids[key] = self._writer.register_schema(
+                name=msg_type, encoding=SCHEMA_ENCODING, data=definition)
+        return self._schema_ids[key]
 
     def write(self, topic, serialized, log_time_ns):
         """Store CDR bytes of an added topic at log_time_ns (= publish time, sim ns, >= 0)."""

@@ -18,6 +18,10 @@ for `drain_timeout_s`, or until it takes a message published more than `drain_ti
 after the stop (the backlog is written; what follows is new traffic), or until a second
 signal. Then it closes the bag (MCAP summary and footer, metadata.yaml) exactly once, also
 after an error or an external shutdown, and logs the counts per topic.
+
+A SIGKILL cannot be caught: the .mcap then holds every chunk completed so far (each one is
+written through to the file as it fills, `chunk_size_bytes`), but no summary, footer or
+metadata.yaml. `vr_uav_bag_recover BAG_DIR OUT_DIR` rebuilds a bag from those chunks.
 """
 from collections import deque
 import functools
@@ -27,7 +31,7 @@ import struct
 import sys
 import time
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -43,6 +47,8 @@ from vr_uav_sim.errors import SimError
 
 NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
+CHUNK_SIZE_BYTES = 1 << 20  # bytes, default MCAP chunk size (a SIGKILL loses the open chunk)
+CHUNK_SIZE_RANGE = IntegerRange(from_value=1 << 10, to_value=1 << 26, step=1)  # bytes
 POLL_S = 0.1  # s, how often the spin loop looks at the stop request
 # Reader history per topic: 40 s of 250 Hz ticks; memory is taken only by an actual backlog.
 RECORDER_DEPTH = 10_000
@@ -197,6 +203,9 @@ class RecorderNode(Node):
         self._drain_timeout_s = self._declare('drain_timeout_s', 0.5, _descriptor(
             'on shutdown, keep recording until no message arrived for this long (s)',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_DRAIN_S)]))
+        self._chunk_size_bytes = self._declare('chunk_size_bytes', CHUNK_SIZE_BYTES, _descriptor(
+            'MCAP chunk size (bytes): each chunk is on disk once it fills, so a SIGKILL loses '
+            'at most the open one', integer_range=[CHUNK_SIZE_RANGE]))
         if not bag_path:
             raise SimError("parameter 'bag_path' is empty; give the bag folder to write, e.g. "
                            '--ros-args -p bag_path:=runs/flight1')
@@ -216,7 +225,7 @@ class RecorderNode(Node):
 
     def _open_bag(self):
         try:
-            return BagWriter(self._bag_path)
+            return BagWriter(self._bag_path, chunk_size=self._chunk_size_bytes)
         except OSError as err:
             raise SimError(f'bag folder {self._bag_path} cannot be created '
                            f'({err.strerror})') from None
@@ -236,7 +245,7 @@ class RecorderNode(Node):
 
     def _describe(self):
         """The `description` document: this node's resolved parameters."""
-        names = ('bag_path', 'drain_timeout_s', 'topics', 'use_sim_time')
+        names = ('bag_path', 'chunk_size_bytes', 'drain_timeout_s', 'topics', 'use_sim_time')
         return {'node': NODE_NAME, 'package': 'vr_uav_control',
                 'parameters': {name: self.get_parameter(name).value for name in names}}
 
