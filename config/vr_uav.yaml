@@ -15,6 +15,7 @@
     seed: 0                     # root seed of every random draw (wind, sensor noise)
     initial_position_m: [0.0, 0.0, 0.0]  # m, world, start at rest (Sec. 6.1); plant + setpoint
     vehicle_kind: vr_uav        # vr_uav (tilting rotors) or quav (tilts locked at 0, Sec. 6.2)
+    mode: lockstep              # lockstep (deterministic, stamp-matched) | realtime (wall clock)
     vehicle:                    # read-only geometry and constants
       mass_kg: 6.73             # kg, m2, Table 1
       inertia_kg_m2: [0.1534, 0.1694, 0.3209]  # kg m^2, Jxx Jyy Jzz, Table 1
@@ -44,6 +45,12 @@
       air_density_kgpm3: 1.225  # kg/m^3, ISA sea level
       cd_area_m2: [0.0, 0.0, 0.0]   # m^2, Cd*A per body axis; 0 = no drag (paper)
       center_of_pressure_m: [0.0, 0.0, 0.05]  # m, body axes, above the CoM; ours
+    # Lockstep input loss (ours, README "Reliability"): an input of tick k missing this long
+    # (wall time) is declared lost; `continue` flies on (zero wind; hover-hold m g / 4 per
+    # rotor, tilts 0, for actuator_cmd), paced at real time, reports ERROR and lets the input
+    # rejoin when it returns; `abort` exits 1 naming it.
+    lockstep_timeout_s: 5.0     # s wall
+    lost_input_policy: continue  # continue | abort
 
 /**/wind:
   ros__parameters:
@@ -69,6 +76,7 @@
     geofence_max_m: [50.0, 50.0, 30.0]    # m, world; ours
     goal_speed_mps: 1.0         # m/s, average speed used to time a transition to a goal; ours
     goal_turn_rate_dps: 10.0    # deg/s, average attitude rate for the same; ours
+    goal_rate_limit_hz: 5.0     # goals/s accepted (sliding second, wall clock); more are refused; ours
 
 /**/controller:
   ros__parameters:
@@ -85,3 +93,16 @@
       smc_gamma: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # Gamma, Sec. 6.3
       smc_xi: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]      # Xi, switching gain, Sec. 6.3
       smc_phi: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]     # Phi, Sec. 6.3
+    # Safety (ours, README "Reliability"). Failsafe = hover-hold: body force (0, 0, m g), no torque.
+    odom_timeout_s: 0.5         # s wall; realtime mode: no odom this long -> failsafe, ERROR
+    reference_max_step_m: 0.5   # m per tick; a bigger reference jump is refused (pose held); 0 = off
+    reference_max_step_deg: 10.0  # deg per tick, the same for the attitude; 0 = off
+    divergence:                 # output beyond these = diverged: eta_hat reset, failsafe, ERROR
+      force_n: 500.0            # N, |wrench_cmd force| (hover 66 N, four rotors <= 160 N); 0 = off
+      torque_nm: 100.0          # N m, |wrench_cmd torque|; 0 = off
+
+/**/allocator:
+  ros__parameters:
+    # Realtime mode (ours): no wrench_cmd this long (wall) -> hover-hold actuator_cmd
+    # (m g / 4 N per rotor, tilts 0) at the control rate, ERROR on /diagnostics, until it returns.
+    wrench_timeout_s: 0.5       # s wall

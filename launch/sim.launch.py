@@ -54,9 +54,8 @@ def parameter_files(scenario):
 
 def overrides(context):
     """{role or '*': {parameter: value}}: the non-empty arguments, as vr_uav_bringup maps its
-    options, plus the plant's run settings."""
-    table = {'*': {'wait_for_recorder': True}, 'controller': {}, 'wind': {},
-             'plant': {'mode': 'lockstep'},
+    options, plus the run settings of every node."""
+    table = {'*': {'wait_for_recorder': True, 'mode': 'lockstep'}, 'controller': {}, 'wind': {},
              'recorder': {'bag_path': str(Path(_argument(context, 'bag')).resolve())}}
     for name, role, parameter, kind in (('controller', 'controller', 'controller', str),
                                         ('vehicle', '*', 'vehicle_kind', str),

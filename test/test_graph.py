@@ -180,7 +180,9 @@ def test_a_failing_node_stops_the_graph_with_one_sentence(tmp_path):
 def test_realtime_mode_ends_by_itself(tmp_path):
     """Wall-clock ticks with zero-order hold. How well the graph keeps up depends on the
     machine's load (a backlog left when the plant ends is dropped), so only the plant's own
-    topics are counted exactly."""
+    topics are counted exactly. Once the plant has stopped, the controller's and allocator's
+    stale-input watchdogs command hover-hold until the bring-up stops them: those extra
+    wrench_cmd / actuator_cmd messages carry the last tick's stamp and m g."""
     short = tmp_path / 'short.yaml'
     short.write_text('/**:\n  ros__parameters:\n    duration_s: 2.0\n', encoding='utf-8')
     run_dir = tmp_path / 'realtime'
@@ -190,7 +192,31 @@ def test_realtime_mode_ends_by_itself(tmp_path):
     counts = {topic: connections[topics.full_name(NAMESPACE, topic)][2] for topic in PER_TICK}
     plant_topics = ('/clock', 'odom', 'actuator_state')
     assert ticks == 500 and all(counts[topic] == ticks for topic in plant_topics)
-    assert all(0 < counts[topic] <= ticks for topic in PER_TICK)
+    headerless = (topics.ETA_HAT, topics.CONSTRAINT_ERROR)
+    assert all(0 < counts[topic] <= ticks for topic in headerless)
+    wanted = [topics.full_name(NAMESPACE, topic) for topic in PER_TICK
+              if topic != '/clock' and topic not in headerless]
+    _, messages = read_bag(run_dir / 'bag', wanted)
+    last_ns = (ticks - 1) * timing(node_parameters(merged_parameters(run_dir),
+                                                   'plant')).period_ns
+    weight_n = 6.73 * 9.8     # Table 1 m g
+    for topic in wanted:
+        stamps = [conv.stamp_from_msg(msg.header) for _, msg in messages[topic]]
+        repeats = [msg for stamp, (_, msg) in zip(stamps, messages[topic], strict=True)
+                   if stamps.count(stamp) > 1]
+        assert all(stamp <= last_ns for stamp in stamps) and 0 < len(set(stamps)) <= ticks
+        if topic.endswith((topics.WRENCH_CMD, topics.ACTUATOR_CMD, topics.UNALLOCATED)):
+            # the watchdogs' hover-hold after the plant stopped, at the last clock
+            assert {stamp for stamp in stamps if stamps.count(stamp) > 1} <= {last_ns}
+        else:
+            assert not repeats, topic
+        # one of the repeats is the last tick's own answer (a backlog can make it late)
+        if topic.endswith(topics.WRENCH_CMD):
+            forces = np.array([msg.wrench.force.z for msg in repeats])
+            assert np.sum(~np.isclose(forces, weight_n, rtol=1e-9)) <= 1
+        if topic.endswith(topics.ACTUATOR_CMD):
+            forces = np.array([float(np.sum(msg.effort[:4])) for msg in repeats])
+            assert np.sum(~np.isclose(forces, weight_n, rtol=1e-9)) <= 1
     assert 0.0 < json.loads((run_dir / 'metrics.json').read_text())['duration_s'] <= 2.0
 
 

@@ -9,34 +9,50 @@ A non-finite wrench_cmd never reaches the rotors: the node publishes the hover-h
 (thrust m g / 4 per rotor, tilts 0), reports the whole command as unallocated, logs the
 sentence and reports it on /diagnostics ('allocator: wrench_cmd', ERROR) when the fault
 starts (and OK when it clears).
+
+In realtime mode a wall-clock watchdog publishes the same hover-hold at the control rate,
+stamped with the latest /clock, once no wrench_cmd has come for wrench_timeout_s
+('allocator: wrench_cmd stale' ERROR), until wrench_cmd returns (OK). In lockstep the plant
+judges lost inputs (plant_node: lost_input_policy).
 """
 import sys
+import time
 
 from geometry_msgs.msg import WrenchStamped
-import numpy as np
+from rclpy.clock import Clock as WallClock
+from rclpy.clock import ClockType
 from sensor_msgs.msg import JointState
 
 from vr_uav_control.errors import ControlError
 from vr_uav_control.node_common import (
+    DOUBLE,
     LOCKSTEP_QOS,
+    MODE,
     SCENARIO,
     VEHICLE_KIND,
     WAIT_FOR_RECORDER,
     Diagnostics,
+    ParamSpec,
     RoleNode,
     actuator_specs,
     declare_parameters,
     publish_description,
     run,
+    timing_specs,
     vehicle_specs,
 )
-from vr_uav_control.scenario import build_allocator, vehicle
+from vr_uav_control.safety import Watchdog, hover_hold_command
+from vr_uav_control.scenario import build_allocator, timing, vehicle
 from vr_uav_control.tick_messages import rotor_speed_radps
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 
-SPECS = (SCENARIO, VEHICLE_KIND, WAIT_FOR_RECORDER, *vehicle_specs(), *actuator_specs())
+SPECS = (SCENARIO, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
+         *actuator_specs(),
+         ParamSpec('wrench_timeout_s', DOUBLE, 's', 'realtime: wall time without wrench_cmd '
+                   'before the hover-hold failsafe', low=0.001))
 STATUS = 'allocator: wrench_cmd'
+STALE_STATUS = 'allocator: wrench_cmd stale'
 
 
 class AllocatorNode(RoleNode):
@@ -49,14 +65,20 @@ class AllocatorNode(RoleNode):
         self.allocator = build_allocator(self.params)
         config = vehicle(self.params)
         self._thrust_coeff = config.thrust_coeff
-        self._hover = (np.full(topics.ROTOR_COUNT, config.hover_thrust_n),
-                       np.zeros(topics.ROTOR_COUNT), np.zeros(topics.ROTOR_COUNT))
+        self._hover = hover_hold_command(config)
         self._holding = False
+        self._stale = False
         self._pending = []      # wrench_cmd messages held until the output gate opens
         self._command_pub = self.create_publisher(JointState, topics.ACTUATOR_CMD, LOCKSTEP_QOS)
         self._unallocated_pub = self.create_publisher(WrenchStamped, topics.UNALLOCATED,
                                                       LOCKSTEP_QOS)
         self._diagnostics = Diagnostics(self, STATUS)
+        self._stale_diagnostics = Diagnostics(self, STALE_STATUS)
+        self._watchdog = Watchdog(self.params['wrench_timeout_s'])
+        if self.params['mode'] == 'realtime':
+            self._watchdog_timer = self.create_timer(
+                timing(self.params).control_dt_s, self._check_fresh,
+                clock=WallClock(clock_type=ClockType.STEADY_TIME))
         self._description_pub = publish_description(self, self.ROLE, self.params)
         self.gate_outputs({topics.ACTUATOR_CMD: self._command_pub,
                            topics.UNALLOCATED: self._unallocated_pub},
@@ -64,6 +86,11 @@ class AllocatorNode(RoleNode):
         self.create_subscription(WrenchStamped, topics.WRENCH_CMD, self._on_wrench, LOCKSTEP_QOS)
 
     def _on_wrench(self, msg):
+        self._watchdog.feed(time.monotonic())
+        if self._stale:
+            self._stale = False
+            self.get_logger().info('wrench_cmd is back')
+            self._stale_diagnostics.report(Diagnostics.OK, 'wrench_cmd is back')
         if not self.outputs_matched:
             self._pending.append(msg)
             return
@@ -96,6 +123,23 @@ class AllocatorNode(RoleNode):
         if not self._holding:
             self._holding = True
             self._diagnostics.report(Diagnostics.ERROR, sentence)
+
+    def _check_fresh(self):
+        """Realtime watchdog: hover-hold while wrench_cmd is older than wrench_timeout_s."""
+        now_s = time.monotonic()
+        if not self._watchdog.expired(now_s):
+            return
+        thrust, alpha, beta = self._hover
+        sentence = (f'no wrench_cmd for {self._watchdog.age_s(now_s):.2f} s (limit '
+                    f'wrench_timeout_s = {self._watchdog.timeout_s} s): holding hover thrust '
+                    f'{thrust[0]:.3f} N per rotor with tilts 0')
+        self.get_logger().error(sentence, throttle_duration_sec=1.0)
+        if not self._stale:
+            self._stale = True
+            self._stale_diagnostics.report(Diagnostics.ERROR, sentence)
+        stamp_ns = self.get_clock().now().nanoseconds
+        self._command_pub.publish(conv.actuators_to_msg(
+            stamp_ns, thrust, alpha, beta, rotor_speed_radps(thrust, self._thrust_coeff)))
 
     def _publish(self, stamp_ns, thrust, alpha, beta, unallocated_force, unallocated_torque):
         self._command_pub.publish(conv.actuators_to_msg(

@@ -10,13 +10,24 @@ then controller/eta_hat (the estimate used this tick) and controller/constraint_
 Gains (`gains.*`) change at run time through the standard parameter services: a candidate
 ControllerGains is built in the on-set callback (refused with the ControlError sentence) and
 swapped in after the set; eta_hat is kept.
+
+Safety (safety.SupervisedController, the same as the offline loop's): a non-finite odom, a
+reference that jumps by more than reference_max_step_m / _deg (the last accepted pose is held)
+and a diverged output or eta_hat (reset to eta_hat0) each get one log sentence and a
+/diagnostics entry ('controller: reference' WARN, 'controller: fault' ERROR; OK when it
+clears); the failsafe wrench is hover-hold, body force (0, 0, m g), so every published value
+is finite. In realtime mode a wall-clock watchdog commands the same hover-hold at the control
+rate when no odom has come for odom_timeout_s ('controller: odom' ERROR) until odom returns.
 """
 import sys
+import time
 
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock as WallClock
+from rclpy.clock import ClockType
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -28,9 +39,11 @@ from vr_uav_control.node_common import (
     DOUBLE,
     DOUBLES,
     LOCKSTEP_QOS,
+    MODE,
     SCENARIO,
     STRING,
     WAIT_FOR_RECORDER,
+    Diagnostics,
     ParamSpec,
     RoleNode,
     declare_parameters,
@@ -42,7 +55,8 @@ from vr_uav_control.node_common import (
 )
 from vr_uav_control.params_file import nest
 from vr_uav_control.reference import reference_from_wire
-from vr_uav_control.scenario import build_controller
+from vr_uav_control.safety import Watchdog, hover_hold_wrench
+from vr_uav_control.scenario import build_supervised_controller, timing, vehicle
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 
@@ -54,8 +68,18 @@ def _gain(name, kind, unit, text, low=None):
 
 
 SPECS = (
-    SCENARIO, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
+    SCENARIO, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
     ParamSpec('controller', STRING, '', 'control law', choices=('arcfc', 'cfc', 'smc')),
+    ParamSpec('odom_timeout_s', DOUBLE, 's', 'realtime: wall time without odom before the '
+              'hover-hold failsafe', low=0.001),
+    ParamSpec('reference_max_step_m', DOUBLE, 'm', 'largest reference position step per tick; '
+              '0 = off', low=0.0),
+    ParamSpec('reference_max_step_deg', DOUBLE, 'deg', 'largest reference attitude step per '
+              'tick; 0 = off', low=0.0),
+    ParamSpec('divergence.force_n', DOUBLE, 'N', '|wrench_cmd force| counted as diverged; '
+              '0 = off', low=0.0),
+    ParamSpec('divergence.torque_nm', DOUBLE, 'N m', '|wrench_cmd torque| counted as '
+              'diverged; 0 = off', low=0.0),
     _gain('K', DOUBLES, '1/s', 'servo-constraint gain, 6 entries (Eq. 15)'),
     _gain('nu', DOUBLE, '1/s', 'P2 gain (Eq. 23)', low=0.0),
     _gain('P', DOUBLES, '1', 'diagonal of P > 0, 6 entries (Eq. 21)'),
@@ -77,7 +101,10 @@ class ControllerNode(RoleNode):
 
     def configure(self):
         self.params = declare_parameters(self, self.ROLE, SPECS)
-        self.controller = build_controller(self.params)
+        self.supervisor = build_supervised_controller(self.params)
+        self.controller = self.supervisor.controller
+        self._failsafe_wrench = hover_hold_wrench(vehicle(self.params))
+        self._faults = {}        # diagnostics status -> sentence while the fault lasts
         self._odometry = {}      # stamp_ns -> (position, quaternion, velocity, omega)
         self._references = {}    # stamp_ns -> reference wire tuple
         self._unallocated = {}   # stamp_ns -> (6,) [force; torque]
@@ -92,6 +119,13 @@ class ControllerNode(RoleNode):
         self.gate_outputs({topics.WRENCH_CMD: self._wrench_pub, topics.ETA_HAT: self._eta_pub,
                            topics.CONSTRAINT_ERROR: self._lambda_pub},
                           self.params['wait_for_recorder'], self._update)
+        self._diagnostics = {name: Diagnostics(self, f'controller: {name}')
+                             for name in ('reference', 'fault', 'odom')}
+        self._odom_watchdog = Watchdog(self.params['odom_timeout_s'])
+        if self.params['mode'] == 'realtime':
+            self._watchdog_timer = self.create_timer(
+                timing(self.params).control_dt_s, self._check_odom,
+                clock=WallClock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(Odometry, topics.ODOM, self._on_odom, LOCKSTEP_QOS)
         self.create_subscription(MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference,
                                  LOCKSTEP_QOS)
@@ -101,6 +135,8 @@ class ControllerNode(RoleNode):
     def _on_odom(self, msg):
         stamp_ns, *odometry = conv.odom_from_msg(msg)
         self._odometry[stamp_ns] = odometry
+        self._odom_watchdog.feed(time.monotonic())
+        self._report('odom', None, 'odom is back')
         self._update()
 
     def _on_reference(self, msg):
@@ -126,12 +162,46 @@ class ControllerNode(RoleNode):
             self._unallocated.pop(previous))
         q, q_dot = generalized_state(*self._odometry.pop(stamp_ns))
         reference = reference_from_wire(*self._references.pop(stamp_ns))
-        control = self.controller.update(q, q_dot, reference, saturated)
+        control, supervision = self.supervisor.update(q, q_dot, reference, saturated)
         self._previous_ns = stamp_ns
+        at = f' at t = {stamp_ns * 1e-9:.3f} s'
+        self._report('reference', supervision.reference_reason and (
+            f'{supervision.reference_reason}{at}: holding the last accepted pose'),
+            'reference accepted again', Diagnostics.WARN)
+        reset = f', eta_hat reset to {self.controller.eta_hat}' if supervision.reset else ''
+        self._report('fault', supervision.fault_reason and (
+            f'{supervision.fault_reason}{at}: hover-hold commanded{reset}'),
+            'controller output is sane again')
         self._wrench_pub.publish(conv.wrench_to_msg(
             stamp_ns, control.force_body_n, control.torque_body_nm, topics.BODY_FRAME))
         self._eta_pub.publish(conv.float64_to_msg(control.eta_hat))
         self._lambda_pub.publish(conv.float64_array_to_msg(control.constraint_error))
+
+    def _report(self, name, sentence, cleared, level=Diagnostics.ERROR):
+        """Log + /diagnostics when fault `name` starts (sentence) or clears (sentence None)."""
+        if sentence is not None:
+            (self.get_logger().error if level == Diagnostics.ERROR
+             else self.get_logger().warn)(sentence, throttle_duration_sec=1.0)
+            if name not in self._faults:
+                self._faults[name] = sentence
+                self._diagnostics[name].report(level, sentence)
+        elif self._faults.pop(name, None) is not None:
+            self.get_logger().info(cleared)
+            self._diagnostics[name].report(Diagnostics.OK, cleared)
+
+    def _check_odom(self):
+        """Realtime watchdog: hover-hold while odom is older than odom_timeout_s (wall)."""
+        now_s = time.monotonic()
+        if not self._odom_watchdog.expired(now_s):
+            return
+        self._previous_ns = None    # the unallocated of a tick before the gap is not awaited
+        stamp_ns = self.get_clock().now().nanoseconds
+        self._report('odom', f'no odom for {self._odom_watchdog.age_s(now_s):.2f} s (limit '
+                     f'odom_timeout_s = {self._odom_watchdog.timeout_s} s): hover-hold '
+                     'commanded', None)
+        force, torque = self._failsafe_wrench
+        self._wrench_pub.publish(conv.wrench_to_msg(stamp_ns, force, torque,
+                                                    topics.BODY_FRAME))
 
     def _gain_changes(self, parameters):
         return {p.name: plain(p.value) for p in parameters if p.name.startswith(GAINS)}

@@ -4,8 +4,8 @@ OUT/metrics.json computed from that bag by the offline runner's code.
     vr_uav_bringup --scenario paper_6_3 --controller smc --out out/graph_smc
 
 1. Parameters resolve as in `vr_uav_offline`. OUT/params/ receives copies of the base,
-   scenario and extra files, then overrides.yaml (the options, plus the plant's `mode` and
-   every node's `wait_for_recorder: true`), numbered in the order every node reads them.
+   scenario and extra files, then overrides.yaml (the options, plus every node's `mode` and
+   `wait_for_recorder: true`), numbered in the order every node reads them.
 2. Every node runs as its own process, recorder first: `<prefix>/lib/vr_uav_control/<exe>
    --ros-args --params-file ... -r __ns:=/vr_uav` (the recorder also gets `bag_path`), with
    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set, the caller's ROS_DOMAIN_ID and
@@ -62,8 +62,7 @@ def parameter_files(args, params_dir):
     sources = scenario_files(args.scenario) + [Path(path) for path in args.params_file]
     merged = resolve_parameters(args)
     overrides = _difference(merged, read_params_files(sources))
-    overrides.setdefault('plant', {})['mode'] = args.mode
-    overrides.setdefault('*', {})['wait_for_recorder'] = True
+    overrides.setdefault('*', {}).update(mode=args.mode, wait_for_recorder=True)
     params_dir.mkdir(parents=True, exist_ok=True)
     files = []
     for index, source in enumerate(sources):

@@ -17,8 +17,8 @@ from vr_uav_control.params_file import node_parameters
 from vr_uav_control.reference import reference_from_wire, reference_to_wire
 from vr_uav_control.scenario import (
     build_allocator,
-    build_controller,
     build_plant,
+    build_supervised_controller,
     build_trajectory,
     build_wind,
     timing,
@@ -75,7 +75,7 @@ class LockstepLoop:
         self.plant, self.sensors = build_plant(self.params['plant'])
         self.wind = build_wind(self.params['wind'])
         self.trajectory, self.warnings = build_trajectory(self.params['setpoint'])
-        self.controller = build_controller(self.params['controller'])
+        self.controller = build_supervised_controller(self.params['controller'])
         self.allocator = build_allocator(self.params['allocator'])
 
     def ticks(self):
@@ -100,7 +100,7 @@ class LockstepLoop:
             q, q_dot = generalized_state(odometry.position_m, odometry.quaternion_wxyz,
                                          odometry.velocity_body_mps,
                                          odometry.angular_velocity_body_radps)
-            control = update(q, q_dot, reference_from_wire(*wire), saturated)
+            control, _ = update(q, q_dot, reference_from_wire(*wire), saturated)
             allocation = allocate(control.force_body_n, control.torque_body_nm)
             saturated = allocation.saturated
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,

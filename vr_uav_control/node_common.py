@@ -13,8 +13,11 @@ flat {dotted name: value} dict that the `scenario.build_*` builders take.
 """
 from array import array
 from dataclasses import dataclass
+import difflib
 import math
+from pathlib import Path
 import re
+import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -22,10 +25,12 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import String
+import yaml
 
 from vr_uav_control.errors import ControlError
 from vr_uav_control.offline import description
@@ -67,6 +72,7 @@ LOCKSTEP_TOPICS = (
 )
 RECORDER = 'recorder'
 GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
+RCLError = _rclpy.RCLError
 
 
 @dataclass(frozen=True)
@@ -163,6 +169,14 @@ WAIT_FOR_RECORDER = ParamSpec('wait_for_recorder', BOOL, '',
                               default=False)
 INITIAL_POSITION = ParamSpec('initial_position_m', DOUBLES, 'm',
                              'start position x, y, z in world, at rest and level')
+MODE = ParamSpec('mode', STRING, '', 'lockstep (deterministic, stamp-matched) or realtime (wall '
+                 'clock, zero-order hold, stale-input failsafes)',
+                 choices=('lockstep', 'realtime'))
+# Set on every node by rclpy itself or by a QoS override file; never "unknown".
+ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+ROS_PARAMETER_PREFIXES = ('qos_overrides.',)
+# The recorder is not a RoleNode; its parameters (recorder_node) count as known graph-wide.
+RECORDER_PARAMETERS = ('bag_path', 'drain_timeout_s', 'topics', 'chunk_size_bytes')
 
 
 def plain(value):
@@ -183,6 +197,7 @@ def declare_parameters(node, role, specs):
     Raises ControlError with one sentence naming the parameter and its limit when an override
     has the wrong type, is out of range or is not one of the allowed strings.
     """
+    _refuse_unknown(node, role, specs)
     defaults = base_defaults(role)
     params = {'use_sim_time': node.get_parameter('use_sim_time').value}
     for spec in specs:
@@ -190,6 +205,38 @@ def declare_parameters(node, role, specs):
         if value is not None:
             params[spec.name] = value
     return params
+
+
+def graph_parameter_names():
+    """Every parameter name some node of the graph declares (the six nodes' SPECS)."""
+    # Imported here, not at the top: these modules import this one.
+    from vr_uav_control import allocator_node, arcfc_node, setpoint_node
+    from vr_uav_sim import plant_node, wind_node
+    return {spec.name for module in (allocator_node, arcfc_node, setpoint_node, plant_node,
+                                     wind_node) for spec in module.SPECS} | {
+        *RECORDER_PARAMETERS, *ROS_PARAMETERS}
+
+
+def _refuse_unknown(node, role, specs):
+    """ControlError naming an override (-p or --params-file) that no vr_uav node declares.
+
+    Files may set `/**` values for other nodes, so only a name unknown to the whole graph is
+    refused: a misspelt gain would otherwise be ignored silently and the default flown.
+    """
+    # rclpy keeps the overrides of the command line and params files here; no public getter.
+    given = set(node._parameter_overrides)
+    known = {spec.name for spec in specs}
+    unknown = sorted(name for name in given - known
+                     if not name.startswith(ROS_PARAMETER_PREFIXES))
+    if not unknown:
+        return
+    graph = graph_parameter_names()
+    strays = [name for name in unknown if name not in graph]
+    if strays:
+        close = difflib.get_close_matches(strays[0], sorted(graph), n=1)
+        hint = f'; did you mean {close[0]}?' if close else ''
+        raise ControlError(f'unknown parameter {strays[0]} given to node {role}: no vr_uav node '
+                           f'declares it{hint}')
 
 
 def _declare(node, spec, default):
@@ -326,6 +373,22 @@ class RoleNode(Node):
         executor.spin()
 
 
+def params_file_sentence(argv, error):
+    """One sentence for rcl's refusal of the command line: the YAML error of a params file."""
+    files = [argv[index + 1] for index, word in enumerate(argv[:-1]) if word == '--params-file']
+    for path in files:
+        try:
+            yaml.safe_load(Path(path).read_text(encoding='utf-8'))
+        except OSError as problem:
+            return f'--params-file {path} cannot be read ({problem.strerror})'
+        except yaml.YAMLError as problem:
+            mark = getattr(problem, 'problem_mark', None)
+            where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+            what = getattr(problem, 'problem', None) or str(problem)
+            return f'--params-file {path} is not valid YAML{where}: {what}'
+    return f'the ROS arguments were refused: {str(error).splitlines()[0]}'
+
+
 def run(node_class, args=None):
     """The Jazzy main(): 0 when done, node.exit_code if it set one, 2 for a bad config.
 
@@ -333,7 +396,12 @@ def run(node_class, args=None):
     the cores, so a ValueError there (ControlError, SimError) is a bad config: one sentence
     on the log, no traceback. `spin()` returns when the node is done.
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RCLError as error:
+        print(params_file_sentence(args if args is not None else sys.argv, error),
+              file=sys.stderr)
+        return 2
     node = node_class()
     exit_code = 2
     try:

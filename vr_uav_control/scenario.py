@@ -15,6 +15,7 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.model import NominalModel
 from vr_uav_control.params_file import finite_or_inf, nest
 from vr_uav_control.reference import Trajectory, check_pose
+from vr_uav_control.safety import DivergenceLimits, ReferenceGuard, SupervisedController
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.aero import DragParams
 from vr_uav_sim.plant import Plant, initial_state
@@ -161,6 +162,21 @@ def build_controller(params):
     kind = params.get('controller', 'arcfc')
     gains = ControllerGains.from_mapping(nest(params, 'gains'))
     return Controller(kind, NominalModel(vehicle(params)), gains, timing(params).control_dt_s)
+
+
+def build_supervised_controller(params):
+    """build_controller behind safety.SupervisedController (divergence.*, reference_max_*)."""
+    config = nest(params, 'divergence')
+    _refuse_unknown(config, {'force_n', 'torque_nm'}, 'divergence')
+    limits = DivergenceLimits(finite_or_inf(config.get('force_n', 500.0)),
+                              finite_or_inf(config.get('torque_nm', 100.0)))
+    step_m = require_finite('reference_max_step_m', params.get('reference_max_step_m', 0.5),
+                            low=0.0, error=ControlError)
+    step_deg = require_finite('reference_max_step_deg',
+                              params.get('reference_max_step_deg', 10.0), low=0.0,
+                              error=ControlError)
+    guard = ReferenceGuard(step_m, math.radians(step_deg))
+    return SupervisedController(build_controller(params), vehicle(params), limits, guard)
 
 
 def build_allocator(params):

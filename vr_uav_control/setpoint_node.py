@@ -9,10 +9,13 @@ checked (finite, unit quaternion, |pitch| < 80 deg, inside the geofence, holdabl
 thrust and tilt limits) and then flown as a new segment starting from the reference state at
 the next tick, timed by goal_speed_mps and goal_turn_rate_dps. A refused goal is logged (one
 sentence naming the field and the limit) and reported on /diagnostics ('setpoint: goal',
-WARN); the last valid goal stays. An accepted one is reported at level OK.
+WARN); the last valid goal stays. An accepted one is reported at level OK. Goals beyond
+goal_rate_limit_hz in any sliding second of wall time are refused unread (one log line and
+one diagnostic per second at most), so a flood cannot starve the tick.
 """
 import math
 import sys
+import time
 
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
@@ -45,6 +48,7 @@ from vr_uav_control.reference import (
     reference_to_wire,
     unwrapped_goal,
 )
+from vr_uav_control.safety import RateLimit
 from vr_uav_control.scenario import (
     MISSION_COLUMNS,
     build_allocator,
@@ -74,7 +78,10 @@ SPECS = (
               low=0.01, high=100.0),
     ParamSpec('goal_turn_rate_dps', DOUBLE, 'deg/s', 'average attitude rate of the same',
               low=0.1, high=3600.0),
+    ParamSpec('goal_rate_limit_hz', DOUBLE, '1/s', 'goals accepted per sliding second of wall '
+              'time; 0 = unlimited', low=0.0),
 )
+FLOOD_REPORT_S = 1.0      # s, at most one refusal line and diagnostic per this, wall
 GOAL_STATUS = 'setpoint: goal'
 
 
@@ -93,6 +100,8 @@ class SetpointNode(RoleNode):
         for warning in warnings:
             self.get_logger().warn(warning)
         self._next_stamp_ns = 0        # the tick answered next; a goal starts there
+        self._goal_rate = RateLimit(self.params['goal_rate_limit_hz'])
+        self._flood_reported_s = -math.inf
         self._pending_ns = []          # stamps held until the output gate opens
         self._reference_pub = self.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE,
                                                     LOCKSTEP_QOS)
@@ -120,6 +129,16 @@ class SetpointNode(RoleNode):
         self._pending_ns.clear()
 
     def _on_goal(self, msg):
+        now_s = time.monotonic()
+        if not self._goal_rate.allow(now_s):
+            if now_s - self._flood_reported_s >= FLOOD_REPORT_S:
+                self._flood_reported_s = now_s
+                sentence = ('goal refused, the last valid goal stays: more than '
+                            f'{self.params["goal_rate_limit_hz"]:g} goals in one second '
+                            '(goal_rate_limit_hz)')
+                self.get_logger().warn(sentence)
+                self._diagnostics.report(Diagnostics.WARN, sentence)
+            return
         try:
             accepted = self._plan_goal(msg)
         except ControlError as error:

@@ -7,8 +7,16 @@ Lockstep (default, `mode: lockstep`), tick k at t_k = k * period:
      "latest");
   3. step the plant `substeps` RK4 steps to t_{k+1} holding them (lockstep.advance,
      the pattern of LockstepLoop.ticks), then tick k+1.
-It exits by itself after `duration_s` (code 0). If an input of tick k is missing for
-`lockstep_timeout_s` of wall time it logs one sentence naming it and exits with code 1.
+It exits by itself after `duration_s` (code 0). Inputs stamped before the current tick
+(a restarted producer's backlog) are dropped.
+
+Lost inputs: an input of tick k missing for `lockstep_timeout_s` of wall time is named in one
+sentence (log and /diagnostics 'plant: inputs' ERROR). With `lost_input_policy: abort` the
+plant then exits with code 1; with `continue` the input is declared lost and no longer
+awaited: wind/wrench and wind/velocity are replaced by zero, actuator_cmd by the hover-hold
+command (safety.hover_hold_command), and while anything is lost the ticks are paced at real
+time (one control period of wall time each) so a returning producer can catch up. A lost
+input rejoins when a message stamped at the current tick arrives (OK on /diagnostics).
 
 Start gate: tick 0 waits until every lockstep topic has had its publishers and subscribers
 for GATE_SETTLE_S (node_common.missing_endpoints; the recorder too if `wait_for_recorder`)
@@ -44,11 +52,13 @@ from vr_uav_control.node_common import (
     DOUBLES,
     INITIAL_POSITION,
     LOCKSTEP_QOS,
+    MODE,
     SCENARIO,
     SEED,
     STRING,
     VEHICLE_KIND,
     WAIT_FOR_RECORDER,
+    Diagnostics,
     ParamSpec,
     RoleNode,
     actuator_specs,
@@ -60,6 +70,7 @@ from vr_uav_control.node_common import (
     timing_specs,
     vehicle_specs,
 )
+from vr_uav_control.safety import hover_hold_command
 from vr_uav_control.scenario import build_plant, timing
 from vr_uav_control.tick_messages import rotor_speed_radps
 from vr_uav_msgs_py import conversions as conv
@@ -79,10 +90,11 @@ SPECS = (
     ParamSpec('drag.air_density_kgpm3', DOUBLE, 'kg/m^3', 'air density', low=0.0),
     ParamSpec('drag.cd_area_m2', DOUBLES, 'm^2', 'Cd*A per body axis; 0 = no drag'),
     ParamSpec('drag.center_of_pressure_m', DOUBLES, 'm', 'centre of pressure, body axes'),
-    ParamSpec('mode', STRING, '', 'lockstep (deterministic) or realtime (wall clock, ZOH)',
-              choices=('lockstep', 'realtime'), default='lockstep'),
-    ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input may be missing',
-              low=0.001, default=10.0),
+    MODE,
+    ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input of a tick may be missing',
+              low=0.001),
+    ParamSpec('lost_input_policy', STRING, '', 'after lockstep_timeout_s: continue (substitute '
+              'and pace at real time) or abort (exit 1)', choices=('continue', 'abort')),
     ParamSpec('start_timeout_s', DOUBLE, 's', 'wall time to wait for the graph; 0 = forever',
               low=0.0, default=60.0),
     ParamSpec('latency_log_path', STRING, '',
@@ -113,6 +125,16 @@ class PlantNode(RoleNode):
         self._wrenches = {}     # stamp_ns -> (force N, torque N m), world
         self._velocities = {}   # stamp_ns -> air velocity m/s, world
         self._held = ((np.zeros(topics.ROTOR_COUNT),) * 3, WindSample(_ZERO3, _ZERO3, _ZERO3))
+        self._inputs = {topics.ACTUATOR_CMD: self._commands, topics.WIND_WRENCH: self._wrenches,
+                        topics.WIND_VELOCITY: self._velocities}
+        # What a lost input is replaced by (lost_input_policy: continue).
+        self._substitutes = {topics.ACTUATOR_CMD: hover_hold_command(self.plant.vehicle),
+                             topics.WIND_WRENCH: (_ZERO3, _ZERO3),
+                             topics.WIND_VELOCITY: _ZERO3}
+        self._lost = set()
+        self._pacer = None          # wall timer stepping the ticks while an input is lost
+        self._stepped_s = 0.0       # wall time of the last step (pacing)
+        self._diagnostics = Diagnostics(self, 'plant: inputs')
         self._latency_us = (np.full(self.timing.tick_count, np.nan)   # nan: not measured
                             if self.params['latency_log_path'] else None)
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP_QOS)
@@ -180,19 +202,33 @@ class PlantNode(RoleNode):
 
     def _on_command(self, msg):
         stamp_ns, thrust, alpha, beta, _ = conv.actuators_from_msg(msg)
-        self._commands[stamp_ns] = (thrust, alpha, beta)
         if self._latency_us is not None and stamp_ns == self._stamp_ns():
             self._latency_us[self._tick] = (time.perf_counter_ns() - self._odom_sent_ns) * 1e-3
-        self._lockstep_step()
+        self._receive(topics.ACTUATOR_CMD, stamp_ns, (thrust, alpha, beta))
 
     def _on_wind_wrench(self, msg):
         stamp_ns, force, torque = conv.wrench_from_msg(msg)
-        self._wrenches[stamp_ns] = (force, torque)
-        self._lockstep_step()
+        self._receive(topics.WIND_WRENCH, stamp_ns, (force, torque))
 
     def _on_wind_velocity(self, msg):
         stamp_ns, velocity = conv.vector3_from_msg(msg)
-        self._velocities[stamp_ns] = velocity
+        self._receive(topics.WIND_VELOCITY, stamp_ns, velocity)
+
+    def _receive(self, topic, stamp_ns, value):
+        """Keep an input by stamp (a stale one is dropped), let a lost one rejoin, step."""
+        current_ns = self._stamp_ns()
+        if self.params['mode'] == 'lockstep' and stamp_ns < current_ns:
+            return
+        self._inputs[topic][stamp_ns] = value
+        if topic in self._lost and stamp_ns == current_ns:
+            self._lost.discard(topic)
+            sentence = f'{topic} is back at t = {stamp_ns * 1e-9:.3f} s'
+            if not self._lost:
+                self._pacer.cancel()
+                self._pacer = None
+                sentence += '; every input is back, lockstep resumes'
+            self.get_logger().info(sentence)
+            self._diagnostics.report(Diagnostics.OK, sentence)
         self._lockstep_step()
 
     # --- ticks --------------------------------------------------------------------------
@@ -216,15 +252,19 @@ class PlantNode(RoleNode):
             realized.tilt_rate_radps))
 
     def _lockstep_step(self):
-        """Step to the next tick once all three inputs of this one are here."""
+        """Step to the next tick once the inputs of this one that are not lost are here
+        (and, while one is lost, a control period of wall time has passed)."""
         stamp_ns = self._stamp_ns()
-        if self.params['mode'] != 'lockstep' or not (
-                stamp_ns in self._commands and stamp_ns in self._wrenches
-                and stamp_ns in self._velocities):
+        if self.params['mode'] != 'lockstep' or self.done.done() or not all(
+                stamp_ns in inputs for topic, inputs in self._inputs.items()
+                if topic not in self._lost):
             return
-        force, torque = self._wrenches.pop(stamp_ns)
-        wind = WindSample(force, torque, self._velocities.pop(stamp_ns))
-        self._advance(self._commands.pop(stamp_ns), wind)
+        if self._lost and time.monotonic() - self._stepped_s < self.timing.control_dt_s:
+            return
+        command, (force, torque), velocity = (
+            inputs.pop(stamp_ns) if topic not in self._lost else self._substitutes[topic]
+            for topic, inputs in self._inputs.items())
+        self._advance(command, WindSample(force, torque, velocity))
         if not self.done.done():
             self._publish_tick()
 
@@ -251,7 +291,7 @@ class PlantNode(RoleNode):
     def _advance(self, command, wind):
         advance(self.plant, self.sensors, *command, wind, self.timing.substeps)
         self._tick += 1
-        self._progress_s = time.monotonic()
+        self._progress_s = self._stepped_s = time.monotonic()
         if self._tick % max(1, round(self.timing.control_rate_hz)) == 0:
             self.get_logger().info(f'progress: t = {self._tick * self.timing.control_dt_s:.1f} '
                                    f's of {self.params["duration_s"]} s, real-time factor '
@@ -270,16 +310,35 @@ class PlantNode(RoleNode):
         if self.done.done() or time.monotonic() - self._progress_s <= timeout:
             return
         stamp_ns = self._stamp_ns()
-        missing = [name for name, inputs in ((topics.ACTUATOR_CMD, self._commands),
-                                             (topics.WIND_WRENCH, self._wrenches),
-                                             (topics.WIND_VELOCITY, self._velocities))
-                   if stamp_ns not in inputs]
-        self._fail(f'lockstep stalled at tick {self._tick} (t = {stamp_ns * 1e-9:.3f} s): no '
-                   f'{", ".join(missing)} stamped t within lockstep_timeout_s = {timeout} s')
+        missing = [topic for topic, inputs in self._inputs.items()
+                   if topic not in self._lost and stamp_ns not in inputs]
+        if not missing:
+            return
+        sentence = (f'lockstep stalled at tick {self._tick} (t = {stamp_ns * 1e-9:.3f} s): no '
+                    f'{", ".join(missing)} stamped t within lockstep_timeout_s = {timeout} s')
+        if self.params['lost_input_policy'] == 'abort':
+            self._diagnostics.report(Diagnostics.ERROR, sentence)
+            self._fail(sentence)
+            return
+        substitutes = ', '.join('hover-hold (m g / 4 per rotor, tilts 0)'
+                                if topic == topics.ACTUATOR_CMD else 'zero'
+                                for topic in missing)
+        sentence += (f'; flying on with {substitutes} in its place, paced at real time, until '
+                     'it returns (lost_input_policy continue)')
+        self.get_logger().error(sentence)
+        self._diagnostics.report(Diagnostics.ERROR, sentence)
+        self._lost.update(missing)
+        if self._pacer is None:
+            self._pacer = self.create_timer(self.timing.control_dt_s, self._lockstep_step,
+                                            clock=self._wall)
+        self._progress_s = time.monotonic()
+        self._lockstep_step()
 
     def _finish(self):
         wall_s = time.monotonic() - self._started_s
         self._timer.cancel()
+        if self._pacer is not None:
+            self._pacer.cancel()
         self.get_logger().info(f'finished: {self._tick} ticks, '
                                f'{self._tick * self.timing.control_dt_s:.3f} s of sim time in '
                                f'{wall_s:.3f} s wall, real-time factor '

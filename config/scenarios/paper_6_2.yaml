@@ -32,3 +32,5 @@
 /**/controller:
   ros__parameters:
     controller: cfc             # Sec. 6.2: "reduces to the nominal CFC part"
+    divergence:
+      force_n: 0.0              # off: the QUAV baseline is meant to fail here (18 kN demanded)

@@ -1,0 +1,208 @@
+"""Failsafe pieces shared by the nodes and testable without ROS: the hover-hold command, the
+controller's divergence check, the reference-jump guard, a wall-clock watchdog and the goal
+rate limit. No ROS imports; times are plain seconds from a monotonic clock.
+
+The failsafe everywhere is hover-hold: level attitude, thrust m g (Table 1 mass and gravity),
+no torque. As a body wrench (controller): force (0, 0, m g) N in base_link, torque 0. As an
+actuator command (allocator, plant): m g / 4 N per rotor, tilts 0. It holds altitude only
+while the vehicle is level and is meant to last until data returns, not to fly a mission.
+"""
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from vr_uav_control.controllers import ControlOutput, Reference
+from vr_uav_control.errors import ControlError
+
+ROTOR_COUNT = 4
+
+
+def hover_hold_wrench(vehicle):
+    """(force_body_n (3,), torque_body_nm (3,)) of the hover-hold failsafe."""
+    return (np.array([0.0, 0.0, vehicle.mass_kg * vehicle.gravity_mps2]), np.zeros(3))
+
+
+def hover_hold_command(vehicle):
+    """(thrust_n (4,), alpha_rad (4,), beta_rad (4,)) of the hover-hold failsafe."""
+    return (np.full(ROTOR_COUNT, vehicle.hover_thrust_n), np.zeros(ROTOR_COUNT),
+            np.zeros(ROTOR_COUNT))
+
+
+@dataclass(frozen=True)
+class DivergenceLimits:
+    """Bounds past which the controller's output counts as diverged (ours)."""
+
+    force_n: float = 500.0      # N, |wrench_cmd force|; hover is 66 N, rotors give <= 160 N
+    torque_nm: float = 100.0    # N m, |wrench_cmd torque|; inf: no limit
+
+    def __post_init__(self):
+        for name in ('force_n', 'torque_nm'):
+            value = float(getattr(self, name))
+            if not value > 0.0:
+                raise ControlError(f'divergence.{name} must be > 0 (0 in YAML: no limit) '
+                                   f'(got {value})')
+
+
+def divergence(control: ControlOutput, eta_hat, limits: DivergenceLimits):
+    """None when the tick's output and the adaptive state are sane, else one sentence."""
+    for name, values in (('wrench_cmd force', control.force_body_n),
+                         ('wrench_cmd torque', control.torque_body_nm),
+                         ('constraint error lambda', control.constraint_error),
+                         ('adaptive estimate eta_hat', np.atleast_1d(eta_hat))):
+        if not np.all(np.isfinite(values)):
+            return f'{name} is not finite ({_values(values)})'
+    force = float(np.linalg.norm(control.force_body_n))
+    if force > limits.force_n:
+        return (f'|wrench_cmd force| = {force:.4g} N exceeds divergence.force_n = '
+                f'{limits.force_n} N')
+    torque = float(np.linalg.norm(control.torque_body_nm))
+    if torque > limits.torque_nm:
+        return (f'|wrench_cmd torque| = {torque:.4g} N m exceeds divergence.torque_nm = '
+                f'{limits.torque_nm} N m')
+    return None
+
+
+def _values(values):
+    return ', '.join(f'{value:.4g}' for value in np.atleast_1d(values))
+
+
+def non_finite_field(named_arrays):
+    """The name of the first (name, array) pair holding NaN or inf, else None."""
+    for name, values in named_arrays:
+        if not np.all(np.isfinite(values)):
+            return name
+    return None
+
+
+class ReferenceGuard:
+    """Refuses a reference that jumps from the last accepted one by more than a step per tick.
+
+    A refused reference is replaced by a hold of the last accepted pose (rates and
+    accelerations zero) until the stream comes back within one step of that pose. A
+    non-finite reference is refused the same way. 0 for a step turns its check off.
+    """
+
+    def __init__(self, max_step_m, max_step_rad):
+        self.max_step_m = max_step_m
+        self.max_step_rad = max_step_rad
+        self._accepted = None
+        self.holding = False
+
+    def check(self, reference: Reference):
+        """(reference to fly, None) or (hold of the last accepted pose, reason)."""
+        reason = self._reason(reference)
+        if reason is None:
+            self._accepted = reference
+            self.holding = False
+            return reference, None
+        self.holding = True
+        if self._accepted is None:
+            return None, reason
+        zero = np.zeros(6)
+        return Reference(self._accepted.q.copy(), zero, zero.copy()), reason
+
+    def _reason(self, reference):
+        field = non_finite_field((('position and attitude', reference.q),
+                                  ('velocity', reference.q_dot),
+                                  ('acceleration', reference.q_ddot)))
+        if field is not None:
+            return f'reference {field} is not finite'
+        if self._accepted is None:
+            return None
+        step = float(np.linalg.norm(reference.q[:3] - self._accepted.q[:3]))
+        if self.max_step_m and step > self.max_step_m:
+            return (f'reference position jumped {step:.3f} m in one tick (limit '
+                    f'reference_max_step_m = {self.max_step_m} m)')
+        turn = float(np.max(np.abs(_wrap(reference.q[3:] - self._accepted.q[3:]))))
+        if self.max_step_rad and turn > self.max_step_rad:
+            return (f'reference attitude jumped {math.degrees(turn):.2f} deg in one tick (limit '
+                    f'reference_max_step_deg = {math.degrees(self.max_step_rad):.2f} deg)')
+        return None
+
+
+def _wrap(angles):
+    return (angles + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class Watchdog:
+    """Wall-clock freshness of one input: expired once `timeout_s` passed since the last feed.
+
+    Unfed (nothing has arrived yet) it never expires: start-up is not a fault.
+    """
+
+    def __init__(self, timeout_s):
+        self.timeout_s = timeout_s
+        self.last_s = None
+
+    def feed(self, now_s):
+        self.last_s = now_s
+
+    def expired(self, now_s):
+        return self.last_s is not None and now_s - self.last_s > self.timeout_s
+
+    def age_s(self, now_s):
+        return math.inf if self.last_s is None else now_s - self.last_s
+
+
+class RateLimit:
+    """At most `max_per_s` events in any sliding second (0: unlimited)."""
+
+    def __init__(self, max_per_s):
+        self.max_per_s = max_per_s
+        self._times = []
+
+    def allow(self, now_s):
+        if not self.max_per_s:
+            return True
+        self._times = [t for t in self._times if now_s - t < 1.0]
+        if len(self._times) >= self.max_per_s:
+            return False
+        self._times.append(now_s)
+        return True
+
+
+@dataclass(frozen=True)
+class Supervision:
+    """What the supervisor did this tick: reasons are None when all was well."""
+
+    reference_reason: str | None = None   # the reference was refused (held pose flown)
+    fault_reason: str | None = None       # state or output unusable: failsafe commanded
+    reset: bool = False                   # the adaptive law was reset to eta_hat0
+
+
+class SupervisedController:
+    """A Controller behind the checks of issue 5; the offline loop and arcfc_node share it.
+
+    Per tick: a non-finite measured state commands the failsafe without running the law (its
+    adaptive state stays clean); a refused reference (ReferenceGuard) is replaced by a hold of
+    the last accepted pose; an output or adaptive state that diverged (`divergence`) resets
+    the adaptive law to eta_hat0 and commands the failsafe. The published output is always
+    finite.
+    """
+
+    def __init__(self, controller, vehicle, limits: DivergenceLimits, guard: ReferenceGuard):
+        self.controller = controller
+        self.limits = limits
+        self.guard = guard
+        self._hover = hover_hold_wrench(vehicle)
+
+    def update(self, q, q_dot, reference: Reference, saturated=False):
+        """(ControlOutput, Supervision) for state q, q_dot (6,) and the wire reference."""
+        field = non_finite_field((('position and attitude', q), ('velocity', q_dot)))
+        if field is not None:
+            return self._failsafe(), Supervision(fault_reason=f'odom {field} is not finite')
+        flown, reference_reason = self.guard.check(reference)
+        if flown is None:
+            return self._failsafe(), Supervision(reference_reason, reference_reason)
+        control = self.controller.update(q, q_dot, flown, saturated)
+        reason = divergence(control, self.controller.eta_hat, self.limits)
+        if reason is None:
+            return control, Supervision(reference_reason)
+        self.controller.reset_adaptation()
+        return self._failsafe(), Supervision(reference_reason, reason, reset=True)
+
+    def _failsafe(self):
+        force, torque = self._hover
+        return ControlOutput(force.copy(), torque.copy(), np.zeros(6), np.zeros(6),
+                             self.controller.eta_hat)
