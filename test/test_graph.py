@@ -228,7 +228,10 @@ REFUSED = [  # (position, Euler angles deg), the phrase of the refusal
     ((np.array([np.nan, 0.0, 5.0]), (0.0, 0.0, 0.0)), 'must be finite'),
     ((np.array([10.0, 10.0, 5.0]), (0.0, 85.0, 0.0)), 'must stay below 80 deg'),
     ((np.array([10.0, 10.0, 5.0]), (70.0, 0.0, 0.0)), 'cannot be held at a fixed position'),
+    ((np.array([0.0, np.inf, 5.0]), (0.0, 0.0, 0.0)), 'must be finite'),
+    ((np.array([0.0, 0.0, 45.0]), (0.0, 0.0, 0.0)), 'is outside the geofence [0.0, 30.0] m'),
 ]
+GOAL_SPACING_S = 0.25     # wall time between goals: under goal_rate_limit_hz (5 per second)
 
 
 def goal_msg(position, euler_rad):
@@ -251,6 +254,7 @@ class GoalOperator:
         self._pending = [goal_msg(*GOAL)] + [goal_msg(position, np.radians(euler))
                                              for (position, euler), _ in REFUSED]
         self._answers = 0
+        self._sent_s = -np.inf
         self._publisher = node.create_publisher(PoseStamped, f'{NAMESPACE}/{topics.SETPOINT}',
                                                 topics.qos_for(topics.SETPOINT))
         node.create_subscription(Clock, topics.CLOCK, self._on_clock, topics.DEFAULT_QOS)
@@ -265,9 +269,11 @@ class GoalOperator:
 
     def step(self):
         """Publish the next goal when it is due and the previous one was answered."""
-        due = self.sim_ns >= GOAL_AT_S * 1e9 and self._publisher.get_subscription_count() > 0
+        due = (self.sim_ns >= GOAL_AT_S * 1e9 and self._publisher.get_subscription_count() > 0
+               and time.monotonic() - self._sent_s >= GOAL_SPACING_S)
         if self._pending and due and len(self.statuses) == self._answers:
             self._publisher.publish(self._pending.pop(0))
+            self._sent_s = time.monotonic()
             self._answers += 1
 
 
@@ -310,5 +316,10 @@ def assert_goal_reached(run_dir):
     reference = topics.full_name(NAMESPACE, topics.REFERENCE)
     _, messages = read_bag(bag, [reference, topics.DIAGNOSTICS])
     held = messages[reference][-1][1].points[0].transforms[0].translation
+    command = topics.full_name(NAMESPACE, topics.ACTUATOR_CMD)
+    _, commands = read_bag(bag, [command])
+    values = np.array([[*msg.position, *msg.velocity, *msg.effort]
+                       for _, msg in commands[command]])
+    assert values.shape[0] == tick_count(run_dir) and np.all(np.isfinite(values))
     np.testing.assert_allclose((held.x, held.y, held.z), target_position, atol=1e-12)
     assert len(messages[topics.DIAGNOSTICS]) == 1 + len(REFUSED)

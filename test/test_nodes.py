@@ -1,9 +1,7 @@
 """Nodes one at a time, over real DDS: started as `ros2 run` resolves them, they appear in the
 graph and describe their resolved parameters; a bad config exits 2 with one sentence; gains
 change at run time through the standard SetParameters service and the core uses them."""
-import itertools
 import math
-import os
 from pathlib import Path
 import signal
 import subprocess
@@ -16,8 +14,6 @@ import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, SetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -34,35 +30,11 @@ from vr_uav_msgs_py import topics
 
 BASE = Path(__file__).resolve().parent.parent / 'config' / 'vr_uav.yaml'
 START_TIMEOUT_S = 90.0   # a node imports scipy; CI machines are slow
-_DOMAINS = itertools.count(1)
 
 
 def executable(name):
     """The file `ros2 run vr_uav_control <name>` runs."""
     return Path(get_package_prefix('vr_uav_control')) / 'lib' / 'vr_uav_control' / name
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    """A ROS domain of this test alone, discovery kept on this host (children inherit it)."""
-    domain_id = (os.getpid() + 7 * next(_DOMAINS)) % 100 or 99
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return domain_id
-
-
-@pytest.fixture
-def probe(domain):
-    """(node, executor) in a private context on the test's domain."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node('test_probe', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
-    context.try_shutdown()
 
 
 @pytest.fixture

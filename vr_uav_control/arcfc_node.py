@@ -178,13 +178,18 @@ class ControllerNode(RoleNode):
         self._lambda_pub.publish(conv.float64_array_to_msg(control.constraint_error))
 
     def _report(self, name, sentence, cleared, level=Diagnostics.ERROR):
-        """Log + /diagnostics when fault `name` starts (sentence) or clears (sentence None)."""
+        """Log + /diagnostics when fault `name` starts (sentence) or clears (sentence None);
+        a fault that lasts is said once."""
         if sentence is not None:
-            (self.get_logger().error if level == Diagnostics.ERROR
-             else self.get_logger().warn)(sentence, throttle_duration_sec=1.0)
-            if name not in self._faults:
-                self._faults[name] = sentence
-                self._diagnostics[name].report(level, sentence)
+            if name in self._faults:
+                return
+            self._faults[name] = sentence
+            # one call site per severity: rclpy refuses to change it between calls of one site
+            if level == Diagnostics.ERROR:
+                self.get_logger().error(sentence)
+            else:
+                self.get_logger().warn(sentence)
+            self._diagnostics[name].report(level, sentence)
         elif self._faults.pop(name, None) is not None:
             self.get_logger().info(cleared)
             self._diagnostics[name].report(Diagnostics.OK, cleared)

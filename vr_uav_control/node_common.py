@@ -25,7 +25,6 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -72,7 +71,6 @@ LOCKSTEP_TOPICS = (
 )
 RECORDER = 'recorder'
 GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
-RCLError = _rclpy.RCLError
 
 
 @dataclass(frozen=True)
@@ -373,8 +371,12 @@ class RoleNode(Node):
         executor.spin()
 
 
-def params_file_sentence(argv, error):
-    """One sentence for rcl's refusal of the command line: the YAML error of a params file."""
+def params_file_problem(argv):
+    """One sentence if a --params-file of `argv` cannot be read or is not YAML, else None.
+
+    Checked before rclpy.init, whose parser answers a YAML error with a C-level message and
+    an rcl log line but no line number.
+    """
     files = [argv[index + 1] for index, word in enumerate(argv[:-1]) if word == '--params-file']
     for path in files:
         try:
@@ -385,8 +387,12 @@ def params_file_sentence(argv, error):
             mark = getattr(problem, 'problem_mark', None)
             where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
             what = getattr(problem, 'problem', None) or str(problem)
+            context, start = (getattr(problem, name, None) for name in ('context',
+                                                                         'context_mark'))
+            if context and start:
+                what += f' ({context} that started at line {start.line + 1})'
             return f'--params-file {path} is not valid YAML{where}: {what}'
-    return f'the ROS arguments were refused: {str(error).splitlines()[0]}'
+    return None
 
 
 def run(node_class, args=None):
@@ -396,12 +402,11 @@ def run(node_class, args=None):
     the cores, so a ValueError there (ControlError, SimError) is a bad config: one sentence
     on the log, no traceback. `spin()` returns when the node is done.
     """
-    try:
-        rclpy.init(args=args)
-    except RCLError as error:
-        print(params_file_sentence(args if args is not None else sys.argv, error),
-              file=sys.stderr)
+    problem = params_file_problem(sys.argv if args is None else args)
+    if problem is not None:
+        print(problem, file=sys.stderr)
         return 2
+    rclpy.init(args=args)
     node = node_class()
     exit_code = 2
     try:
