@@ -3,9 +3,11 @@
 Tick t_k runs once odom(t_k) and reference(t_k) have arrived and, after the first tick, the
 allocator/unallocated of the previous tick (its saturation freezes the adaptation, as in
 LockstepLoop): generalized_state(odom), reference_from_wire(reference), controller.update.
-It publishes wrench_cmd (force N, torque N m about the CoM, `base_link` axes) stamped t_k,
-then controller/eta_hat (the estimate used this tick) and controller/constraint_error
-(lambda, Eq. 17). Messages are matched by stamp, never "latest".
+It publishes controller/eta_hat (the estimate used this tick) and controller/constraint_error
+(lambda, Eq. 17), then wrench_cmd (force N, torque N m about the CoM, `base_link` axes)
+stamped t_k. Messages are matched by stamp, never "latest"; ticks run oldest first,
+except in realtime mode, where the newest tick with its odom and reference runs and older ones
+are dropped (a restarted controller does not fly its transient-local backlog).
 
 Gains (`gains.*`) change at run time through the standard parameter services: a candidate
 ControllerGains is built in the on-set callback (refused with the ControlError sentence) and
@@ -149,13 +151,40 @@ class ControllerNode(RoleNode):
         self._unallocated[stamp_ns] = np.concatenate((force, torque))
         self._update()
 
+    def _next_stamp(self):
+        """The tick to run next (its odom is here), or None.
+
+        Lockstep: the oldest odom. References arrive in stamp order, so an odom older than a
+        reference already here never gets its own (a (re)started controller's transient-local
+        backlogs of odom and reference need not start at the same tick): it is dropped.
+        Realtime: the newest odom that has its reference; older odom and references are
+        dropped, so a backlog (after a restart, up to 1000 transient-local ticks) is not flown.
+        """
+        if self.params['mode'] == 'realtime':
+            complete = [stamp for stamp in self._odometry if stamp in self._references]
+            if not complete:
+                return None
+            newest = max(complete)
+            for pending in (self._odometry, self._references):
+                for stamp in [stamp for stamp in pending if stamp < newest]:
+                    del pending[stamp]
+            return newest
+        stamp_ns = min(self._odometry)
+        while (stamp_ns not in self._references and self._references
+               and max(self._references) > stamp_ns):
+            del self._odometry[stamp_ns]
+            if not self._odometry:
+                return None
+            stamp_ns = min(self._odometry)
+        return stamp_ns
+
     def _update(self):
-        """Run the oldest tick whose inputs are all here (at most one can be ready)."""
+        """Run the tick of _next_stamp once its inputs are all here (at most one is ready)."""
         if not (self.outputs_matched and self._odometry):
             return
-        stamp_ns = min(self._odometry)
+        stamp_ns = self._next_stamp()
         previous = self._previous_ns
-        if stamp_ns not in self._references or (
+        if stamp_ns is None or stamp_ns not in self._references or (
                 previous is not None and previous not in self._unallocated):
             return
         saturated = previous is not None and is_saturated(
@@ -172,10 +201,12 @@ class ControllerNode(RoleNode):
         self._report('fault', supervision.fault_reason and (
             f'{supervision.fault_reason}{at}: hover-hold commanded{reset}'),
             'controller output is sane again')
-        self._wrench_pub.publish(conv.wrench_to_msg(
-            stamp_ns, control.force_body_n, control.torque_body_nm, topics.BODY_FRAME))
+        # The header-less two first: published before wrench_cmd, they precede the next
+        # /clock causally, which is how the recorder gives them this tick's log time.
         self._eta_pub.publish(conv.float64_to_msg(control.eta_hat))
         self._lambda_pub.publish(conv.float64_array_to_msg(control.constraint_error))
+        self._wrench_pub.publish(conv.wrench_to_msg(
+            stamp_ns, control.force_body_n, control.torque_body_nm, topics.BODY_FRAME))
 
     def _report(self, name, sentence, cleared, level=Diagnostics.ERROR):
         """Log + /diagnostics when fault `name` starts (sentence) or clears (sentence None);

@@ -200,9 +200,10 @@ def wait_for_plant(graph):
 
 
 def stop_graph(graph):
-    """Producers first, then the recorder; returns the sentences of nodes that failed."""
+    """The plant (if a failure or an interrupt left it running), the producers, then the
+    recorder; returns the sentences of nodes that failed."""
     failures = []
-    for roles in (PRODUCERS, ('recorder',)):
+    for roles in (('plant',), PRODUCERS, ('recorder',)):
         for role in roles:
             node = graph[role]
             code, signum = node.stop()

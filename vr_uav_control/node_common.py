@@ -24,10 +24,12 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.task import Future
 from std_msgs.msg import String
 import yaml
 
@@ -71,6 +73,7 @@ LOCKSTEP_TOPICS = (
 )
 RECORDER = 'recorder'
 GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
+SPIN_SLICE_S = 0.1     # wall time of one executor slice (shutdown is seen this often), s
 
 
 @dataclass(frozen=True)
@@ -364,11 +367,22 @@ class RoleNode(Node):
     def configure(self):
         raise NotImplementedError
 
-    def spin(self):
-        """Process callbacks until shutdown (the plant overrides: until its last tick)."""
-        executor = SingleThreadedExecutor()
+    def spin(self, until=None):
+        """Process callbacks until shutdown, or until the Future `until` is done.
+
+        rclpy's EventsExecutor (a C++ event queue) costs a third of the CPU per callback of
+        the Python SingleThreadedExecutor here (270 vs 840 us per message in a two-process
+        ping-pong), which the lockstep graph's speed needs. Its spin() without a timeout
+        busy-waits in rclpy 7.1 and does not see SIGINT, so it is driven in 0.1 s slices.
+        """
+        until = until if until is not None else Future()
+        executor = EventsExecutor(context=self.context)
         executor.add_node(self)
-        executor.spin()
+        try:
+            while self.context.ok() and not until.done():
+                executor.spin_until_future_complete(until, timeout_sec=SPIN_SLICE_S)
+        finally:
+            executor.shutdown()
 
 
 def params_file_problem(argv):

@@ -15,8 +15,13 @@ sentence (log and /diagnostics 'plant: inputs' ERROR). With `lost_input_policy: 
 plant then exits with code 1; with `continue` the input is declared lost and no longer
 awaited: wind/wrench and wind/velocity are replaced by zero, actuator_cmd by the hover-hold
 command (safety.hover_hold_command), and while anything is lost the ticks are paced at real
-time (one control period of wall time each) so a returning producer can catch up. A lost
-input rejoins when a message stamped at the current tick arrives (OK on /diagnostics).
+time (one control period of wall time each). A lost input rejoins when a message stamped at
+the current tick arrives (OK on /diagnostics). A returning producer is usually behind (its
+round trip is longer than a paced tick, or it works through the backlog of the ticks it
+missed, e.g. after a network partition): its first message stamped before the current tick
+makes the plant stop flying on for it and hold the current tick until it catches up (logged);
+each further message of it restarts the lockstep_timeout_s wait, and if none comes for that
+long it is lost again (ERROR) and the ticks are paced on.
 
 Start gate: tick 0 waits until every lockstep topic has had its publishers and subscribers
 for GATE_SETTLE_S (node_common.missing_endpoints; the recorder too if `wait_for_recorder`)
@@ -41,7 +46,6 @@ import numpy as np
 from rclpy.clock import Clock as WallClock
 from rclpy.clock import ClockType
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -132,6 +136,7 @@ class PlantNode(RoleNode):
                              topics.WIND_WRENCH: (_ZERO3, _ZERO3),
                              topics.WIND_VELOCITY: _ZERO3}
         self._lost = set()
+        self._catching_up = {}      # lost input whose producer is back -> newest stamp_ns
         self._pacer = None          # wall timer stepping the ticks while an input is lost
         self._stepped_s = 0.0       # wall time of the last step (pacing)
         self._diagnostics = Diagnostics(self, 'plant: inputs')
@@ -154,9 +159,7 @@ class PlantNode(RoleNode):
         self._timer = self.create_timer(GATE_PERIOD_S, self._check_gate, clock=self._wall)
 
     def spin(self):
-        executor = SingleThreadedExecutor()
-        executor.add_node(self)
-        executor.spin_until_future_complete(self.done)
+        super().spin(until=self.done)
 
     # --- start gate ---------------------------------------------------------------------
 
@@ -218,18 +221,40 @@ class PlantNode(RoleNode):
         """Keep an input by stamp (a stale one is dropped), let a lost one rejoin, step."""
         current_ns = self._stamp_ns()
         if self.params['mode'] == 'lockstep' and stamp_ns < current_ns:
+            self._catch_up(topic, stamp_ns)
             return
         self._inputs[topic][stamp_ns] = value
-        if topic in self._lost and stamp_ns == current_ns:
+        if (topic in self._lost or topic in self._catching_up) and stamp_ns == current_ns:
             self._lost.discard(topic)
+            self._catching_up.pop(topic, None)
+            self._stop_pacing()
             sentence = f'{topic} is back at t = {stamp_ns * 1e-9:.3f} s'
-            if not self._lost:
-                self._pacer.cancel()
-                self._pacer = None
+            if not self._lost and not self._catching_up:
                 sentence += '; every input is back, lockstep resumes'
             self.get_logger().info(sentence)
             self._diagnostics.report(Diagnostics.OK, sentence)
         self._lockstep_step()
+
+    def _catch_up(self, topic, stamp_ns):
+        """A stale message of a lost input: its producer is back but behind. Hold the current
+        tick for it (no substitute any more); each newer stale message restarts the watchdog's
+        wait. Any other stale message is dropped."""
+        if topic in self._lost:
+            self._lost.discard(topic)
+            self._stop_pacing()
+            self.get_logger().info(
+                f'{topic} resumed at t = {stamp_ns * 1e-9:.3f} s, '
+                f'{(self._stamp_ns() - stamp_ns) // self.timing.period_ns} ticks behind: '
+                f'holding tick {self._tick} until it catches up')
+        elif stamp_ns <= self._catching_up.get(topic, stamp_ns):
+            return
+        self._catching_up[topic] = stamp_ns
+        self._progress_s = time.monotonic()
+
+    def _stop_pacing(self):
+        if not self._lost and self._pacer is not None:
+            self._pacer.cancel()
+            self._pacer = None
 
     # --- ticks --------------------------------------------------------------------------
 
@@ -328,6 +353,8 @@ class PlantNode(RoleNode):
         self.get_logger().error(sentence)
         self._diagnostics.report(Diagnostics.ERROR, sentence)
         self._lost.update(missing)
+        for topic in missing:
+            self._catching_up.pop(topic, None)
         if self._pacer is None:
             self._pacer = self.create_timer(self.timing.control_dt_s, self._lockstep_step,
                                             clock=self._wall)
