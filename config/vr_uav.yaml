@@ -97,6 +97,8 @@
     odom_timeout_s: 0.5         # s wall; realtime mode: no odom this long -> failsafe, ERROR
     reference_max_step_m: 0.5   # m per tick; a bigger reference jump is refused (pose held); 0 = off
     reference_max_step_deg: 10.0  # deg per tick, the same for the attitude; 0 = off
+    reference_recovery_speed_mps: 1.0  # m/s, a refused stream is rejoined: held pose slews to it
+    reference_recovery_rate_dps: 10.0  # deg/s per Euler angle, the same for the attitude
     divergence:                 # output beyond these = diverged: eta_hat reset, failsafe, ERROR
       force_n: 500.0            # N, |wrench_cmd force| (hover 66 N, four rotors <= 160 N); 0 = off
       torque_nm: 100.0          # N m, |wrench_cmd torque|; 0 = off

@@ -17,8 +17,11 @@ from std_msgs.msg import Float64
 from test_nodes import BASE, START_TIMEOUT_S, executable, set_parameter, spin_until
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from vr_uav_control.kinematics import quaternion_from_euler
+from vr_uav_control.kinematics import generalized_state, quaternion_from_euler
 from vr_uav_control.node_common import LOCKSTEP_QOS
+from vr_uav_control.params_file import node_parameters, read_params_files
+from vr_uav_control.reference import reference_from_wire
+from vr_uav_control.scenario import build_controller
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 
@@ -92,8 +95,14 @@ def test_controller_answers_bad_odom_jumps_and_divergence_with_hover_hold(probe)
     for index in (1, 3):                                   # the failsafe ticks
         np.testing.assert_allclose(forces[index], [0.0, 0.0, WEIGHT_N])
         assert not torques[index].any()
-    # tick 2 flies the held pose: at rest on it, that is exactly hover
-    np.testing.assert_allclose(forces[2], [0.0, 0.0, WEIGHT_N], atol=1e-9)
+    # tick 2 flies the held pose, slewed one tick (1 m/s) toward the jumped stream
+    base = node_parameters(read_params_files([BASE]), 'controller')
+    twin = build_controller(base)
+    q, q_dot = generalized_state(hover, LEVEL, np.zeros(3), np.zeros(3))
+    twin.update(q, q_dot, reference_from_wire(hover, LEVEL, *(np.zeros(3),) * 4))
+    held = reference_from_wire(hover + [0.004, 0.0, 0.0], LEVEL, *(np.zeros(3),) * 4)
+    np.testing.assert_allclose(forces[2], twin.update(q, q_dot, held).force_body_n,
+                               rtol=1e-12)
     assert etas.messages[3].data == 0.5                    # reset to eta_hat0
     fault = [(s.level, s.message) for s in statuses(diagnostics, 'controller: fault')]
     sane = (DiagnosticStatus.OK, 'controller output is sane again')
@@ -108,7 +117,8 @@ def test_controller_answers_bad_odom_jumps_and_divergence_with_hover_hold(probe)
     assert reference == [
         (DiagnosticStatus.WARN, 'reference position jumped 3.000 m in one tick (limit '
                                 'reference_max_step_m = 0.5 m) at t = 0.008 s: holding the '
-                                'last accepted pose'),
+                                'pose, slewing toward the stream at '
+                                'reference_recovery_speed_mps / _rate_dps'),
         (DiagnosticStatus.OK, 'reference accepted again')]
     assert fault[0][1] in output and fault[2][1] in output and reference[0][1] in output
 

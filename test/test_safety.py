@@ -92,34 +92,44 @@ def test_an_exploding_output_trips_the_force_limit(params):
     np.testing.assert_allclose(control.force_body_n, [0.0, 0.0, WEIGHT_N])
 
 
-def test_a_jumping_reference_is_refused_and_the_pose_held(params):
+def test_a_jumping_reference_is_refused_and_the_held_pose_slews_to_the_stream(params):
     supervisor = build_supervised_controller(params)
     q, q_dot = hover_state()
     supervisor.update(q, q_dot, hold([0, 0, 5, 0, 0, 0]))
-    jumped = Reference(np.array([3.0, 0, 5, 0, 0, 0]), np.ones(6), np.ones(6))
+    jumped = Reference(np.array([3.0, 0, 5, 0, 0, 0.5]), np.ones(6), np.ones(6))
     control, supervision = supervisor.update(q, q_dot, jumped)
     assert supervision.reference_reason == (
         'reference position jumped 3.000 m in one tick (limit reference_max_step_m = 0.5 m)')
     assert supervision.fault_reason is None
-    # flown: the held pose, exactly as a hold reference at the old pose would be
+    # flown: the old pose moved one tick at 1 m/s and 10 deg/s toward the stream, at rest
+    step = [1.0 * 0.004, 0, 5, 0, 0, math.radians(10.0) * 0.004]
     twin = build_supervised_controller(params)
     twin.update(q, q_dot, hold([0, 0, 5, 0, 0, 0]))
-    expected, _ = twin.update(q, q_dot, hold([0, 0, 5, 0, 0, 0]))
+    expected, _ = twin.update(q, q_dot, hold(step))
     np.testing.assert_array_equal(control.force_body_n, expected.force_body_n)
-    # the stream coming back near the held pose is accepted again
-    _, supervision = supervisor.update(q, q_dot, hold([0.2, 0, 5, 0, 0, 0]))
-    assert supervision.reference_reason is None
+    np.testing.assert_array_equal(control.torque_body_nm, expected.torque_body_nm)
+    # a stream that stays there is rejoined once the held pose is within one step of it:
+    # (3 - 0.5) m at 0.004 m per tick
+    ticks = 1
+    while supervision.reference_reason is not None:
+        _, supervision = supervisor.update(q, q_dot, jumped)
+        ticks += 1
+    assert ticks == math.ceil(2.5 / 0.004) + 1
 
 
 def test_reference_attitude_step_limit():
-    guard = ReferenceGuard(0.5, math.radians(10.0))
+    guard = ReferenceGuard(0.5, math.radians(10.0), 1.0, math.radians(10.0), 0.004)
     guard.check(hold([0, 0, 5, 0, 0, 3.1]))
     # across the +-pi wrap the step is small
     assert guard.check(hold([0, 0, 5, 0, 0, -3.1]))[1] is None
     flown, reason = guard.check(hold([0, 0, 5, 0, math.radians(15.0), -3.1]))
     assert reason == ('reference attitude jumped 15.00 deg in one tick (limit '
                       'reference_max_step_deg = 10.00 deg)')
-    np.testing.assert_array_equal(flown.q, [0, 0, 5, 0, 0, -3.1])
+    np.testing.assert_allclose(flown.q, [0, 0, 5, 0, math.radians(10.0) * 0.004, -3.1])
+    # a non-finite reference does not move the held pose
+    flown, reason = guard.check(hold([math.nan, 0, 5, 0, 0, 0]))
+    assert reason == 'reference position and attitude is not finite'
+    np.testing.assert_allclose(flown.q, [0, 0, 5, 0, math.radians(10.0) * 0.004, -3.1])
 
 
 def test_a_non_finite_first_reference_gives_the_failsafe(params):

@@ -14,12 +14,13 @@ ControllerGains is built in the on-set callback (refused with the ControlError s
 swapped in after the set; eta_hat is kept.
 
 Safety (safety.SupervisedController, the same as the offline loop's): a non-finite odom, a
-reference that jumps by more than reference_max_step_m / _deg (the last accepted pose is held)
-and a diverged output or eta_hat (reset to eta_hat0) each get one log sentence and a
-/diagnostics entry ('controller: reference' WARN, 'controller: fault' ERROR; OK when it
-clears); the failsafe wrench is hover-hold, body force (0, 0, m g), so every published value
-is finite. In realtime mode a wall-clock watchdog commands the same hover-hold at the control
-rate when no odom has come for odom_timeout_s ('controller: odom' ERROR) until odom returns.
+reference that jumps by more than reference_max_step_m / _deg (a held pose slews toward the
+stream at reference_recovery_*) and a diverged output or eta_hat (reset to eta_hat0) each
+get one log sentence and a /diagnostics entry ('controller: reference' WARN, 'controller:
+fault' ERROR; OK when it clears); the failsafe wrench is hover-hold, body force (0, 0, m g),
+so every published value is finite. In realtime mode a wall-clock watchdog commands the
+same hover-hold at the control rate when no odom has come for odom_timeout_s ('controller:
+odom' ERROR) until odom returns.
 """
 import sys
 import time
@@ -78,6 +79,10 @@ SPECS = (
               '0 = off', low=0.0),
     ParamSpec('reference_max_step_deg', DOUBLE, 'deg', 'largest reference attitude step per '
               'tick; 0 = off', low=0.0),
+    ParamSpec('reference_recovery_speed_mps', DOUBLE, 'm/s', 'speed at which the held pose '
+              'slews toward a refused reference stream', low=0.001),
+    ParamSpec('reference_recovery_rate_dps', DOUBLE, 'deg/s', 'the same per Euler angle',
+              low=0.001),
     ParamSpec('divergence.force_n', DOUBLE, 'N', '|wrench_cmd force| counted as diverged; '
               '0 = off', low=0.0),
     ParamSpec('divergence.torque_nm', DOUBLE, 'N m', '|wrench_cmd torque| counted as '
@@ -195,7 +200,8 @@ class ControllerNode(RoleNode):
         self._previous_ns = stamp_ns
         at = f' at t = {stamp_ns * 1e-9:.3f} s'
         self._report('reference', supervision.reference_reason and (
-            f'{supervision.reference_reason}{at}: holding the last accepted pose'),
+            f'{supervision.reference_reason}{at}: holding the pose, slewing toward the '
+            'stream at reference_recovery_speed_mps / _rate_dps'),
             'reference accepted again', Diagnostics.WARN)
         reset = f', eta_hat reset to {self.controller.eta_hat}' if supervision.reset else ''
         self._report('fault', supervision.fault_reason and (

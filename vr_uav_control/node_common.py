@@ -381,6 +381,11 @@ class RoleNode(Node):
         try:
             while self.context.ok() and not until.done():
                 executor.spin_until_future_complete(until, timeout_sec=SPIN_SLICE_S)
+        except RuntimeError:
+            # SIGINT shuts the context down under a running slice, and the EventsExecutor
+            # may then fail to hand a callback its argument; that is the end, not an error.
+            if self.context.ok():
+                raise
         finally:
             executor.shutdown()
 

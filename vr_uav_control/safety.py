@@ -78,19 +78,25 @@ def non_finite_field(named_arrays):
 class ReferenceGuard:
     """Refuses a reference that jumps from the last accepted one by more than a step per tick.
 
-    A refused reference is replaced by a hold of the last accepted pose (rates and
-    accelerations zero) until the stream comes back within one step of that pose. A
-    non-finite reference is refused the same way. 0 for a step turns its check off.
+    While refused, the controller flies a held pose (rates and accelerations zero) that
+    slews from the last accepted pose toward the incoming stream at `recovery_speed_mps` and
+    `recovery_rate_radps` per Euler angle, so a stream that really moved on (after a network
+    gap, a restarted setpoint node) is rejoined smoothly once the held pose comes within one
+    step of it. A non-finite reference is refused and does not move the held pose. 0 for a
+    step turns its check off.
     """
 
-    def __init__(self, max_step_m, max_step_rad):
+    def __init__(self, max_step_m, max_step_rad, recovery_speed_mps, recovery_rate_radps,
+                 control_dt_s):
         self.max_step_m = max_step_m
         self.max_step_rad = max_step_rad
+        self._slew_m = recovery_speed_mps * control_dt_s
+        self._slew_rad = recovery_rate_radps * control_dt_s
         self._accepted = None
         self.holding = False
 
     def check(self, reference: Reference):
-        """(reference to fly, None) or (hold of the last accepted pose, reason)."""
+        """(reference to fly, None) or (the held pose, reason); (None, reason) before any."""
         reason = self._reason(reference)
         if reason is None:
             self._accepted = reference
@@ -99,8 +105,21 @@ class ReferenceGuard:
         self.holding = True
         if self._accepted is None:
             return None, reason
+        held = self._accepted.q.copy()
+        if np.all(np.isfinite(reference.q)):
+            held = self._slewed(held, reference.q)
         zero = np.zeros(6)
-        return Reference(self._accepted.q.copy(), zero, zero.copy()), reason
+        self._accepted = Reference(held, zero, zero.copy())
+        return self._accepted, reason
+
+    def _slewed(self, held, target):
+        """`held` moved toward `target` by at most one tick of the recovery rates."""
+        offset = target[:3] - held[:3]
+        distance = float(np.linalg.norm(offset))
+        if distance > self._slew_m:
+            offset *= self._slew_m / distance
+        turn = np.clip(_wrap(target[3:] - held[3:]), -self._slew_rad, self._slew_rad)
+        return np.concatenate((held[:3] + offset, held[3:] + turn))
 
     def _reason(self, reference):
         field = non_finite_field((('position and attitude', reference.q),

@@ -175,7 +175,14 @@ def build_supervised_controller(params):
     step_deg = require_finite('reference_max_step_deg',
                               params.get('reference_max_step_deg', 10.0), low=0.0,
                               error=ControlError)
-    guard = ReferenceGuard(step_m, math.radians(step_deg))
+    speed = require_finite('reference_recovery_speed_mps',
+                           params.get('reference_recovery_speed_mps', 1.0), low=0.0,
+                           low_open=True, error=ControlError)
+    rate = require_finite('reference_recovery_rate_dps',
+                          params.get('reference_recovery_rate_dps', 10.0), low=0.0,
+                          low_open=True, error=ControlError)
+    guard = ReferenceGuard(step_m, math.radians(step_deg), speed, math.radians(rate),
+                           timing(params).control_dt_s)
     return SupervisedController(build_controller(params), vehicle(params), limits, guard)
 
 
