@@ -6,7 +6,9 @@ Each run is one `vr_uav_bringup` of the scenario (paper_6_3: 20 s at 250 Hz) wit
 `latency_log_path` on. Per run: the real-time factor the plant reports (sim time / wall time
 from tick 0 to the last tick, start-up and shutdown excluded) and the p50 / p99 of the wall
 latency from the plant's odom publish to the matching actuator_cmd arriving at the plant.
-The median over the runs is printed last. Targets: RTF >= 1.0, p99 <= 3 ms.
+The median over the runs is printed last. Targets: RTF >= 1.0, p99 <= 3 ms. Also per run:
+the CPU time of each node process from tick 0 to the last tick (sampled every 0.5 s from
+/proc), per tick.
 """
 import argparse
 import os
@@ -19,7 +21,10 @@ import tempfile
 import time
 
 import numpy as np
+from soak import node_children
 
+CPU_SAMPLE_S = 0.5                            # wall time between CPU readings, s
+CLOCK_TICKS_PER_S = os.sysconf('SC_CLK_TCK')  # unit of /proc/<pid>/stat utime, stime
 FINISHED = re.compile(r'finished: (\d+) ticks, ([\d.]+) s of sim time in ([\d.]+) s wall')
 
 
@@ -35,13 +40,37 @@ def one_run(scenario, out_dir, domain_id):
     command = [str(Path(sys.prefix) / 'bin' / 'vr_uav_bringup'), '--scenario', scenario,
                '--params-file', str(settings), '--out', str(out_dir / 'run')]
     start = time.monotonic()
-    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
+    plant_log = out_dir / 'run' / 'logs' / 'plant.log'
+    cpu_at_start, cpu_last = None, {}
+    while process.poll() is None:       # CPU seconds of every node, from tick 0 to the end
+        time.sleep(CPU_SAMPLE_S)
+        cpu = {role: cpu_seconds(pid) for role, pid in node_children(process.pid).items()}
+        cpu = {role: value for role, value in cpu.items() if value is not None}
+        log = plant_log.read_text() if plant_log.exists() else ''
+        if cpu_at_start is None and 'graph complete' in log:
+            cpu_at_start = cpu
+        if 'finished:' not in log:
+            cpu_last = cpu
+    if process.returncode:
+        raise subprocess.CalledProcessError(process.returncode, command)
     wall_s = time.monotonic() - start
     match = FINISHED.search((out_dir / 'run' / 'logs' / 'plant.log').read_text())
     ticks, sim_s, run_s = int(match.group(1)), float(match.group(2)), float(match.group(3))
     latency_ms = np.loadtxt(latency_path) * 1e-3
+    cpu_ms = {role: 1e3 * (cpu_last[role] - cpu_at_start[role]) / ticks
+              for role in sorted(cpu_last) if role in (cpu_at_start or {})}
     return (sim_s / run_s, float(np.nanpercentile(latency_ms, 50)),
-            float(np.nanpercentile(latency_ms, 99)), ticks / run_s, wall_s)
+            float(np.nanpercentile(latency_ms, 99)), ticks / run_s, wall_s, cpu_ms)
+
+
+def cpu_seconds(pid):
+    """User + system CPU seconds of process `pid` (/proc/<pid>/stat), None once it is gone."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text(encoding='ascii').rsplit(')', 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S
 
 
 def main(argv=None):
@@ -54,12 +83,14 @@ def main(argv=None):
     first_domain = int(os.environ.get('ROS_DOMAIN_ID', os.getpid() % 90 + 1))
     results = []
     for index in range(args.runs):
-        rtf, p50, p99, rate, wall_s = one_run(args.scenario, root / f'run{index}',
-                                              (first_domain + index) % 100 or 1)
+        rtf, p50, p99, rate, wall_s, cpu_ms = one_run(args.scenario, root / f'run{index}',
+                                                      (first_domain + index) % 100 or 1)
         results.append((rtf, p50, p99))
+        per_node = ', '.join(f'{role} {value:.2f}' for role, value in cpu_ms.items())
         print(f'run {index}: real-time factor {rtf:.2f} ({rate:.0f} ticks/s), odom -> '
               f'actuator_cmd latency p50 {p50:.2f} ms, p99 {p99:.2f} ms (whole bring-up '
-              f'{wall_s:.1f} s wall)', flush=True)
+              f'{wall_s:.1f} s wall); CPU per tick {sum(cpu_ms.values()):.2f} ms '
+              f'({per_node})', flush=True)
     rtf, p50, p99 = (statistics.median(column) for column in zip(*results, strict=True))
     print(f'median of {args.runs}: real-time factor {rtf:.2f} (target >= 1.0), latency p50 '
           f'{p50:.2f} ms, p99 {p99:.2f} ms (target <= 3 ms); runs in {root}')

@@ -2,17 +2,22 @@
 the `domain` and `probe` fixtures of the single-node tests."""
 import itertools
 import os
+from pathlib import Path
 import sys
 
 import pytest
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
 
 _DOMAINS = itertools.count(1)
+# The source tree: node processes started by the recorder tests import from it.
+SOURCE_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -36,3 +41,26 @@ def probe(domain):
     executor.shutdown()
     node.destroy_node()
     context.try_shutdown()
+
+
+@pytest.fixture
+def child_env(monkeypatch):
+    """Environment of this test's processes, set here too: a fresh domain id, this host only."""
+    domain_id = (os.getpid() + next(_DOMAINS)) % 100 + 1
+    env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+           'AMENT_PREFIX_PATH': sys.prefix}
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    # Children run the same vr_uav_sim as this process, whatever their working directory.
+    python_path = os.pathsep.join(filter(None, [str(SOURCE_ROOT), os.environ.get('PYTHONPATH')]))
+    return {**os.environ, 'PYTHONPATH': python_path}
+
+
+@pytest.fixture
+def context(child_env):
+    """A private rclpy Context on the test's domain, without signal handlers."""
+    context = Context()
+    rclpy.init(context=context, domain_id=int(child_env['ROS_DOMAIN_ID']),
+               signal_handler_options=SignalHandlerOptions.NO)
+    yield context
+    rclpy.try_shutdown(context=context)

@@ -22,18 +22,15 @@ from mcap.stream_reader import StreamReader
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
-from rclpy.signals import SignalHandlerOptions
 from rosbags.highlevel import AnyReader
 
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagError, BagReader, BagWriter
 from vr_uav_msgs_py.recover import main, recover_bag
-import vr_uav_sim
 
 CLOCK = '/clock'
 ODOM = '/vr_uav/odom'
@@ -276,7 +273,6 @@ def test_command_prints_counts_and_exits_2_on_a_bag_error(source, tmp_path, caps
 # A real recorder process, killed with SIGKILL while a stamped stream comes in.
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
-SOURCE_ROOT = Path(vr_uav_sim.__file__).resolve().parents[1]
 NAMESPACE = '/vr_uav'
 RECORDER_CHUNK_BYTES = 4096  # bytes: about five Odometry messages per chunk
 STREAM = 3000  # messages published, unpaced
@@ -289,29 +285,6 @@ TICK_NS = 4_000_000
 MATCH_TIMEOUT_S = 15.0
 ACK_TIMEOUT = Duration(seconds=10)
 EXIT_TIMEOUT_S = 15.0
-_domain_counter = itertools.count()
-
-
-@pytest.fixture
-def child_env(monkeypatch):
-    """Environment of this test's processes, set here too: a fresh domain id, this host only."""
-    domain_id = 60 + (os.getpid() + next(_domain_counter)) % 10
-    env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-           'AMENT_PREFIX_PATH': sys.prefix}
-    for name, value in env.items():
-        monkeypatch.setenv(name, value)
-    python_path = os.pathsep.join(filter(None, [str(SOURCE_ROOT), os.environ.get('PYTHONPATH')]))
-    return {**os.environ, 'PYTHONPATH': python_path}
-
-
-@pytest.fixture
-def context(child_env):
-    """A private rclpy Context on the test's domain, without signal handlers."""
-    context = Context()
-    rclpy.init(context=context, domain_id=int(child_env['ROS_DOMAIN_ID']),
-               signal_handler_options=SignalHandlerOptions.NO)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 def recorder_command(bag_dir, chunk_size_bytes):

@@ -5,9 +5,7 @@ Each test runs on its own ROS_DOMAIN_ID, discovery kept on this host. After a ha
 unpaced; each bag must hold all of it, per topic in order, logged at sim time, readable by
 our BagReader and by the independent `rosbags` library.
 """
-import itertools
 import json
-import os
 from pathlib import Path
 import signal
 import subprocess
@@ -18,11 +16,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from rclpy.signals import SignalHandlerOptions
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -31,11 +27,9 @@ from std_msgs.msg import Float64, String
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader
-import vr_uav_sim
 from vr_uav_sim.recorder_node import HeaderlessClock, header_stamp_ns, is_stamped
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
-SOURCE_ROOT = Path(vr_uav_sim.__file__).resolve().parents[1]
 NAMESPACE = '/vr_uav'
 TICKS = 500
 TICK_NS = 4_000_000  # 250 Hz
@@ -52,35 +46,11 @@ EXIT_TIMEOUT_S = 15.0
 # Test side of `description`: latched like the graph's, deep enough to hold every string.
 STRING_QOS = QoSProfile(depth=2 * TICKS, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_domain_counter = itertools.count()
 
 
 def stamp_ns(k):
     """Sim time of tick k; ticks start at 1 so that 0 means 'before the first clock'."""
     return (k + 1) * TICK_NS
-
-
-@pytest.fixture
-def child_env(monkeypatch):
-    """Environment of this test's processes, set here too: a fresh domain id, this host only."""
-    domain_id = (os.getpid() + next(_domain_counter)) % 100 + 1
-    env = {'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-           'AMENT_PREFIX_PATH': sys.prefix}
-    for name, value in env.items():
-        monkeypatch.setenv(name, value)
-    # Children run the same vr_uav_sim as this process, whatever their working directory.
-    python_path = os.pathsep.join(filter(None, [str(SOURCE_ROOT), os.environ.get('PYTHONPATH')]))
-    return {**os.environ, 'PYTHONPATH': python_path}
-
-
-@pytest.fixture
-def context(child_env):
-    """A private rclpy Context on the test's domain, without signal handlers."""
-    context = Context()
-    rclpy.init(context=context, domain_id=int(child_env['ROS_DOMAIN_ID']),
-               signal_handler_options=SignalHandlerOptions.NO)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 def recorder_command(*ros_args):
