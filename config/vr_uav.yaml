@@ -107,4 +107,5 @@
   ros__parameters:
     # Realtime mode (ours): no wrench_cmd this long (wall) -> hover-hold actuator_cmd
     # (m g / 4 N per rotor, tilts 0) at the control rate, ERROR on /diagnostics, until it returns.
-    wrench_timeout_s: 0.5       # s wall
+    wrench_timeout_s: 1.0       # s wall; above odom_timeout_s, so a lost odom alone (the
+                                # controller then sends hover-hold) does not trip it too

@@ -5,9 +5,9 @@ allocator/unallocated of the previous tick (its saturation freezes the adaptatio
 LockstepLoop): generalized_state(odom), reference_from_wire(reference), controller.update.
 It publishes controller/eta_hat (the estimate used this tick) and controller/constraint_error
 (lambda, Eq. 17), then wrench_cmd (force N, torque N m about the CoM, `base_link` axes)
-stamped t_k. Messages are matched by stamp, never "latest"; ticks run oldest first,
-except in realtime mode, where the newest tick with its odom and reference runs and older ones
-are dropped (a restarted controller does not fly its transient-local backlog).
+stamped t_k. Messages are matched by stamp, never "latest". In realtime mode the inputs are
+volatile (a restarted controller is not handed a transient-local backlog) and the newest
+complete tick runs, older ones are dropped (a controller that fell behind does not stay behind).
 
 Gains (`gains.*`) change at run time through the standard parameter services: a candidate
 ControllerGains is built in the on-set callback (refused with the ControlError sentence) and
@@ -133,11 +133,14 @@ class ControllerNode(RoleNode):
             self._watchdog_timer = self.create_timer(
                 timing(self.params).control_dt_s, self._check_odom,
                 clock=WallClock(clock_type=ClockType.STEADY_TIME))
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, LOCKSTEP_QOS)
+        # Realtime: volatile inputs. A transient-local reader that joins late (a restarted
+        # controller) is handed up to 1000 old ticks (4 s) and would fly them first.
+        inputs_qos = topics.LOCKSTEP_QOS if self.params['mode'] == 'realtime' else LOCKSTEP_QOS
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, inputs_qos)
         self.create_subscription(MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference,
-                                 LOCKSTEP_QOS)
+                                 inputs_qos)
         self.create_subscription(WrenchStamped, topics.UNALLOCATED, self._on_unallocated,
-                                 LOCKSTEP_QOS)
+                                 inputs_qos)
 
     def _on_odom(self, msg):
         stamp_ns, *odometry = conv.odom_from_msg(msg)
@@ -157,13 +160,15 @@ class ControllerNode(RoleNode):
         self._update()
 
     def _next_stamp(self):
-        """The tick to run next (its odom is here), or None.
+        """The stamp of the tick to run next, or None.
 
         Lockstep: the oldest odom. References arrive in stamp order, so an odom older than a
-        reference already here never gets its own (a (re)started controller's transient-local
-        backlogs of odom and reference need not start at the same tick): it is dropped.
+        reference already here never gets its own (the first odom and reference a (re)started
+        controller takes need not be of the same tick): it is dropped.
         Realtime: the newest odom that has its reference; older odom and references are
-        dropped, so a backlog (after a restart, up to 1000 transient-local ticks) is not flown.
+        dropped, so a controller that fell behind (its output gate opened late, the machine
+        paused) is current again at once instead of flying old ticks one per allocator round
+        trip.
         """
         if self.params['mode'] == 'realtime':
             complete = [stamp for stamp in self._odometry if stamp in self._references]

@@ -111,6 +111,7 @@ GATE_PERIOD_S = 0.02        # start-gate poll
 GATE_SETTLE_S = 0.5
 GATE_REPORT_S = 5.0         # a line naming what is missing, this often
 ACK_TIMEOUT = Duration(seconds=2.0)
+DIAGNOSTICS_ACK_TIMEOUT = Duration(seconds=5.0)
 _ZERO3 = np.zeros(3)
 
 
@@ -380,6 +381,9 @@ class PlantNode(RoleNode):
     def _fail(self, sentence):
         self.get_logger().error(sentence)
         self._timer.cancel()
+        # The process ends next: a /diagnostics status just published must be delivered first
+        # (a lost sample is repeated at the next DDS heartbeat, 3 s).
+        self._diagnostics._publisher.wait_for_all_acked(DIAGNOSTICS_ACK_TIMEOUT)
         self.exit_code = 1
         self.done.set_result(False)
 
