@@ -19,8 +19,6 @@ import sys
 import time
 
 from geometry_msgs.msg import WrenchStamped
-from rclpy.clock import Clock as WallClock
-from rclpy.clock import ClockType
 from sensor_msgs.msg import JointState
 
 from vr_uav_control.errors import ControlError
@@ -76,9 +74,8 @@ class AllocatorNode(RoleNode):
         self._stale_diagnostics = Diagnostics(self, STALE_STATUS)
         self._watchdog = Watchdog(self.params['wrench_timeout_s'])
         if self.params['mode'] == 'realtime':
-            self._watchdog_timer = self.create_timer(
-                timing(self.params).control_dt_s, self._check_fresh,
-                clock=WallClock(clock_type=ClockType.STEADY_TIME))
+            self._watchdog_timer = self.wall_timer(timing(self.params).control_dt_s,
+                                                   self._check_fresh)
         self._description_pub = publish_description(self, self.ROLE, self.params)
         self.gate_outputs({topics.ACTUATOR_CMD: self._command_pub,
                            topics.UNALLOCATED: self._unallocated_pub},

@@ -29,8 +29,6 @@ from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock as WallClock
-from rclpy.clock import ClockType
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -130,9 +128,8 @@ class ControllerNode(RoleNode):
                              for name in ('reference', 'fault', 'odom')}
         self._odom_watchdog = Watchdog(self.params['odom_timeout_s'])
         if self.params['mode'] == 'realtime':
-            self._watchdog_timer = self.create_timer(
-                timing(self.params).control_dt_s, self._check_odom,
-                clock=WallClock(clock_type=ClockType.STEADY_TIME))
+            self._watchdog_timer = self.wall_timer(timing(self.params).control_dt_s,
+                                                   self._check_odom)
         # Realtime: volatile inputs. A transient-local reader that joins late (a restarted
         # controller) is handed up to 1000 old ticks (4 s) and would fly them first.
         inputs_qos = topics.LOCKSTEP_QOS if self.params['mode'] == 'realtime' else LOCKSTEP_QOS
@@ -203,6 +200,19 @@ class ControllerNode(RoleNode):
         reference = reference_from_wire(*self._references.pop(stamp_ns))
         control, supervision = self.supervisor.update(q, q_dot, reference, saturated)
         self._previous_ns = stamp_ns
+        # Sentences are built only on a tick with something to say (a reason, or a fault to
+        # clear), not 250 times a second.
+        if supervision.reference_reason or supervision.fault_reason or self._faults:
+            self._report_supervision(stamp_ns, supervision)
+        # The header-less two first: published before wrench_cmd, they precede the next
+        # /clock causally, which is how the recorder gives them this tick's log time.
+        self._eta_pub.publish(conv.float64_to_msg(control.eta_hat))
+        self._lambda_pub.publish(conv.float64_array_to_msg(control.constraint_error))
+        self._wrench_pub.publish(conv.wrench_to_msg(
+            stamp_ns, control.force_body_n, control.torque_body_nm, topics.BODY_FRAME))
+
+    def _report_supervision(self, stamp_ns, supervision):
+        """The reference and fault statuses of one tick (see _report)."""
         at = f' at t = {stamp_ns * 1e-9:.3f} s'
         self._report('reference', supervision.reference_reason and (
             f'{supervision.reference_reason}{at}: holding the pose, slewing toward the '
@@ -212,12 +222,6 @@ class ControllerNode(RoleNode):
         self._report('fault', supervision.fault_reason and (
             f'{supervision.fault_reason}{at}: hover-hold commanded{reset}'),
             'controller output is sane again')
-        # The header-less two first: published before wrench_cmd, they precede the next
-        # /clock causally, which is how the recorder gives them this tick's log time.
-        self._eta_pub.publish(conv.float64_to_msg(control.eta_hat))
-        self._lambda_pub.publish(conv.float64_array_to_msg(control.constraint_error))
-        self._wrench_pub.publish(conv.wrench_to_msg(
-            stamp_ns, control.force_body_n, control.torque_body_nm, topics.BODY_FRAME))
 
     def _report(self, name, sentence, cleared, level=Diagnostics.ERROR):
         """Log + /diagnostics when fault `name` starts (sentence) or clears (sentence None);

@@ -294,6 +294,11 @@ class Diagnostics:
         msg.header.stamp = self._node.get_clock().now().to_msg()
         self._publisher.publish(msg)
 
+    def flush(self, timeout):
+        """Wait (rclpy Duration) until every reader acknowledged what was published: for a
+        node about to exit, whose writer could not resend a lost status."""
+        return self._publisher.wait_for_all_acked(timeout)
+
 
 def missing_endpoints(node, with_recorder):
     """What the lockstep graph still lacks, seen from `node`: a list of short phrases.
@@ -355,14 +360,18 @@ class RoleNode(Node):
         self._gated = [(publisher, expected_readers(topic, with_recorder))
                        for topic, publisher in publishers.items()]
         self._on_open = on_open
-        self._gate_timer = self.create_timer(
-            GATE_POLL_S, self._poll_outputs, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._gate_timer = self.wall_timer(GATE_POLL_S, self._poll_outputs)
 
     def _poll_outputs(self):
         if all(publisher.get_subscription_count() >= count for publisher, count in self._gated):
             self._gate_timer.cancel()
             self.outputs_matched = True
             self._on_open()
+
+    def wall_timer(self, period_s, callback):
+        """A timer on the steady wall clock (watchdogs, gates, pacing), not on sim time."""
+        return self.create_timer(period_s, callback,
+                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def configure(self):
         raise NotImplementedError

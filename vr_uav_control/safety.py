@@ -14,8 +14,7 @@ import numpy as np
 
 from vr_uav_control.controllers import ControlOutput, Reference
 from vr_uav_control.errors import ControlError
-
-ROTOR_COUNT = 4
+from vr_uav_sim.vehicle import ROTOR_COUNT
 
 
 def hover_hold_wrench(vehicle):

@@ -43,8 +43,6 @@ import time
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from rclpy.clock import Clock as WallClock
-from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -152,12 +150,11 @@ class PlantNode(RoleNode):
                                  LOCKSTEP_QOS)
         self.create_subscription(Vector3Stamped, topics.WIND_VELOCITY, self._on_wind_velocity,
                                  LOCKSTEP_QOS)
-        self._wall = WallClock(clock_type=ClockType.STEADY_TIME)
         self._created_s = self._gate_report_s = self._started_s = time.monotonic()
         self._progress_s = self._created_s
         self._complete_since_s = None
         self._odom_sent_ns = 0
-        self._timer = self.create_timer(GATE_PERIOD_S, self._check_gate, clock=self._wall)
+        self._timer = self.wall_timer(GATE_PERIOD_S, self._check_gate)
 
     def spin(self):
         super().spin(until=self.done)
@@ -195,11 +192,10 @@ class PlantNode(RoleNode):
         if self.timing.tick_count == 0:
             self._finish()
         elif self.params['mode'] == 'realtime':
-            self._timer = self.create_timer(self.timing.control_dt_s, self._realtime_tick,
-                                            clock=self._wall)
+            self._timer = self.wall_timer(self.timing.control_dt_s, self._realtime_tick)
         else:
-            self._timer = self.create_timer(min(1.0, self.params['lockstep_timeout_s'] / 4),
-                                            self._watchdog, clock=self._wall)
+            self._timer = self.wall_timer(min(1.0, self.params['lockstep_timeout_s'] / 4),
+                                          self._watchdog)
             self._publish_tick()
 
     # --- inputs -------------------------------------------------------------------------
@@ -357,8 +353,7 @@ class PlantNode(RoleNode):
         for topic in missing:
             self._catching_up.pop(topic, None)
         if self._pacer is None:
-            self._pacer = self.create_timer(self.timing.control_dt_s, self._lockstep_step,
-                                            clock=self._wall)
+            self._pacer = self.wall_timer(self.timing.control_dt_s, self._lockstep_step)
         self._progress_s = time.monotonic()
         self._lockstep_step()
 
@@ -383,7 +378,7 @@ class PlantNode(RoleNode):
         self._timer.cancel()
         # The process ends next: a /diagnostics status just published must be delivered first
         # (a lost sample is repeated at the next DDS heartbeat, 3 s).
-        self._diagnostics._publisher.wait_for_all_acked(DIAGNOSTICS_ACK_TIMEOUT)
+        self._diagnostics.flush(DIAGNOSTICS_ACK_TIMEOUT)
         self.exit_code = 1
         self.done.set_result(False)
 
