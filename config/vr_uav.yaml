@@ -49,7 +49,7 @@
     # (wall time) is declared lost; `continue` flies on (zero wind; hover-hold m g / 4 per
     # rotor, tilts 0, for actuator_cmd), paced at real time, reports ERROR and lets the input
     # rejoin when it returns; `abort` exits 1 naming it.
-    lockstep_timeout_s: 5.0     # s wall
+    lockstep_timeout_s: 5.0     # s wall (an input not heard yet at all: start_timeout_s)
     lost_input_policy: continue  # continue | abort
 
 /**/wind:

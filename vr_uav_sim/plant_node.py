@@ -10,7 +10,8 @@ Lockstep (default, `mode: lockstep`), tick k at t_k = k * period:
 It exits by itself after `duration_s` (code 0). Inputs stamped before the current tick
 (a restarted producer's backlog) are dropped.
 
-Lost inputs: an input of tick k missing for `lockstep_timeout_s` of wall time is named in one
+Lost inputs: an input of tick k missing for `lockstep_timeout_s` of wall time (an input that
+has never delivered a message yet: `start_timeout_s`) is named in one
 sentence (log and /diagnostics 'plant: inputs' ERROR). With `lost_input_policy: abort` the
 plant then exits with code 1; with `continue` the input is declared lost and no longer
 awaited: wind/wrench and wind/velocity are replaced by zero, actuator_cmd by the hover-hold
@@ -37,6 +38,7 @@ with the newest inputs received so far (zero-order hold; zero thrust and wind be
 `latency_log_path` (off when empty) writes, per tick, the wall time in microseconds from the
 odom publish to the matching actuator_cmd arriving here.
 """
+import math
 import sys
 import time
 
@@ -135,6 +137,7 @@ class PlantNode(RoleNode):
                              topics.WIND_WRENCH: (_ZERO3, _ZERO3),
                              topics.WIND_VELOCITY: _ZERO3}
         self._lost = set()
+        self._heard = set()         # inputs that have delivered at least one message
         self._catching_up = {}      # lost input whose producer is back -> newest stamp_ns
         self._pacer = None          # wall timer stepping the ticks while an input is lost
         self._stepped_s = 0.0       # wall time of the last step (pacing)
@@ -217,6 +220,7 @@ class PlantNode(RoleNode):
     def _receive(self, topic, stamp_ns, value):
         """Keep an input by stamp (a stale one is dropped), let a lost one rejoin, step."""
         current_ns = self._stamp_ns()
+        self._heard.add(topic)
         if self.params['mode'] == 'lockstep' and stamp_ns < current_ns:
             self._catch_up(topic, stamp_ns)
             return
@@ -329,11 +333,17 @@ class PlantNode(RoleNode):
 
     def _watchdog(self):
         timeout = self.params['lockstep_timeout_s']
-        if self.done.done() or time.monotonic() - self._progress_s <= timeout:
+        waited_s = time.monotonic() - self._progress_s
+        if self.done.done() or waited_s <= timeout:
             return
         stamp_ns = self._stamp_ns()
+        # An input never heard yet is starting up, not lost: its first sample can wait for
+        # the writer's DDS heartbeat (3 s) when the match completed just after it was sent.
+        # It gets start_timeout_s (0: forever), as the graph did before tick 0.
+        start_timeout = self.params['start_timeout_s'] or math.inf
         missing = [topic for topic, inputs in self._inputs.items()
-                   if topic not in self._lost and stamp_ns not in inputs]
+                   if topic not in self._lost and stamp_ns not in inputs
+                   and (topic in self._heard or waited_s > start_timeout)]
         if not missing:
             return
         sentence = (f'lockstep stalled at tick {self._tick} (t = {stamp_ns * 1e-9:.3f} s): no '
