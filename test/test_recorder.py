@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
@@ -247,6 +249,30 @@ def test_sigint_and_sigterm_each_close_a_bag_holding_every_message(context, star
         assert (f'recorded {sum(counts.values())} messages into {bag_dir}: '
                 + ', '.join(f'{topic} {count}' for topic, count in counts.items())
                 in stderr[bag_dir])
+
+
+def test_parameter_services_answer_while_recording(context, start_recorder, tmp_path):
+    """The record loop takes the raw subscriptions itself; its executor still serves
+    `ros2 param get` (here the same service through rclpy's parameter client)."""
+    bag_dir = tmp_path / 'bag'
+    process = start_recorder(bag_dir)
+    node = rclpy.create_node('recorder_param_test', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        client = AsyncParameterClient(node, f'{NAMESPACE}/recorder')
+        assert client.wait_for_services(timeout_sec=MATCH_TIMEOUT_S), process.communicate()
+        future = client.get_parameters(['bag_path', 'drain_timeout_s'])
+        executor.spin_until_future_complete(future, timeout_sec=EXIT_TIMEOUT_S)
+        assert [value.string_value for value in future.result().values[:1]] == [str(bag_dir)]
+        assert future.result().values[1].double_value == 0.5
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=EXIT_TIMEOUT_S)
+    assert process.returncode == 0, stderr
+    assert BagReader(bag_dir).message_counts[CLOCK] == 0
 
 
 def test_existing_bag_folder_is_refused(child_env, tmp_path):

@@ -3,17 +3,20 @@
 Subscriptions are raw (no deserialization) with the publishers' reliability and durability
 (transient local for `description`) and a reader history of RECORDER_DEPTH, deeper than the
 publishers' 1000: a recorder that falls behind a fast lockstep graph buffers the backlog
-instead of dropping the oldest messages.
+instead of dropping the oldest messages. No executor dispatches them: the record loop waits
+on one wait set and takes every queued message at each wake-up, at most one wake-up per
+BATCH_S (a Python callback per message cost ~0.2 ms of CPU, a core the lockstep chain needed);
+the executor only serves the node's parameter services, every POLL_S.
 
 Log time = sim time. A message that opens with a std_msgs/Header or is a rosgraph_msgs/Clock
 is logged at the stamp read straight from its CDR bytes. A header-less message (Float64,
 Float64MultiArray, String) is logged at the newest /clock PUBLISHED before it (0 before the
 first clock), judged by the publishers' source timestamps (the system clock of the one host
-the graph runs on), so neither DDS retransmissions nor the executor's order of serving
+the graph runs on), so neither DDS retransmissions nor the order of serving the
 topics can shift it by a tick: it waits until a later clock has been taken (HeaderlessClock).
 
 Shutdown: SIGINT and SIGTERM only flag a stop (rclpy's own handlers would shut the context
-down, leaving nothing to drain with). The recorder then keeps spinning until nothing has come
+down, leaving nothing to drain with). The recorder then keeps taking until nothing has come
 for `drain_timeout_s`, or until it takes a message published more than `drain_timeout_s`
 after the stop (the backlog is written; what follows is new traffic), or until a second
 signal. Then it closes the bag (MCAP summary and footer, metadata.yaml) exactly once, also
@@ -24,6 +27,7 @@ written through to the file as it fills, `chunk_size_bytes`), but no summary, fo
 metadata.yaml. `vr_uav_bag_recover BAG_DIR OUT_DIR` rebuilds a bag from those chunks.
 """
 from collections import deque
+from contextlib import ExitStack
 import functools
 from pathlib import Path
 import signal
@@ -33,8 +37,10 @@ import time
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -49,7 +55,11 @@ NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
 CHUNK_SIZE_BYTES = 1 << 20  # bytes, default MCAP chunk size (a SIGKILL loses the open chunk)
 CHUNK_SIZE_RANGE = IntegerRange(from_value=1 << 10, to_value=1 << 26, step=1)  # bytes
-POLL_S = 0.1  # s, how often the spin loop looks at the stop request
+POLL_S = 0.1  # s, how often the record loop looks at the stop request and serves services
+# s, shortest time between two wake-ups of the record loop: it then takes every message that
+# came meanwhile at once, instead of waking (and taking a core from the lockstep chain) for
+# each of the graph's 11 messages per tick. Reader history holds what waits meanwhile.
+BATCH_S = 0.005
 # Reader history per topic: 40 s of 250 Hz ticks; memory is taken only by an actual backlog.
 RECORDER_DEPTH = 10_000
 # First field types whose leading builtin_interfaces/Time is the message's sim time.
@@ -174,6 +184,13 @@ class _Channel:
         self.warned = False
 
 
+class TakenByRecordLoop(CallbackGroup):
+    """Callback group no executor serves: RecorderNode.record takes its messages itself."""
+
+    def can_execute(self, entity):
+        return False
+
+
 class RecorderNode(Node):
     """Raw subscriptions to the recorded topics, written into one BagWriter."""
 
@@ -185,6 +202,8 @@ class RecorderNode(Node):
         self._latest_clock_ns = 0  # sim ns, for stamps of an unknown encapsulation
         self._taken = 0  # messages taken (written or waiting for their clock)
         self._published_ns = 0  # source timestamp (ns) of the last message taken
+        self._record_loop_group = TakenByRecordLoop()
+        self._raw_subscriptions = []
         self._channels = [self._subscribe(topic, msg_class)
                           for topic, msg_class in self._topic_classes.items()]
         self._closed = False
@@ -239,8 +258,9 @@ class RecorderNode(Node):
             callback = self._on_stamped
         else:
             callback = self._on_headerless
-        self.create_subscription(msg_class, topic, functools.partial(callback, channel),
-                                 subscription_qos(topic), raw=True)
+        self._raw_subscriptions.append(self.create_subscription(
+            msg_class, topic, functools.partial(callback, channel), subscription_qos(topic),
+            callback_group=self._record_loop_group, raw=True))
         return channel
 
     def _describe(self):
@@ -294,12 +314,53 @@ class RecorderNode(Node):
         return sum(channel.count for channel in self._channels)
 
     def record(self, executor, stop):
-        """Spin until a stop is requested, then drain."""
-        while not stop.count:
-            executor.spin_once(timeout_sec=POLL_S)
-        self._drain(executor, stop)
+        """Record until a stop is requested, then drain.
 
-    def _drain(self, executor, stop):
+        The raw subscriptions are not served by `executor` (one Python dispatch per message
+        costs ~0.2 ms here): one wait set takes every message that came since the last
+        wake-up, at most one wake-up per BATCH_S. `executor` serves the node's parameter
+        and type-description services every POLL_S.
+        """
+        with ExitStack() as handles:
+            for subscription in self._raw_subscriptions:
+                handles.enter_context(subscription.handle)
+            wait_set = _rclpy.WaitSet(len(self._raw_subscriptions), 0, 0, 0, 0, 0,
+                                      self.context.handle)
+            served_s = time.monotonic()
+            while not stop.count:
+                self._take_ready(wait_set, POLL_S)
+                if time.monotonic() - served_s >= POLL_S:
+                    executor.spin_once(timeout_sec=0.0)
+                    served_s = time.monotonic()
+            self._drain(wait_set, stop)
+
+    def _take_ready(self, wait_set, timeout_s, published_by_ns=None):
+        """Wait up to timeout_s for a message, then take all that are queued; return how many.
+
+        Stops after a message published later than `published_by_ns` (source timestamp).
+        Then sleeps for what is left of BATCH_S since this wake-up.
+        """
+        woke_s = time.monotonic()
+        wait_set.clear_entities()
+        for subscription in self._raw_subscriptions:
+            wait_set.add_subscription(subscription.handle)
+        wait_set.wait(int(timeout_s * NS_PER_S))
+        ready = wait_set.get_ready_entities('subscription')
+        taken = 0
+        for subscription in self._raw_subscriptions:
+            if subscription.handle.pointer not in ready:
+                continue
+            while (message := subscription.handle.take_message(subscription.msg_type,
+                                                               True)) is not None:
+                subscription.callback(*message)
+                taken += 1
+                if published_by_ns is not None and self._published_ns > published_by_ns:
+                    return taken
+        if taken:
+            time.sleep(max(BATCH_S - (time.monotonic() - woke_s), 0.0))
+        return taken
+
+    def _drain(self, wait_set, stop):
         """Write the backlog and what is published within drain_timeout_s of the stop request.
 
         Ends when nothing came for drain_timeout_s, when the message just taken was published
@@ -307,11 +368,9 @@ class RecorderNode(Node):
         """
         published_by_ns = stop.wall_ns + int(self._drain_timeout_s * NS_PER_S)
         quiet_since_s = time.monotonic()
-        seen = self._taken
         while stop.count < 2 and self._published_ns <= published_by_ns:
-            executor.spin_once(timeout_sec=min(POLL_S, self._drain_timeout_s))
-            if self._taken != seen:
-                seen, quiet_since_s = self._taken, time.monotonic()
+            if self._take_ready(wait_set, min(POLL_S, self._drain_timeout_s), published_by_ns):
+                quiet_since_s = time.monotonic()
             elif time.monotonic() - quiet_since_s >= self._drain_timeout_s:
                 return
 
