@@ -42,8 +42,7 @@ from vr_uav_control.node_common import (
 from vr_uav_control.safety import Watchdog, hover_hold_command
 from vr_uav_control.scenario import build_allocator, timing, vehicle
 from vr_uav_control.tick_messages import rotor_speed_radps
-from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
+from vr_uav_msgs_py import cdr, topics
 
 SPECS = (SCENARIO, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
          *actuator_specs(),
@@ -80,26 +79,28 @@ class AllocatorNode(RoleNode):
         self.gate_outputs({topics.ACTUATOR_CMD: self._command_pub,
                            topics.UNALLOCATED: self._unallocated_pub},
                           self.params['wait_for_recorder'], self._allocate_pending)
-        self.create_subscription(WrenchStamped, topics.WRENCH_CMD, self._on_wrench, LOCKSTEP_QOS)
+        # wrench_cmd arrives as CDR bytes and the outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
+        self.create_subscription(WrenchStamped, topics.WRENCH_CMD, self._on_wrench, LOCKSTEP_QOS,
+                                 raw=True)
 
-    def _on_wrench(self, msg):
+    def _on_wrench(self, data):
         self._watchdog.feed(time.monotonic())
         if self._stale:
             self._stale = False
             self.get_logger().info('wrench_cmd is back')
             self._stale_diagnostics.report(Diagnostics.OK, 'wrench_cmd is back')
         if not self.outputs_matched:
-            self._pending.append(msg)
+            self._pending.append(data)
             return
-        self._allocate(msg)
+        self._allocate(data)
 
     def _allocate_pending(self):
-        for msg in self._pending:
-            self._allocate(msg)
+        for data in self._pending:
+            self._allocate(data)
         self._pending.clear()
 
-    def _allocate(self, msg):
-        stamp_ns, force, torque = conv.wrench_from_msg(msg)
+    def _allocate(self, data):
+        stamp_ns, force, torque = cdr.decode_wrench(data)
         try:
             allocation = self.allocator.allocate(force, torque)
         except ControlError as error:
@@ -135,13 +136,13 @@ class AllocatorNode(RoleNode):
             self._stale = True
             self._stale_diagnostics.report(Diagnostics.ERROR, sentence)
         stamp_ns = self.get_clock().now().nanoseconds
-        self._command_pub.publish(conv.actuators_to_msg(
+        self._command_pub.publish(cdr.encode_actuators(
             stamp_ns, thrust, alpha, beta, rotor_speed_radps(thrust, self._thrust_coeff)))
 
     def _publish(self, stamp_ns, thrust, alpha, beta, unallocated_force, unallocated_torque):
-        self._command_pub.publish(conv.actuators_to_msg(
+        self._command_pub.publish(cdr.encode_actuators(
             stamp_ns, thrust, alpha, beta, rotor_speed_radps(thrust, self._thrust_coeff)))
-        self._unallocated_pub.publish(conv.wrench_to_msg(
+        self._unallocated_pub.publish(cdr.encode_wrench(
             stamp_ns, unallocated_force, unallocated_torque, topics.BODY_FRAME))
 
 

@@ -58,8 +58,7 @@ from vr_uav_control.params_file import nest
 from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.safety import Watchdog, hover_hold_wrench
 from vr_uav_control.scenario import build_supervised_controller, timing, vehicle
-from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
+from vr_uav_msgs_py import cdr, topics
 
 GAINS = 'gains.'
 
@@ -133,26 +132,27 @@ class ControllerNode(RoleNode):
         # Realtime: volatile inputs. A transient-local reader that joins late (a restarted
         # controller) is handed up to 1000 old ticks (4 s) and would fly them first.
         inputs_qos = topics.LOCKSTEP_QOS if self.params['mode'] == 'realtime' else LOCKSTEP_QOS
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, inputs_qos)
+        # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, inputs_qos, raw=True)
         self.create_subscription(MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference,
-                                 inputs_qos)
+                                 inputs_qos, raw=True)
         self.create_subscription(WrenchStamped, topics.UNALLOCATED, self._on_unallocated,
-                                 inputs_qos)
+                                 inputs_qos, raw=True)
 
-    def _on_odom(self, msg):
-        stamp_ns, *odometry = conv.odom_from_msg(msg)
+    def _on_odom(self, data):
+        stamp_ns, *odometry = cdr.decode_odom(data)
         self._odometry[stamp_ns] = odometry
         self._odom_watchdog.feed(time.monotonic())
         self._report('odom', None, 'odom is back')
         self._update()
 
-    def _on_reference(self, msg):
-        stamp_ns, *wire = conv.reference_from_msg(msg)
+    def _on_reference(self, data):
+        stamp_ns, *wire = cdr.decode_reference(data)
         self._references[stamp_ns] = wire
         self._update()
 
-    def _on_unallocated(self, msg):
-        stamp_ns, force, torque = conv.wrench_from_msg(msg)
+    def _on_unallocated(self, data):
+        stamp_ns, force, torque = cdr.decode_wrench(data, topics.UNALLOCATED)
         self._unallocated[stamp_ns] = np.concatenate((force, torque))
         self._update()
 
@@ -206,9 +206,9 @@ class ControllerNode(RoleNode):
             self._report_supervision(stamp_ns, supervision)
         # The header-less two first: published before wrench_cmd, they precede the next
         # /clock causally, which is how the recorder gives them this tick's log time.
-        self._eta_pub.publish(conv.float64_to_msg(control.eta_hat))
-        self._lambda_pub.publish(conv.float64_array_to_msg(control.constraint_error))
-        self._wrench_pub.publish(conv.wrench_to_msg(
+        self._eta_pub.publish(cdr.encode_float64(control.eta_hat))
+        self._lambda_pub.publish(cdr.encode_float64_array(control.constraint_error))
+        self._wrench_pub.publish(cdr.encode_wrench(
             stamp_ns, control.force_body_n, control.torque_body_nm, topics.BODY_FRAME))
 
     def _report_supervision(self, stamp_ns, supervision):
@@ -251,7 +251,7 @@ class ControllerNode(RoleNode):
                      f'odom_timeout_s = {self._odom_watchdog.timeout_s} s): hover-hold '
                      'commanded', None)
         force, torque = self._failsafe_wrench
-        self._wrench_pub.publish(conv.wrench_to_msg(stamp_ns, force, torque,
+        self._wrench_pub.publish(cdr.encode_wrench(stamp_ns, force, torque,
                                                     topics.BODY_FRAME))
 
     def _gain_changes(self, parameters):

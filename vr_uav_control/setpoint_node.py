@@ -57,8 +57,8 @@ from vr_uav_control.scenario import (
     timing,
     vehicle,
 )
+from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
 
 _MISSION_UNITS = {'start_s': 's', 'end_s': 's', 'x_m': 'm', 'y_m': 'm', 'z_m': 'm',
                   'roll_deg': 'deg', 'pitch_deg': 'deg', 'yaw_deg': 'deg'}
@@ -109,12 +109,12 @@ class SetpointNode(RoleNode):
         self._description_pub = publish_description(self, self.ROLE, self.params)
         self.gate_outputs({topics.REFERENCE: self._reference_pub},
                           self.params['wait_for_recorder'], self._answer)
-        self.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS)
+        self.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS, raw=True)
         self.create_subscription(PoseStamped, topics.SETPOINT, self._on_goal,
                                  topics.qos_for(topics.SETPOINT))
 
-    def _on_clock(self, msg):
-        stamp_ns = conv.clock_from_msg(msg)
+    def _on_clock(self, data):
+        stamp_ns = cdr.decode_clock(data)
         if stamp_ns < self._next_stamp_ns:
             return
         self._next_stamp_ns = stamp_ns + self.timing.period_ns
@@ -125,7 +125,7 @@ class SetpointNode(RoleNode):
     def _answer(self):
         for stamp_ns in self._pending_ns:
             wire = reference_to_wire(self.trajectory.sample(stamp_ns * 1e-9))
-            self._reference_pub.publish(conv.reference_to_msg(stamp_ns, *wire))
+            self._reference_pub.publish(cdr.encode_reference(stamp_ns, *wire))
         self._pending_ns.clear()
 
     def _on_goal(self, msg):

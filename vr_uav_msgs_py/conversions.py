@@ -193,14 +193,9 @@ def vector3_from_msg(msg):
     return stamp_from_msg(msg.header), _xyz(msg.vector)
 
 
-def actuators_to_msg(stamp_ns, thrust_n, alpha_rad, beta_rad, rotor_speed_radps,
-                     tilt_rate_radps=None):
-    """sensor_msgs/JointState over JOINT_NAMES for 4 rotors (each argument shape (4,)).
-
-    rotorI_spin: position 0, velocity = rotor speed (rad/s), effort = thrust (N).
-    rotorI_alpha / rotorI_beta: position = tilt angle (rad), velocity = tilt rate (rad/s) or 0,
-    effort 0. tilt_rate_radps is None or shape (2, 4): (alpha rates, beta rates).
-    """
+def actuator_fields(thrust_n, alpha_rad, beta_rad, rotor_speed_radps, tilt_rate_radps=None):
+    """(position, velocity, effort) float64 arrays (12,) over JOINT_NAMES, as actuators_to_msg
+    fills them."""
     position = np.zeros(len(JOINT_NAMES))
     position[_ALPHA] = alpha_rad
     position[_BETA] = beta_rad
@@ -210,6 +205,19 @@ def actuators_to_msg(stamp_ns, thrust_n, alpha_rad, beta_rad, rotor_speed_radps,
         velocity[_ALPHA], velocity[_BETA] = tilt_rate_radps
     effort = np.zeros(len(JOINT_NAMES))
     effort[_SPIN] = thrust_n
+    return position, velocity, effort
+
+
+def actuators_to_msg(stamp_ns, thrust_n, alpha_rad, beta_rad, rotor_speed_radps,
+                     tilt_rate_radps=None):
+    """sensor_msgs/JointState over JOINT_NAMES for 4 rotors (each argument shape (4,)).
+
+    rotorI_spin: position 0, velocity = rotor speed (rad/s), effort = thrust (N).
+    rotorI_alpha / rotorI_beta: position = tilt angle (rad), velocity = tilt rate (rad/s) or 0,
+    effort 0. tilt_rate_radps is None or shape (2, 4): (alpha rates, beta rates).
+    """
+    position, velocity, effort = actuator_fields(thrust_n, alpha_rad, beta_rad,
+                                                 rotor_speed_radps, tilt_rate_radps)
     msg = JointState(name=list(JOINT_NAMES))
     _set_stamp(msg.header.stamp, stamp_ns)
     msg.position = array('d', position.tobytes())
@@ -237,19 +245,24 @@ def _joint_values(values, field, count, order):
     return out.copy() if order is None else out[order]
 
 
+def actuator_values(stamp_ns, names, position, velocity, effort):
+    """actuators_from_msg's result from a JointState's fields (float64 buffers)."""
+    order = _joint_order(names)
+    count = len(names)
+    position = _joint_values(position, 'position', count, order)
+    velocity = _joint_values(velocity, 'velocity', count, order)
+    effort = _joint_values(effort, 'effort', count, order)
+    return stamp_ns, effort[_SPIN], position[_ALPHA], position[_BETA], velocity[_SPIN]
+
+
 def actuators_from_msg(msg):
     """(stamp_ns, thrust_n (4,), alpha_rad (4,), beta_rad (4,), rotor_speed_radps (4,)).
 
     Joints are looked up by name, in any order; extra joints are ignored. Raises ValueError
     naming a missing joint, or when position/velocity/effort do not match the names in length.
     """
-    order = _joint_order(msg.name)
-    count = len(msg.name)
-    position = _joint_values(msg.position, 'position', count, order)
-    velocity = _joint_values(msg.velocity, 'velocity', count, order)
-    effort = _joint_values(msg.effort, 'effort', count, order)
-    return (stamp_from_msg(msg.header), effort[_SPIN], position[_ALPHA], position[_BETA],
-            velocity[_SPIN])
+    return actuator_values(stamp_from_msg(msg.header), msg.name, msg.position, msg.velocity,
+                           msg.effort)
 
 
 def float64_to_msg(value):

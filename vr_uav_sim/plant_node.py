@@ -77,8 +77,7 @@ from vr_uav_control.node_common import (
 from vr_uav_control.safety import hover_hold_command
 from vr_uav_control.scenario import build_plant, timing
 from vr_uav_control.tick_messages import rotor_speed_radps
-from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
+from vr_uav_msgs_py import cdr, topics
 from vr_uav_sim.wind import WindSample
 
 SPECS = (
@@ -148,11 +147,13 @@ class PlantNode(RoleNode):
         self._odom_pub = self.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS)
         self._state_pub = self.create_publisher(JointState, topics.ACTUATOR_STATE, LOCKSTEP_QOS)
         self._description_pub = publish_description(self, self.ROLE, self.params)
-        self.create_subscription(JointState, topics.ACTUATOR_CMD, self._on_command, LOCKSTEP_QOS)
+        # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
+        self.create_subscription(JointState, topics.ACTUATOR_CMD, self._on_command, LOCKSTEP_QOS,
+                                 raw=True)
         self.create_subscription(WrenchStamped, topics.WIND_WRENCH, self._on_wind_wrench,
-                                 LOCKSTEP_QOS)
+                                 LOCKSTEP_QOS, raw=True)
         self.create_subscription(Vector3Stamped, topics.WIND_VELOCITY, self._on_wind_velocity,
-                                 LOCKSTEP_QOS)
+                                 LOCKSTEP_QOS, raw=True)
         self._created_s = self._gate_report_s = self._started_s = time.monotonic()
         self._progress_s = self._created_s
         self._complete_since_s = None
@@ -203,18 +204,18 @@ class PlantNode(RoleNode):
 
     # --- inputs -------------------------------------------------------------------------
 
-    def _on_command(self, msg):
-        stamp_ns, thrust, alpha, beta, _ = conv.actuators_from_msg(msg)
+    def _on_command(self, data):
+        stamp_ns, thrust, alpha, beta, _ = cdr.decode_actuators(data)
         if self._latency_us is not None and stamp_ns == self._stamp_ns():
             self._latency_us[self._tick] = (time.perf_counter_ns() - self._odom_sent_ns) * 1e-3
         self._receive(topics.ACTUATOR_CMD, stamp_ns, (thrust, alpha, beta))
 
-    def _on_wind_wrench(self, msg):
-        stamp_ns, force, torque = conv.wrench_from_msg(msg)
+    def _on_wind_wrench(self, data):
+        stamp_ns, force, torque = cdr.decode_wrench(data, topics.WIND_WRENCH)
         self._receive(topics.WIND_WRENCH, stamp_ns, (force, torque))
 
-    def _on_wind_velocity(self, msg):
-        stamp_ns, velocity = conv.vector3_from_msg(msg)
+    def _on_wind_velocity(self, data):
+        stamp_ns, velocity = cdr.decode_vector3(data)
         self._receive(topics.WIND_VELOCITY, stamp_ns, velocity)
 
     def _receive(self, topic, stamp_ns, value):
@@ -267,12 +268,12 @@ class PlantNode(RoleNode):
         stamp_ns = self._stamp_ns()
         odometry = self.sensors.measure()
         realized = self.plant.actuators
-        self._clock_pub.publish(conv.clock_to_msg(stamp_ns))
-        odom = conv.odom_to_msg(stamp_ns, odometry.position_m, odometry.quaternion_wxyz,
+        self._clock_pub.publish(cdr.encode_clock(stamp_ns))
+        odom = cdr.encode_odom(stamp_ns, odometry.position_m, odometry.quaternion_wxyz,
                                 odometry.velocity_body_mps, odometry.angular_velocity_body_radps)
         self._odom_sent_ns = time.perf_counter_ns()
         self._odom_pub.publish(odom)
-        self._state_pub.publish(conv.actuators_to_msg(
+        self._state_pub.publish(cdr.encode_actuators(
             stamp_ns, realized.thrust_n, realized.alpha_rad, realized.beta_rad,
             rotor_speed_radps(realized.thrust_n, self.plant.vehicle.thrust_coeff),
             realized.tilt_rate_radps))

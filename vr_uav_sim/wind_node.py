@@ -29,8 +29,7 @@ from vr_uav_control.node_common import (
     timing_specs,
 )
 from vr_uav_control.scenario import build_wind
-from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
+from vr_uav_msgs_py import cdr, topics
 
 
 def _model_specs(model, rows):
@@ -90,10 +89,10 @@ class WindNode(RoleNode):
         self.gate_outputs({topics.WIND_WRENCH: self._wrench_pub,
                            topics.WIND_VELOCITY: self._velocity_pub},
                           self.params['wait_for_recorder'], self._answer)
-        self.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS)
+        self.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS, raw=True)
 
-    def _on_clock(self, msg):
-        stamp_ns = conv.clock_from_msg(msg)
+    def _on_clock(self, data):
+        stamp_ns = cdr.decode_clock(data)
         if stamp_ns <= self._received_ns:
             return
         self._received_ns = stamp_ns
@@ -104,9 +103,9 @@ class WindNode(RoleNode):
     def _answer(self):
         for stamp_ns in self._pending_ns:
             sample = self.wind.sample(stamp_ns * 1e-9)
-            self._wrench_pub.publish(conv.wrench_to_msg(
+            self._wrench_pub.publish(cdr.encode_wrench(
                 stamp_ns, sample.force_world_n, sample.torque_world_nm, topics.WORLD_FRAME))
-            self._velocity_pub.publish(conv.vector3_to_msg(
+            self._velocity_pub.publish(cdr.encode_vector3(
                 stamp_ns, sample.air_velocity_world_mps, topics.WORLD_FRAME))
         self._pending_ns.clear()
 
