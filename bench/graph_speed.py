@@ -1,6 +1,7 @@
 """Speed of the six-process lockstep graph (not a test: it prints figures).
 
     python bench/graph_speed.py [--runs 3] [--scenario paper_6_3] [--out bench_out]
+                                [--params-file extra.yaml ...]
 
 Each run is one `vr_uav_bringup` of the scenario (paper_6_3: 20 s at 250 Hz) with the plant's
 `latency_log_path` on. Per run: the real-time factor the plant reports (sim time / wall time
@@ -8,7 +9,8 @@ from tick 0 to the last tick, start-up and shutdown excluded) and the p50 / p99 
 latency from the plant's odom publish to the matching actuator_cmd arriving at the plant.
 The median over the runs is printed last. Targets: RTF >= 1.0, p99 <= 3 ms. Also per run:
 the CPU time of each node process from tick 0 to the last tick (sampled every 0.5 s from
-/proc), per tick.
+/proc), per tick, and a two-process pipe ping-pong measured just before the run: on a shared
+VM the graph's figures move with it (cross-process wake-ups are the graph's main cost).
 """
 import argparse
 import os
@@ -28,8 +30,9 @@ CLOCK_TICKS_PER_S = os.sysconf('SC_CLK_TCK')  # unit of /proc/<pid>/stat utime, 
 FINISHED = re.compile(r'finished: (\d+) ticks, ([\d.]+) s of sim time in ([\d.]+) s wall')
 
 
-def one_run(scenario, out_dir, domain_id):
-    """(real-time factor, p50 ms, p99 ms, ticks per wall s, bring-up wall s) of one run."""
+def one_run(scenario, out_dir, domain_id, params_files=()):
+    """(real-time factor, p50 ms, p99 ms, ticks per wall s, bring-up wall s, CPU ms per tick
+    per node) of one run; params_files are passed to the bring-up before the bench's own."""
     latency_path = out_dir / 'latency_us.txt'
     settings = out_dir / 'bench.yaml'
     out_dir.mkdir(parents=True)
@@ -37,8 +40,10 @@ def one_run(scenario, out_dir, domain_id):
                         f'    latency_log_path: {latency_path}\n', encoding='utf-8')
     env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id)}
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    command = [str(Path(sys.prefix) / 'bin' / 'vr_uav_bringup'), '--scenario', scenario,
-               '--params-file', str(settings), '--out', str(out_dir / 'run')]
+    command = [str(Path(sys.prefix) / 'bin' / 'vr_uav_bringup'), '--scenario', scenario]
+    for path in (*params_files, settings):
+        command += ['--params-file', str(path)]
+    command += ['--out', str(out_dir / 'run')]
     start = time.monotonic()
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
     plant_log = out_dir / 'run' / 'logs' / 'plant.log'
@@ -64,6 +69,29 @@ def one_run(scenario, out_dir, domain_id):
             float(np.nanpercentile(latency_ms, 99)), ticks / run_s, wall_s, cpu_ms)
 
 
+def wakeup_round_trip_us(round_trips=20_000):
+    """Machine gauge: mean wall time (us) of a one-byte ping-pong between two
+    processes over pipes, i.e. two cross-process wake-ups. A shared or throttled host
+    shows here first (15 us on a quiet two-core VM, 40 us on a busy one)."""
+    ping_read, ping_write = os.pipe()
+    pong_read, pong_write = os.pipe()
+    child = os.fork()
+    if child == 0:
+        for _ in range(round_trips):
+            os.read(ping_read, 1)
+            os.write(pong_write, b'x')
+        os._exit(0)
+    start = time.perf_counter()
+    for _ in range(round_trips):
+        os.write(ping_write, b'x')
+        os.read(pong_read, 1)
+    elapsed = time.perf_counter() - start
+    os.waitpid(child, 0)
+    for fd in (ping_read, ping_write, pong_read, pong_write):
+        os.close(fd)
+    return elapsed / round_trips * 1e6
+
+
 def cpu_seconds(pid):
     """User + system CPU seconds of process `pid` (/proc/<pid>/stat), None once it is gone."""
     try:
@@ -78,19 +106,23 @@ def main(argv=None):
     parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--scenario', default='paper_6_3')
     parser.add_argument('--out', type=Path, help='keep the runs here (default: a temp dir)')
+    parser.add_argument('--params-file', action='append', default=[], type=Path,
+                        metavar='YAML', help='extra parameters for the bring-up (repeatable)')
     args = parser.parse_args(argv)
     root = args.out or Path(tempfile.mkdtemp(prefix='graph_speed_'))
     first_domain = int(os.environ.get('ROS_DOMAIN_ID', os.getpid() % 90 + 1))
     results = []
     for index in range(args.runs):
+        wakeup_us = wakeup_round_trip_us()
         rtf, p50, p99, rate, wall_s, cpu_ms = one_run(args.scenario, root / f'run{index}',
-                                                      (first_domain + index) % 100 or 1)
+                                                      (first_domain + index) % 100 or 1,
+                                                      args.params_file)
         results.append((rtf, p50, p99))
         per_node = ', '.join(f'{role} {value:.2f}' for role, value in cpu_ms.items())
         print(f'run {index}: real-time factor {rtf:.2f} ({rate:.0f} ticks/s), odom -> '
               f'actuator_cmd latency p50 {p50:.2f} ms, p99 {p99:.2f} ms (whole bring-up '
               f'{wall_s:.1f} s wall); CPU per tick {sum(cpu_ms.values()):.2f} ms '
-              f'({per_node})', flush=True)
+              f'({per_node}); pipe ping-pong before the run {wakeup_us:.0f} us', flush=True)
     rtf, p50, p99 = (statistics.median(column) for column in zip(*results, strict=True))
     print(f'median of {args.runs}: real-time factor {rtf:.2f} (target >= 1.0), latency p50 '
           f'{p50:.2f} ms, p99 {p99:.2f} ms (target <= 3 ms); runs in {root}')

@@ -64,11 +64,12 @@ def start_recorder(child_env):
     """Starts recorder processes in the test's domain; kills any still running at the end."""
     processes = []
 
-    def start(bag_dir):
+    def start(bag_dir, *ros_args):
         process = subprocess.Popen(
             recorder_command('--params-file', str(CONFIG / 'vr_uav.yaml'),
                              '--params-file', str(CONFIG / 'scenarios' / 'paper_6_3.yaml'),
-                             '-p', f'bag_path:={bag_dir}', '-r', f'__ns:={NAMESPACE}'),
+                             '-p', f'bag_path:={bag_dir}', '-r', f'__ns:={NAMESPACE}',
+                             *ros_args),
             env=child_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         processes.append(process)
         return process
@@ -249,6 +250,66 @@ def test_sigint_and_sigterm_each_close_a_bag_holding_every_message(context, star
         assert (f'recorded {sum(counts.values())} messages into {bag_dir}: '
                 + ', '.join(f'{topic} {count}' for topic, count in counts.items())
                 in stderr[bag_dir])
+
+
+def test_messages_a_stopped_recorder_never_got_are_counted_and_said(context, start_recorder,
+                                                                   tmp_path):
+    """SIGSTOP the recorder, publish three writer histories of odom, SIGCONT: the writer
+    kept only its last 1000, and the recorder names exactly how many it never got."""
+    bag_dir = tmp_path / 'bag'
+    source = Source(context)
+    published = 3 * topics.LOCKSTEP_QOS.depth
+    try:
+        process = start_recorder(bag_dir)
+        source.wait_matched([process])
+        source.handshake()
+        process.send_signal(signal.SIGSTOP)
+        for k in range(published):
+            source.odom.publish(conv.odom_to_msg(stamp_ns(k), [k, 0, 0], [1, 0, 0, 0],
+                                                 [0, 0, 0], [0, 0, 0]))
+        process.send_signal(signal.SIGCONT)
+        assert source.odom.wait_for_all_acked(ACK_TIMEOUT)
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=EXIT_TIMEOUT_S)
+    finally:
+        source.destroy()
+    assert process.returncode == 0, stderr
+    positions = [msg.pose.pose.position.x for topic, _, msg in BagReader(bag_dir).messages()
+                 if topic == ODOM]
+    recorded = [x for x in positions if x >= 0]      # without the handshake probe
+    lost = published - len(recorded)
+    assert 0 < lost < published    # the SHM queue of the reader also held some
+    assert recorded == sorted(recorded) and recorded[-1] == published - 1
+    assert stderr.count(f'{ODOM}: ') == 1            # one sentence at the first gap
+    assert 'messages published were never received' in stderr
+    assert f'the bag misses {lost} published messages: {ODOM} {lost}' in stderr
+
+
+def thread_nice_values(pid):
+    """{thread id: nice value} of a process, from /proc/<pid>/task/<tid>/stat (field 19)."""
+    values = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        fields = (task / 'stat').read_text(encoding='ascii').rsplit(')', 1)[1].split()
+        values[int(task.name)] = int(fields[16])
+    return values
+
+
+@pytest.mark.parametrize('nice', [19, 0])
+def test_only_the_record_loop_thread_is_niced(context, start_recorder, tmp_path, nice):
+    """The thread that takes and writes runs at `nice`; the DDS threads keep the process's 0."""
+    process = start_recorder(tmp_path / 'bag', '-p', f'nice:={nice}')
+    try:
+        source = Source(context)
+        source.wait_matched([process])      # subscribed: the loop is running
+        values = thread_nice_values(process.pid)
+        source.destroy()
+    finally:
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=EXIT_TIMEOUT_S)
+    assert process.returncode == 0, stderr
+    main_thread = values.pop(process.pid)
+    assert main_thread == nice
+    assert len(values) >= 3 and set(values.values()) == {0}
 
 
 def test_parameter_services_answer_while_recording(context, start_recorder, tmp_path):

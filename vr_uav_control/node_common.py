@@ -177,7 +177,7 @@ MODE = ParamSpec('mode', STRING, '', 'lockstep (deterministic, stamp-matched) or
 ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 ROS_PARAMETER_PREFIXES = ('qos_overrides.',)
 # The recorder is not a RoleNode; its parameters (recorder_node) count as known graph-wide.
-RECORDER_PARAMETERS = ('bag_path', 'drain_timeout_s', 'topics', 'chunk_size_bytes')
+RECORDER_PARAMETERS = ('bag_path', 'drain_timeout_s', 'topics', 'chunk_size_bytes', 'nice')
 
 
 def plain(value):

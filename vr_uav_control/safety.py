@@ -48,14 +48,14 @@ def divergence(control: ControlOutput, eta_hat, limits: DivergenceLimits):
     for name, values in (('wrench_cmd force', control.force_body_n),
                          ('wrench_cmd torque', control.torque_body_nm),
                          ('constraint error lambda', control.constraint_error),
-                         ('adaptive estimate eta_hat', np.atleast_1d(eta_hat))):
-        if not np.all(np.isfinite(values)):
+                         ('adaptive estimate eta_hat', eta_hat)):
+        if not _finite(values):
             return f'{name} is not finite ({_values(values)})'
-    force = float(np.linalg.norm(control.force_body_n))
+    force = _norm(control.force_body_n)
     if force > limits.force_n:
         return (f'|wrench_cmd force| = {force:.4g} N exceeds divergence.force_n = '
                 f'{limits.force_n} N')
-    torque = float(np.linalg.norm(control.torque_body_nm))
+    torque = _norm(control.torque_body_nm)
     if torque > limits.torque_nm:
         return (f'|wrench_cmd torque| = {torque:.4g} N m exceeds divergence.torque_nm = '
                 f'{limits.torque_nm} N m')
@@ -67,11 +67,22 @@ def _values(values):
 
 
 def non_finite_field(named_arrays):
-    """The name of the first (name, array) pair holding NaN or inf, else None."""
+    """The name of the first (name, array or scalar) pair holding NaN or inf, else None."""
     for name, values in named_arrays:
-        if not np.all(np.isfinite(values)):
+        if not _finite(values):
             return name
     return None
+
+
+def _finite(values):
+    """True if no element is NaN or inf. On Python floats: numpy's isfinite + all costs
+    ~2.5 us per small array, this ~0.4 us, and the controller checks seven arrays a tick."""
+    return all(map(math.isfinite, np.ravel(values).tolist()))
+
+
+def _norm(vector):
+    """Euclidean norm of a small float array (math.hypot: a fifth of np.linalg.norm's cost)."""
+    return math.hypot(*vector.tolist())
 
 
 class ReferenceGuard:
@@ -128,11 +139,11 @@ class ReferenceGuard:
             return f'reference {field} is not finite'
         if self._accepted is None:
             return None
-        step = float(np.linalg.norm(reference.q[:3] - self._accepted.q[:3]))
+        step = _norm(reference.q[:3] - self._accepted.q[:3])
         if self.max_step_m and step > self.max_step_m:
             return (f'reference position jumped {step:.3f} m in one tick (limit '
                     f'reference_max_step_m = {self.max_step_m} m)')
-        turn = float(np.max(np.abs(_wrap(reference.q[3:] - self._accepted.q[3:]))))
+        turn = max(map(abs, _wrap(reference.q[3:] - self._accepted.q[3:]).tolist()))
         if self.max_step_rad and turn > self.max_step_rad:
             return (f'reference attitude jumped {math.degrees(turn):.2f} deg in one tick (limit '
                     f'reference_max_step_deg = {math.degrees(self.max_step_rad):.2f} deg)')

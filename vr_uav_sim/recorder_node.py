@@ -6,7 +6,16 @@ publishers' 1000: a recorder that falls behind a fast lockstep graph buffers the
 instead of dropping the oldest messages. No executor dispatches them: the record loop waits
 on one wait set and takes every queued message at each wake-up, at most one wake-up per
 BATCH_S (a Python callback per message cost ~0.2 ms of CPU, a core the lockstep chain needed);
-the executor only serves the node's parameter services, every POLL_S.
+the executor only serves the node's parameter services, every POLL_S. That loop's thread runs
+at nice `nice` (19): it yields the two cores to the lockstep chain whenever a node of it wakes
+up, while the DDS threads, at the process's priority, keep taking the samples off the wire
+into the reader history at once (a whole process at nice 10 made writers retransmit to it).
+
+Loss is never silent: on a lockstep topic (one writer), a gap in the publication sequence
+numbers of the messages taken means the writer published messages this reader never got
+(its 1000-deep writer history overran a recorder stopped or starved for that long). The
+first gap of a topic is one ERROR sentence (log and /diagnostics 'recorder: messages'); the
+closing line gives the totals.
 
 Log time = sim time. A message that opens with a std_msgs/Header or is a rosgraph_msgs/Clock
 is logged at the stamp read straight from its CDR bytes. A header-less message (Float64,
@@ -29,10 +38,12 @@ metadata.yaml. `vr_uav_bag_recover BAG_DIR OUT_DIR` rebuilds a bag from those ch
 from collections import deque
 from contextlib import ExitStack
 import functools
+import os
 from pathlib import Path
 import signal
 import struct
 import sys
+import threading
 import time
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -46,6 +57,7 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
+from vr_uav_control.node_common import LOCKSTEP_TOPICS, Diagnostics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import NS_PER_S, BagError, BagWriter
@@ -55,6 +67,8 @@ NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
 CHUNK_SIZE_BYTES = 1 << 20  # bytes, default MCAP chunk size (a SIGKILL loses the open chunk)
 CHUNK_SIZE_RANGE = IntegerRange(from_value=1 << 10, to_value=1 << 26, step=1)  # bytes
+DEFAULT_NICE = 19  # nice value of the record loop's thread (see the `nice` parameter)
+LOSS_STATUS = 'recorder: messages'  # /diagnostics name of a gap in a lockstep topic
 POLL_S = 0.1  # s, how often the record loop looks at the stop request and serves services
 # s, shortest time between two wake-ups of the record loop: it then takes every message that
 # came meanwhile at once, instead of waking (and taking a core from the lockstep chain) for
@@ -98,6 +112,13 @@ def topic_class(topic):
             return msg_class
     raise SimError(f"parameter 'topics' lists '{topic}', which is not a vr_uav topic "
                    f"(known: {', '.join(topics.TOPIC_CLASSES)})")
+
+
+def single_writer(topic):
+    """True for a lockstep topic (one publishing node; node_common.LOCKSTEP_TOPICS), whose
+    publication sequence numbers then count every message published on it."""
+    return any(topic == name or topic.endswith('/' + name.lstrip('/'))
+               for name, _, _ in LOCKSTEP_TOPICS)
 
 
 def subscription_qos(topic):
@@ -174,14 +195,27 @@ class StopRequest:
 
 
 class _Channel:
-    """One recorded topic: its absolute name and the messages written so far."""
+    """One recorded topic: its absolute name, the messages written so far and, for a topic of
+    one writer (the lockstep topics), the messages that writer published but this reader never
+    got (gaps in the publication sequence numbers)."""
 
-    __slots__ = ('topic', 'count', 'warned')
+    __slots__ = ('topic', 'count', 'warned', 'single_writer', 'sequence', 'lost')
 
-    def __init__(self, topic):
+    def __init__(self, topic, single_writer):
         self.topic = topic
         self.count = 0
         self.warned = False
+        self.single_writer = single_writer
+        self.sequence = None    # publication sequence number of the last message taken
+        self.lost = 0
+
+    def lost_before(self, sequence):
+        """Messages skipped since the last one taken. A sequence number that does not grow
+        is a new writer (a restarted node): counting starts again from it."""
+        previous, self.sequence = self.sequence, sequence
+        if not self.single_writer or previous is None or sequence <= previous:
+            return 0
+        return sequence - previous - 1
 
 
 class TakenByRecordLoop(CallbackGroup):
@@ -202,6 +236,7 @@ class RecorderNode(Node):
         self._latest_clock_ns = 0  # sim ns, for stamps of an unknown encapsulation
         self._taken = 0  # messages taken (written or waiting for their clock)
         self._published_ns = 0  # source timestamp (ns) of the last message taken
+        self._diagnostics = Diagnostics(self, LOSS_STATUS)
         self._record_loop_group = TakenByRecordLoop()
         self._raw_subscriptions = []
         self._channels = [self._subscribe(topic, msg_class)
@@ -222,6 +257,10 @@ class RecorderNode(Node):
         self._drain_timeout_s = self._declare('drain_timeout_s', 0.5, _descriptor(
             'on shutdown, keep recording until no message arrived for this long (s)',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_DRAIN_S)]))
+        self._nice = self._declare('nice', DEFAULT_NICE, _descriptor(
+            'nice value of the thread that takes and writes the messages (its DDS threads keep '
+            "the process's): 19 lets the lockstep chain have the cores first; 0 = unchanged",
+            integer_range=[IntegerRange(from_value=0, to_value=19, step=1)]))
         self._chunk_size_bytes = self._declare('chunk_size_bytes', CHUNK_SIZE_BYTES, _descriptor(
             'MCAP chunk size (bytes): each chunk is on disk once it fills, so a SIGKILL loses '
             'at most the open one', integer_range=[CHUNK_SIZE_RANGE]))
@@ -251,7 +290,7 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic, msg_class):
         self._writer.add_topic(topic, topics.type_name(msg_class))
-        channel = _Channel(topic)
+        channel = _Channel(topic, single_writer(topic))
         if msg_class is Clock:
             callback = self._on_clock
         elif is_stamped(msg_class):
@@ -265,15 +304,32 @@ class RecorderNode(Node):
 
     def _describe(self):
         """The `description` document: this node's resolved parameters."""
-        names = ('bag_path', 'chunk_size_bytes', 'drain_timeout_s', 'topics', 'use_sim_time')
+        names = ('bag_path', 'chunk_size_bytes', 'drain_timeout_s', 'nice', 'topics',
+                 'use_sim_time')
         return {'node': NODE_NAME, 'package': 'vr_uav_control',
                 'parameters': {name: self.get_parameter(name).value for name in names}}
 
-    def _take(self, info):
+    def _take(self, channel, info):
         """Book-keeping of one taken message; its publication time (source timestamp, ns)."""
         self._taken += 1
         self._published_ns = info['source_timestamp']
+        lost = channel.lost_before(info['publication_sequence_number'])
+        if lost:
+            self._report_loss(channel, lost)
         return self._published_ns
+
+    def _report_loss(self, channel, lost):
+        """One ERROR sentence (log and /diagnostics) at a topic's first loss; the totals are in
+        the closing line."""
+        channel.lost += lost
+        if channel.lost > lost:
+            return
+        sentence = (f'{channel.topic}: {lost} messages published were never received (a '
+                    f'gap in the publication sequence before #{channel.sequence}); the '
+                    'recorder or the network fell behind the writer history (depth '
+                    f'{topics.LOCKSTEP_QOS.depth}) and the bag misses them')
+        self.get_logger().error(sentence)
+        self._diagnostics.report(Diagnostics.ERROR, sentence)
 
     def _write(self, channel, cdr, log_time_ns):
         self._writer.write(channel.topic, cdr, log_time_ns)
@@ -296,19 +352,19 @@ class RecorderNode(Node):
 
     def _on_stamped(self, channel, cdr, info):
         """Header (or Time) first: logged at its own stamp."""
-        self._take(info)
+        self._take(channel, info)
         self._write(channel, cdr, self._stamp_ns(channel, cdr))
 
     def _on_clock(self, channel, cdr, info):
         """A /clock: logged at its stamp; settles the header-less messages published before."""
-        published_ns = self._take(info)
+        published_ns = self._take(channel, info)
         self._latest_clock_ns = self._stamp_ns(channel, cdr)
         self._write(channel, cdr, self._latest_clock_ns)
         self._write_settled(self._headerless.add_clock(published_ns, self._latest_clock_ns))
 
     def _on_headerless(self, channel, cdr, info):
         """No stamp: waits for the clock that fixes its log time."""
-        self._write_settled(self._headerless.add((channel, cdr), self._take(info)))
+        self._write_settled(self._headerless.add((channel, cdr), self._take(channel, info)))
 
     def _message_count(self):
         return sum(channel.count for channel in self._channels)
@@ -384,6 +440,19 @@ class RecorderNode(Node):
         counts = ', '.join(f'{channel.topic} {channel.count}' for channel in self._channels)
         self.get_logger().info(
             f'recorded {self._message_count()} messages into {self._bag_path}: {counts}')
+        lost = [channel for channel in self._channels if channel.lost]
+        if lost:
+            self.get_logger().error(
+                f'the bag misses {sum(channel.lost for channel in lost)} published messages: '
+                + ', '.join(f'{channel.topic} {channel.lost}' for channel in lost))
+
+    def lower_priority(self):
+        """Give the calling thread (the record loop; the DDS threads keep theirs) the nice
+        value `nice`, or keep a higher one it already has."""
+        thread = threading.get_native_id()
+        current = os.getpriority(os.PRIO_PROCESS, thread)
+        if self._nice > current:
+            os.setpriority(os.PRIO_PROCESS, thread, self._nice)
 
 
 def main(args=None):
@@ -394,6 +463,7 @@ def main(args=None):
     node = None
     try:
         node = RecorderNode()
+        node.lower_priority()    # after the DDS participant and its threads exist
         executor.add_node(node)
         node.record(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
