@@ -34,6 +34,7 @@
 
 /**/plant:
   ros__parameters:
+    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
     uncertainty_profile: none   # none (truth = Table 1) or paper_6_3 (Sec. 6.3 profiles)
     sensors:
       delay_s: 0.0              # s, odometry delay, whole plant steps; 0 = none (paper)
@@ -54,12 +55,16 @@
 
 /**/wind:
   ros__parameters:
+    nice: 19                    # nice of the callback thread (0 elsewhere; the recorder's
+                                # record loop also 19): wind answers /clock off the odom ->
+                                # actuator_cmd chain, so it yields the cores to it; ours
     wind_scale: 1.0             # multiplies the disturbance (swept in the README)
     wind:
       model: none               # none | paper_profile | constant | dryden | composite
 
 /**/setpoint:
   ros__parameters:
+    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
     # Inspection-pose sequence: segment i moves the whole pose to (x, y, z, roll, pitch, yaw)
     # with a quintic over [start_s[i], end_s[i]]; before the first, hold the start pose.
     mission:
@@ -80,6 +85,7 @@
 
 /**/controller:
   ros__parameters:
+    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
     controller: arcfc           # arcfc (P1+P2+P3) | cfc (P1+P2) | smc (Sec. 6.3 baseline)
     gains:                      # ARCFC/CFC: the paper gives no values; these are ours
       K: [2.0, 2.0, 2.0, 5.0, 5.0, 5.0]   # 1/s, servo constraint b = qd_dot - K (q - qd), Eq. 15
@@ -105,6 +111,7 @@
 
 /**/allocator:
   ros__parameters:
+    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
     # Realtime mode (ours): no wrench_cmd this long (wall) -> hover-hold actuator_cmd
     # (m g / 4 N per rotor, tilts 0) at the control rate, ERROR on /diagnostics, until it returns.
     wrench_timeout_s: 1.0       # s wall; above odom_timeout_s, so a lost odom alone (the

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
@@ -39,6 +40,7 @@ CLOCK = '/clock'
 ODOM = '/vr_uav/odom'
 JOINTS = '/vr_uav/actuator_state'
 ETA = '/vr_uav/controller/eta_hat'
+WRENCH = '/vr_uav/wrench_cmd'
 DESCRIPTION = '/vr_uav/description'
 OTHER_NODES = ('plant', 'controller', 'allocator')  # latched descriptions before recording
 MATCH_TIMEOUT_S = 15.0
@@ -283,6 +285,39 @@ def test_messages_a_stopped_recorder_never_got_are_counted_and_said(context, sta
     assert stderr.count(f'{ODOM}: ') == 1            # one sentence at the first gap
     assert 'messages published were never received' in stderr
     assert f'the bag misses {lost} published messages: {ODOM} {lost}' in stderr
+
+
+def test_eta_hat_is_logged_at_the_wrench_cmd_published_before_it(context, start_recorder,
+                                                                 tmp_path):
+    """The controller publishes wrench_cmd(k), then eta_hat(k); the plant may publish
+    /clock(k+1) in between. eta_hat(k) is still logged at t_k (by /clock it would be t_k+1)."""
+    bag_dir = tmp_path / 'bag'
+    source = Source(context)
+    wrench = source.node.create_publisher(WrenchStamped, WRENCH, topics.LOCKSTEP_QOS)
+    try:
+        process = start_recorder(bag_dir)
+        source.wait_matched([process])
+        deadline = time.monotonic() + MATCH_TIMEOUT_S
+        while wrench.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, 'the recorder did not subscribe wrench_cmd'
+            time.sleep(0.02)
+        source.handshake()
+        wrench.publish(conv.wrench_to_msg(0, [-1, 0, 0], [0, 0, 0], 'base_link'))
+        assert wrench.wait_for_all_acked(ACK_TIMEOUT)
+        for k in range(TICKS):
+            source.clock.publish(conv.clock_to_msg(stamp_ns(k)))
+            wrench.publish(conv.wrench_to_msg(stamp_ns(k), [k, 0, 0], [0, 0, 0], 'base_link'))
+            source.clock.publish(conv.clock_to_msg(stamp_ns(k + 1)))   # the race
+            source.eta.publish(Float64(data=float(k)))
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=EXIT_TIMEOUT_S)
+    finally:
+        source.destroy()
+    assert process.returncode == 0, stderr
+    etas = [(log_time_ns, msg.data) for topic, log_time_ns, msg in BagReader(bag_dir).messages()
+            if topic == ETA]
+    assert without_probe(etas, lambda entry: entry[1] == -1) == [
+        (stamp_ns(k), k) for k in range(TICKS)]
 
 
 def thread_nice_values(pid):

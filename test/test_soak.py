@@ -72,7 +72,7 @@ def test_no_lockstep_message_is_dropped(result):
 
 
 def test_header_less_messages_are_logged_at_their_own_tick(result):
-    """eta_hat and constraint_error are published before wrench_cmd, so before the next
-    /clock: the recorder logs each at the tick it belongs to."""
+    """eta_hat and constraint_error are published right after wrench_cmd, whose stamp the
+    recorder gives them: each is logged at the tick it belongs to, whatever the load."""
     late = {topic: count.late for topic, count in result.counts.items() if not count.stamped}
     assert len(late) == 2 and not any(late.values()), late

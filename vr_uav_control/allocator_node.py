@@ -26,6 +26,7 @@ from vr_uav_control.node_common import (
     DOUBLE,
     LOCKSTEP_QOS,
     MODE,
+    NICE,
     SCENARIO,
     VEHICLE_KIND,
     WAIT_FOR_RECORDER,
@@ -44,7 +45,7 @@ from vr_uav_control.scenario import build_allocator, timing, vehicle
 from vr_uav_control.tick_messages import rotor_speed_radps
 from vr_uav_msgs_py import cdr, topics
 
-SPECS = (SCENARIO, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
+SPECS = (SCENARIO, NICE, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
          *actuator_specs(),
          ParamSpec('wrench_timeout_s', DOUBLE, 's', 'realtime: wall time without wrench_cmd '
                    'before the hover-hold failsafe', low=0.001))

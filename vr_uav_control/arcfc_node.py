@@ -3,11 +3,12 @@
 Tick t_k runs once odom(t_k) and reference(t_k) have arrived and, after the first tick, the
 allocator/unallocated of the previous tick (its saturation freezes the adaptation, as in
 LockstepLoop): generalized_state(odom), reference_from_wire(reference), controller.update.
-It publishes controller/eta_hat (the estimate used this tick) and controller/constraint_error
-(lambda, Eq. 17), then wrench_cmd (force N, torque N m about the CoM, `base_link` axes)
-stamped t_k. Messages are matched by stamp, never "latest". In realtime mode the inputs are
-volatile (a restarted controller is not handed a transient-local backlog) and the newest
-complete tick runs, older ones are dropped (a controller that fell behind does not stay behind).
+It publishes wrench_cmd (force N, torque N m about the CoM, `base_link` axes) stamped t_k,
+then controller/eta_hat (the estimate used this tick) and controller/constraint_error
+(lambda, Eq. 17), which the recorder logs at the wrench_cmd's stamp. Messages are matched
+by stamp, never "latest". In realtime mode the inputs are volatile (a restarted controller
+is not handed a transient-local backlog) and the newest complete tick runs, older ones are
+dropped (a controller that fell behind does not stay behind).
 
 Gains (`gains.*`) change at run time through the standard parameter services: a candidate
 ControllerGains is built in the on-set callback (refused with the ControlError sentence) and
@@ -41,6 +42,7 @@ from vr_uav_control.node_common import (
     DOUBLES,
     LOCKSTEP_QOS,
     MODE,
+    NICE,
     SCENARIO,
     STRING,
     WAIT_FOR_RECORDER,
@@ -68,7 +70,7 @@ def _gain(name, kind, unit, text, low=None):
 
 
 SPECS = (
-    SCENARIO, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
+    SCENARIO, NICE, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
     ParamSpec('controller', STRING, '', 'control law', choices=('arcfc', 'cfc', 'smc')),
     ParamSpec('odom_timeout_s', DOUBLE, 's', 'realtime: wall time without odom before the '
               'hover-hold failsafe', low=0.001),
@@ -204,12 +206,13 @@ class ControllerNode(RoleNode):
         # clear), not 250 times a second.
         if supervision.reference_reason or supervision.fault_reason or self._faults:
             self._report_supervision(stamp_ns, supervision)
-        # The header-less two first: published before wrench_cmd, they precede the next
-        # /clock causally, which is how the recorder gives them this tick's log time.
-        self._eta_pub.publish(cdr.encode_float64(control.eta_hat))
-        self._lambda_pub.publish(cdr.encode_float64_array(control.constraint_error))
+        # wrench_cmd first (the allocator waits for it), then the header-less two: the
+        # recorder logs them at the stamp of the wrench_cmd published just before them
+        # (topics.HEADERLESS_COMPANIONS).
         self._wrench_pub.publish(cdr.encode_wrench(
             stamp_ns, control.force_body_n, control.torque_body_nm, topics.BODY_FRAME))
+        self._eta_pub.publish(cdr.encode_float64(control.eta_hat))
+        self._lambda_pub.publish(cdr.encode_float64_array(control.constraint_error))
 
     def _report_supervision(self, stamp_ns, supervision):
         """The reference and fault statuses of one tick (see _report)."""

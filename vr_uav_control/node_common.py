@@ -15,9 +15,11 @@ from array import array
 from dataclasses import dataclass
 import difflib
 import math
+import os
 from pathlib import Path
 import re
 import sys
+import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -173,11 +175,26 @@ INITIAL_POSITION = ParamSpec('initial_position_m', DOUBLES, 'm',
 MODE = ParamSpec('mode', STRING, '', 'lockstep (deterministic, stamp-matched) or realtime (wall '
                  'clock, zero-order hold, stale-input failsafes)',
                  choices=('lockstep', 'realtime'))
+NICE = ParamSpec('nice', INTEGER, '', "nice value of the thread that runs the node's callbacks "
+                 '(its DDS threads keep the process priority): 19 for a node off the '
+                 'odom -> actuator_cmd chain lets that chain have the cores first',
+                 low=0, high=19, default=0)
 # Set on every node by rclpy itself or by a QoS override file; never "unknown".
 ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 ROS_PARAMETER_PREFIXES = ('qos_overrides.',)
 # The recorder is not a RoleNode; its parameters (recorder_node) count as known graph-wide.
 RECORDER_PARAMETERS = ('bag_path', 'drain_timeout_s', 'topics', 'chunk_size_bytes', 'nice')
+
+
+def lower_thread_priority(nice):
+    """Give the calling thread the nice value `nice`, or keep a higher one it already has.
+
+    Linux nice values are per thread: threads started before (the DDS participant's) keep
+    theirs. Raising a nice value needs no privilege; lowering one would.
+    """
+    thread = threading.get_native_id()
+    if nice > os.getpriority(os.PRIO_PROCESS, thread):
+        os.setpriority(os.PRIO_PROCESS, thread, nice)
 
 
 def plain(value):
@@ -439,6 +456,7 @@ def run(node_class, args=None):
     exit_code = 2
     try:
         if _configure(node):
+            lower_thread_priority(node.params.get('nice', 0))  # after the DDS threads start
             node.spin()
             exit_code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -27,6 +27,7 @@ from vr_uav_control.node_common import (
     DOUBLES,
     INITIAL_POSITION,
     LOCKSTEP_QOS,
+    NICE,
     SCENARIO,
     STRING,
     VEHICLE_KIND,
@@ -64,8 +65,8 @@ _MISSION_UNITS = {'start_s': 's', 'end_s': 's', 'x_m': 'm', 'y_m': 'm', 'z_m': '
                   'roll_deg': 'deg', 'pitch_deg': 'deg', 'yaw_deg': 'deg'}
 
 SPECS = (
-    SCENARIO, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(), *vehicle_specs(),
-    *actuator_specs(),
+    SCENARIO, NICE, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(),
+    *vehicle_specs(), *actuator_specs(),
     *(ParamSpec(f'mission.{column}', DOUBLES, _MISSION_UNITS[column],
                 f'mission column {column}: segment i moves the pose over [start_s, end_s]')
       for column in MISSION_COLUMNS),

@@ -58,6 +58,12 @@ TOPIC_CLASSES = {
 }
 
 
+# Header-less topic -> the stamped topic its node publishes right before it in every tick. The
+# recorder logs a message of the former at the stamp of the newest message of the latter
+# published before it (same node, same thread: no race); other header-less topics by /clock.
+HEADERLESS_COMPANIONS = {ETA_HAT: WRENCH_CMD, CONSTRAINT_ERROR: WRENCH_CMD}
+
+
 def type_name(msg_class):
     """'pkg/msg/Type' of a generated rclpy message class (e.g. 'nav_msgs/msg/Odometry')."""
     return f"{msg_class.__module__.split('.')[0]}/msg/{msg_class.__name__}"

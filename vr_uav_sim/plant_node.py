@@ -57,6 +57,7 @@ from vr_uav_control.node_common import (
     INITIAL_POSITION,
     LOCKSTEP_QOS,
     MODE,
+    NICE,
     SCENARIO,
     SEED,
     STRING,
@@ -81,7 +82,7 @@ from vr_uav_msgs_py import cdr, topics
 from vr_uav_sim.wind import WindSample
 
 SPECS = (
-    SCENARIO, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(),
+    SCENARIO, NICE, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(),
     *vehicle_specs(), *actuator_specs(),
     ParamSpec('uncertainty_profile', STRING, '', 'truth vs nominal: none or paper_6_3'),
     ParamSpec('sensors.delay_s', DOUBLE, 's', 'odometry delay, whole plant steps', low=0.0),

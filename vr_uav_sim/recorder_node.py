@@ -19,10 +19,14 @@ closing line gives the totals.
 
 Log time = sim time. A message that opens with a std_msgs/Header or is a rosgraph_msgs/Clock
 is logged at the stamp read straight from its CDR bytes. A header-less message (Float64,
-Float64MultiArray, String) is logged at the newest /clock PUBLISHED before it (0 before the
-first clock), judged by the publishers' source timestamps (the system clock of the one host
-the graph runs on), so neither DDS retransmissions nor the order of serving the
-topics can shift it by a tick: it waits until a later clock has been taken (HeaderlessClock).
+Float64MultiArray, String) is logged at the newest stamped message of its "clock" PUBLISHED
+before it: for controller/eta_hat and controller/constraint_error that is wrench_cmd, which
+the controller publishes just before them in the same tick (topics.HEADERLESS_COMPANIONS;
+same thread, so no race; /clock instead while no wrench_cmd has come); for any other, /clock
+(0 before the first). "Before" is judged by the publishers' source timestamps (the system
+clock of the one host the graph runs on), so neither DDS retransmissions nor the order of
+serving the topics can shift it by a tick: it waits until a later clock has been taken
+(HeaderlessClock).
 
 Shutdown: SIGINT and SIGTERM only flag a stop (rclpy's own handlers would shut the context
 down, leaving nothing to drain with). The recorder then keeps taking until nothing has come
@@ -38,12 +42,10 @@ metadata.yaml. `vr_uav_bag_recover BAG_DIR OUT_DIR` rebuilds a bag from those ch
 from collections import deque
 from contextlib import ExitStack
 import functools
-import os
 from pathlib import Path
 import signal
 import struct
 import sys
-import threading
 import time
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -57,7 +59,7 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from vr_uav_control.node_common import LOCKSTEP_TOPICS, Diagnostics
+from vr_uav_control.node_common import LOCKSTEP_TOPICS, Diagnostics, lower_thread_priority
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import NS_PER_S, BagError, BagWriter
@@ -114,6 +116,15 @@ def topic_class(topic):
                    f"(known: {', '.join(topics.TOPIC_CLASSES)})")
 
 
+def companion_topic(topic):
+    """Absolute name of the stamped topic whose node publishes it right before header-less
+    `topic` in every tick (topics.HEADERLESS_COMPANIONS), or None."""
+    for name, companion in topics.HEADERLESS_COMPANIONS.items():
+        if topic.endswith('/' + name):
+            return topic[:-len(name)] + companion
+    return None
+
+
 def single_writer(topic):
     """True for a lockstep topic (one publishing node; node_common.LOCKSTEP_TOPICS), whose
     publication sequence numbers then count every message published on it."""
@@ -130,13 +141,15 @@ def subscription_qos(topic):
 
 
 class HeaderlessClock:
-    """Log times of header-less messages: the stamp of the newest clock published before each.
+    """Log times of header-less messages: the stamp of the newest "clock" published before each.
 
-    Times are publication times (source timestamps, ns). An item waits until a clock published
-    after it has been taken: clocks come in order from one publisher, so by then every clock
-    published before it has been seen, whatever order the topics were served in. Items leave
-    in arrival order (per topic order kept); beyond `limit` waiting ones (no clock running),
-    the oldest leaves at once.
+    The clock is a stamped stream of one publisher: /clock, or the stamped companion a node
+    publishes right before its header-less messages (topics.HEADERLESS_COMPANIONS). Times are
+    publication times (source timestamps, ns). An item waits until a clock published after it
+    has been taken: clocks come in order from one publisher, so by then every clock published
+    before it has been seen, whatever order the topics were served in. Items leave in arrival
+    order (per topic order kept); beyond `limit` waiting ones (no clock running), the oldest
+    leaves at once.
     """
 
     def __init__(self, limit=RECORDER_DEPTH):
@@ -158,6 +171,17 @@ class HeaderlessClock:
         if len(self._waiting) > self._limit:
             return [self._settle(*self._waiting.popleft())]
         return ()
+
+    @property
+    def paced(self):
+        """True once a clock has been taken."""
+        return bool(self._clocks)
+
+    def take_waiting(self):
+        """The waiting (item, published ns), removed (to be timed by another clock)."""
+        waiting = list(self._waiting)
+        self._waiting.clear()
+        return waiting
 
     def flush(self):
         """Every waiting item with the newest clock published before it (at shutdown)."""
@@ -232,7 +256,10 @@ class RecorderNode(Node):
         super().__init__(NODE_NAME)
         self._declare_parameters()
         self._writer = self._open_bag()
-        self._headerless = HeaderlessClock()
+        self._headerless = HeaderlessClock()           # timed by /clock
+        # companion topic -> HeaderlessClock of the recorded header-less topics it times
+        self._companion_clocks = {companion: HeaderlessClock() for companion in map(
+            companion_topic, self._topic_classes) if companion in self._topic_classes}
         self._latest_clock_ns = 0  # sim ns, for stamps of an unknown encapsulation
         self._taken = 0  # messages taken (written or waiting for their clock)
         self._published_ns = 0  # source timestamp (ns) of the last message taken
@@ -295,8 +322,12 @@ class RecorderNode(Node):
             callback = self._on_clock
         elif is_stamped(msg_class):
             callback = self._on_stamped
+            if topic in self._companion_clocks:
+                callback = functools.partial(self._on_companion,
+                                             self._companion_clocks[topic])
         else:
-            callback = self._on_headerless
+            clock = self._companion_clocks.get(companion_topic(topic), self._headerless)
+            callback = functools.partial(self._on_headerless, clock)
         self._raw_subscriptions.append(self.create_subscription(
             msg_class, topic, functools.partial(callback, channel), subscription_qos(topic),
             callback_group=self._record_loop_group, raw=True))
@@ -356,15 +387,35 @@ class RecorderNode(Node):
         self._write(channel, cdr, self._stamp_ns(channel, cdr))
 
     def _on_clock(self, channel, cdr, info):
-        """A /clock: logged at its stamp; settles the header-less messages published before."""
+        """A /clock: logged at its stamp; settles the header-less messages published before.
+
+        Header-less messages whose companion topic has not delivered anything (no controller
+        publishing wrench_cmd) are timed by /clock instead.
+        """
         published_ns = self._take(channel, info)
         self._latest_clock_ns = self._stamp_ns(channel, cdr)
         self._write(channel, cdr, self._latest_clock_ns)
+        self._time_unpaced_by_clock()
         self._write_settled(self._headerless.add_clock(published_ns, self._latest_clock_ns))
 
-    def _on_headerless(self, channel, cdr, info):
-        """No stamp: waits for the clock that fixes its log time."""
-        self._write_settled(self._headerless.add((channel, cdr), self._take(channel, info)))
+    def _time_unpaced_by_clock(self):
+        """Hand what waits for a companion that never delivered anything to /clock's timing."""
+        for clock in self._companion_clocks.values():
+            if not clock.paced:
+                for item, published_ns in clock.take_waiting():
+                    self._write_settled(self._headerless.add(item, published_ns))
+
+    def _on_companion(self, clock, channel, cdr, info):
+        """A stamped companion of header-less topics: logged at its stamp; settles the
+        header-less messages its node published before it."""
+        published_ns = self._take(channel, info)
+        stamp_ns = self._stamp_ns(channel, cdr)
+        self._write(channel, cdr, stamp_ns)
+        self._write_settled(clock.add_clock(published_ns, stamp_ns))
+
+    def _on_headerless(self, clock, channel, cdr, info):
+        """No stamp: waits for the clock (or companion) that fixes its log time."""
+        self._write_settled(clock.add((channel, cdr), self._take(channel, info)))
 
     def _message_count(self):
         return sum(channel.count for channel in self._channels)
@@ -435,7 +486,9 @@ class RecorderNode(Node):
         if self._closed:
             return
         self._closed = True
-        self._write_settled(self._headerless.flush())
+        self._time_unpaced_by_clock()
+        for clock in (self._headerless, *self._companion_clocks.values()):
+            self._write_settled(clock.flush())
         self._writer.close()
         counts = ', '.join(f'{channel.topic} {channel.count}' for channel in self._channels)
         self.get_logger().info(
@@ -447,12 +500,8 @@ class RecorderNode(Node):
                 + ', '.join(f'{channel.topic} {channel.lost}' for channel in lost))
 
     def lower_priority(self):
-        """Give the calling thread (the record loop; the DDS threads keep theirs) the nice
-        value `nice`, or keep a higher one it already has."""
-        thread = threading.get_native_id()
-        current = os.getpriority(os.PRIO_PROCESS, thread)
-        if self._nice > current:
-            os.setpriority(os.PRIO_PROCESS, thread, self._nice)
+        """The record loop's thread at nice `nice` (the DDS threads keep theirs)."""
+        lower_thread_priority(self._nice)
 
 
 def main(args=None):

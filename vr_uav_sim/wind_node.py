@@ -16,6 +16,7 @@ from vr_uav_control.node_common import (
     DOUBLE,
     DOUBLES,
     LOCKSTEP_QOS,
+    NICE,
     SCENARIO,
     SEED,
     STRING,
@@ -38,7 +39,7 @@ def _model_specs(model, rows):
 
 
 SPECS = (
-    SCENARIO, SEED, WAIT_FOR_RECORDER, *timing_specs(),
+    SCENARIO, NICE, SEED, WAIT_FOR_RECORDER, *timing_specs(),
     ParamSpec('wind_scale', DOUBLE, '1', 'multiplies the disturbance wrench and air velocities',
               low=0.0),
     ParamSpec('wind.model', STRING, '', 'wind model',
