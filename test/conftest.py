@@ -64,3 +64,12 @@ def context(child_env):
                signal_handler_options=SignalHandlerOptions.NO)
     yield context
     rclpy.try_shutdown(context=context)
+
+
+def thread_nice_values(pid):
+    """{thread id: nice value} of a process, from /proc/<pid>/task/<tid>/stat (field 19)."""
+    values = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        fields = (task / 'stat').read_text(encoding='ascii').rsplit(')', 1)[1].split()
+        values[int(task.name)] = int(fields[16])
+    return values

@@ -8,6 +8,7 @@ import subprocess
 import time
 
 from ament_index_python.packages import get_package_prefix
+from conftest import thread_nice_values
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -47,6 +48,34 @@ def controller(domain):
     process.send_signal(signal.SIGINT)
     output, _ = process.communicate(timeout=30)
     assert process.returncode == 0, output
+
+
+@pytest.mark.parametrize(('name', 'nice'), [('wind_node', 19), ('arcfc_node', 0)])
+def test_the_callback_thread_runs_at_the_configured_nice(probe, name, nice):
+    """config/vr_uav.yaml: wind (off the odom -> actuator_cmd chain) at 19, the controller at
+    0; the thread running the callbacks, never the DDS threads."""
+    node, executor = probe
+    received = []
+    node.create_subscription(String, topics.DESCRIPTION, received.append,
+                             topics.DESCRIPTION_QOS)
+    process = subprocess.Popen([str(executable(name)), '--ros-args', '--params-file', str(BASE)],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        spin_until(executor, lambda: received)      # configured: the priority is set next
+        deadline = time.monotonic() + 10.0
+        while thread_nice_values(process.pid)[process.pid] != nice:
+            assert time.monotonic() < deadline, thread_nice_values(process.pid)
+            time.sleep(0.05)
+        values = thread_nice_values(process.pid)
+    finally:
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=30)
+    assert process.returncode == 0, output
+    del values[process.pid]
+    # The DDS threads started before keep 0; the EventsExecutor's own threads, started
+    # after, inherit the callback thread's value.
+    assert sum(value == 0 for value in values.values()) >= 3
+    assert set(values.values()) <= {0, nice}
 
 
 def spin_until(executor, condition, timeout_s=START_TIMEOUT_S):

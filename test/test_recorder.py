@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+from conftest import thread_nice_values
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -318,15 +319,6 @@ def test_eta_hat_is_logged_at_the_wrench_cmd_published_before_it(context, start_
             if topic == ETA]
     assert without_probe(etas, lambda entry: entry[1] == -1) == [
         (stamp_ns(k), k) for k in range(TICKS)]
-
-
-def thread_nice_values(pid):
-    """{thread id: nice value} of a process, from /proc/<pid>/task/<tid>/stat (field 19)."""
-    values = {}
-    for task in Path(f'/proc/{pid}/task').iterdir():
-        fields = (task / 'stat').read_text(encoding='ascii').rsplit(')', 1)[1].split()
-        values[int(task.name)] = int(fields[16])
-    return values
 
 
 @pytest.mark.parametrize('nice', [19, 0])
