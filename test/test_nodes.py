@@ -15,19 +15,22 @@ import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control import arcfc_node
 from vr_uav_control.kinematics import generalized_state, quaternion_from_euler
-from vr_uav_control.node_common import LOCKSTEP_QOS
+from vr_uav_control.node_common import LOCKSTEP_QOS, SIM_CLOCK_QOS, RoleNode
 from vr_uav_control.offline import description
 from vr_uav_control.params_file import node_parameters, read_params_files
 from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.scenario import build_controller
+from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
 
 BASE = Path(__file__).resolve().parent.parent / 'config' / 'vr_uav.yaml'
 START_TIMEOUT_S = 90.0   # a node imports scipy; CI machines are slow
@@ -76,6 +79,32 @@ def test_the_callback_thread_runs_at_the_configured_nice(probe, name, nice):
     # after, inherit the callback thread's value.
     assert sum(value == 0 for value in values.values()) >= 3
     assert set(values.values()) <= {0, nice}
+
+
+def test_the_node_clock_follows_clock_through_one_raw_subscription(domain):
+    """use_sim_time: RoleNode.follow_sim_clock swaps rclpy's typed TimeSource subscription for
+    one raw reader; the node's clock still reads the newest /clock."""
+    rclpy.init(domain_id=domain)
+    try:
+        follower = type('ClockFollower', (RoleNode,), {'ROLE': 'clock_follower'})()
+        follower.set_parameters([Parameter('use_sim_time', value=True)])
+        follower.follow_sim_clock()
+        publisher = follower.create_publisher(Clock, topics.CLOCK, SIM_CLOCK_QOS)
+        executor = SingleThreadedExecutor()
+        executor.add_node(follower)
+        raw = [subscription.raw for subscription in follower.subscriptions
+               if subscription.topic_name == topics.CLOCK]
+        for stamp_ns in (1_000_000_007, 2_500_000_000):
+            deadline = time.monotonic() + 10.0
+            while follower.get_clock().now().nanoseconds != stamp_ns:
+                assert time.monotonic() < deadline, follower.get_clock().now()
+                publisher.publish(cdr.encode_clock(stamp_ns))
+                executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
+        follower.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    assert raw == [True]
 
 
 def spin_until(executor, condition, timeout_s=START_TIMEOUT_S):

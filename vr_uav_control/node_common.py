@@ -30,16 +30,18 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 import yaml
 
 from vr_uav_control.errors import ControlError
 from vr_uav_control.offline import description
 from vr_uav_control.params_file import config_dir, node_parameters, read_params_files
+from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
 
 DOUBLE = Parameter.Type.DOUBLE
 INTEGER = Parameter.Type.INTEGER
@@ -58,6 +60,8 @@ _TYPE_WORDS = {DOUBLE: 'a floating-point number (write 1.0, not 1)', INTEGER: 'a
 LOCKSTEP_QOS = QoSProfile(history=topics.LOCKSTEP_QOS.history, depth=topics.LOCKSTEP_QOS.depth,
                           reliability=topics.LOCKSTEP_QOS.reliability,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# What a node that only needs the sim time takes /clock with: rclpy's TimeSource profile.
+SIM_CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 # The lockstep graph: (topic, publishing role, subscribing roles); the recorder takes all.
 LOCKSTEP_TOPICS = (
@@ -321,8 +325,8 @@ def missing_endpoints(node, with_recorder):
     """What the lockstep graph still lacks, seen from `node`: a list of short phrases.
 
     Namespaced topics are checked with count_publishers / count_subscribers (expected: the
-    roles of LOCKSTEP_TOPICS, plus the recorder); /clock by node name, because rclpy's
-    TimeSource of every node with use_sim_time subscribes it too and makes its count useless.
+    roles of LOCKSTEP_TOPICS, plus the recorder); /clock by node name, because every node
+    with use_sim_time subscribes it too (RoleNode.follow_sim_clock) and makes its count useless.
     """
     namespace = node.get_namespace()
     missing = []
@@ -370,6 +374,46 @@ class RoleNode(Node):
         super().__init__(self.ROLE)
         self.exit_code = 0
         self.outputs_matched = False
+        self._clock_subscription = None
+
+    def subscribe_clock(self, callback):
+        """callback(stamp_ns) for every /clock (reliable, as the lockstep topics). With
+        use_sim_time, the same subscription also drives the node's clock (follow_sim_clock)."""
+        self._drive_sim_clock(LOCKSTEP_QOS, callback)
+
+    def follow_sim_clock(self):
+        """With use_sim_time, take /clock raw instead of through rclpy's TimeSource.
+
+        rclpy's TimeSource takes every /clock as a typed message (measured ~0.1 ms of CPU per
+        tick and node, at the moment every node of the graph wakes for the same /clock); a raw
+        subscription setting the same ROS time override does the same for a fraction. Nodes
+        that trigger on /clock (subscribe_clock) share that one subscription. run() calls this
+        after configure().
+        """
+        if self._clock_subscription is None:
+            self._drive_sim_clock(SIM_CLOCK_QOS, None)
+
+    def _drive_sim_clock(self, qos, callback):
+        sim_time = self.get_parameter('use_sim_time').value
+        if sim_time:
+            # rclpy.node.Node has no public getter for its TimeSource or its subscription.
+            source = self._time_source
+            if source._clock_sub is not None:
+                self.destroy_subscription(source._clock_sub)
+                source._clock_sub = None
+        clock = self.get_clock()
+
+        def on_clock(data):
+            stamp_ns = cdr.decode_clock(data)
+            if sim_time:
+                clock.set_ros_time_override(Time(nanoseconds=stamp_ns,
+                                                 clock_type=ClockType.ROS_TIME))
+            if callback is not None:
+                callback(stamp_ns)
+
+        if sim_time or callback is not None:
+            self._clock_subscription = self.create_subscription(
+                ClockMsg, topics.CLOCK, on_clock, qos, raw=True)
 
     def gate_outputs(self, publishers, with_recorder, on_open):
         """Open the output gate once publishers {relative topic: Publisher} have matched their
@@ -456,6 +500,7 @@ def run(node_class, args=None):
     exit_code = 2
     try:
         if _configure(node):
+            node.follow_sim_clock()
             lower_thread_priority(node.params.get('nice', 0))  # after the DDS threads start
             node.spin()
             exit_code = node.exit_code

@@ -18,7 +18,6 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
-from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control.errors import ControlError
@@ -110,12 +109,11 @@ class SetpointNode(RoleNode):
         self._description_pub = publish_description(self, self.ROLE, self.params)
         self.gate_outputs({topics.REFERENCE: self._reference_pub},
                           self.params['wait_for_recorder'], self._answer)
-        self.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS, raw=True)
+        self.subscribe_clock(self._on_clock)
         self.create_subscription(PoseStamped, topics.SETPOINT, self._on_goal,
                                  topics.qos_for(topics.SETPOINT))
 
-    def _on_clock(self, data):
-        stamp_ns = cdr.decode_clock(data)
+    def _on_clock(self, stamp_ns):
         if stamp_ns < self._next_stamp_ns:
             return
         self._next_stamp_ns = stamp_ns + self.timing.period_ns

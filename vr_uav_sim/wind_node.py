@@ -10,7 +10,6 @@ answered once each, in order (stateful models such as Dryden need every tick).
 import sys
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
-from rosgraph_msgs.msg import Clock
 
 from vr_uav_control.node_common import (
     DOUBLE,
@@ -90,10 +89,9 @@ class WindNode(RoleNode):
         self.gate_outputs({topics.WIND_WRENCH: self._wrench_pub,
                            topics.WIND_VELOCITY: self._velocity_pub},
                           self.params['wait_for_recorder'], self._answer)
-        self.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS, raw=True)
+        self.subscribe_clock(self._on_clock)
 
-    def _on_clock(self, data):
-        stamp_ns = cdr.decode_clock(data)
+    def _on_clock(self, stamp_ns):
         if stamp_ns <= self._received_ns:
             return
         self._received_ns = stamp_ns
