@@ -43,6 +43,7 @@ order) belongs to tick i, and `late` counts those the recorder logged at a later
 time error, not a drop; printed, not judged here).
 """
 import argparse
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 import json
 import os
@@ -56,6 +57,8 @@ import time
 
 import numpy as np
 
+from vr_uav_control import bringup
+from vr_uav_control.node_common import LOCKSTEP_TOPICS
 from vr_uav_control.params_file import node_parameters, read_params_files
 from vr_uav_control.scenario import timing
 from vr_uav_msgs_py import topics
@@ -64,14 +67,9 @@ from vr_uav_sim.recorder_node import is_stamped
 
 SCENARIO = 'paper_6_3'
 NAMESPACE = topics.DEFAULT_NAMESPACE
-# role -> executable, as vr_uav_control.bringup.NODES starts them.
-NODES = {'plant': 'plant_node', 'wind': 'wind_node', 'setpoint': 'setpoint_node',
-         'controller': 'arcfc_node', 'allocator': 'allocator_node',
-         'recorder': 'recorder_node'}
-# One message per lockstep tick each (test/test_graph.py PER_TICK).
-PER_TICK = ('/clock', 'odom', 'reference', 'wrench_cmd', 'actuator_cmd', 'actuator_state',
-            'wind/wrench', 'wind/velocity', 'controller/eta_hat', 'controller/constraint_error',
-            'allocator/unallocated')
+NODES = dict(bringup.NODES)  # role -> executable, as the bring-up starts them
+# One message per lockstep tick each (test/test_graph.py PER_TICK keeps its own copy).
+PER_TICK = tuple(topic for topic, _, _ in LOCKSTEP_TOPICS)
 GROWTH_TARGET_PCT = 10.0  # %, RSS growth after warm-up, every node
 DEFAULT_WARMUP_S = 60.0  # s of lockstep wall time before the baseline sample
 DEFAULT_SAMPLE_S = 2.0  # s, wall time between RSS samples
@@ -255,21 +253,30 @@ def check_bringup(process, run_dir):
         raise SoakError(f'vr_uav_bringup exited with code {process.returncode}: {last}')
 
 
-def calibrate(out_dir, domain_id, sim_seconds=DEFAULT_CALIBRATION_S):
-    """Real-time factor of a short bring-up of the same graph (sim s / lockstep wall s)."""
-    run_dir = out_dir / 'calibration'
+@contextmanager
+def bringup_run(out_dir, name, sim_seconds, domain_id, nodes=None):
+    """(process, run dir) of a vr_uav_bringup of `sim_seconds` in out_dir/name (its stderr in
+    bringup_stderr.log there); stopped on leaving (with `nodes`, see stop), then its exit
+    code checked."""
+    run_dir = out_dir / name
     run_dir.mkdir(parents=True)
-    params_file = out_dir / 'calibration.yaml'
+    params_file = out_dir / f'{name}_duration.yaml'
     write_duration_file(params_file, sim_seconds)
     with open(run_dir / 'bringup_stderr.log', 'w', encoding='utf-8') as errors:
         process = subprocess.Popen(bringup_command(run_dir, params_file),
                                    env=graph_environment(domain_id), stdout=subprocess.DEVNULL,
                                    stderr=errors)
         try:
-            wait_or_stop(process, hang_guard_s(sim_seconds))
+            yield process, run_dir
         finally:
-            stop(process)
+            stop(process, nodes)
     check_bringup(process, run_dir)
+
+
+def calibrate(out_dir, domain_id, sim_seconds=DEFAULT_CALIBRATION_S):
+    """Real-time factor of a short bring-up of the same graph (sim s / lockstep wall s)."""
+    with bringup_run(out_dir, 'calibration', sim_seconds, domain_id) as (process, run_dir):
+        wait_or_stop(process, hang_guard_s(sim_seconds))
     _, sim_s, wall_s = plant_finished(run_dir)
     return sim_s / wall_s
 
@@ -373,21 +380,10 @@ def soak(out_dir, domain_id, minutes=None, sim_seconds=None, warmup_s=DEFAULT_WA
             raise SoakError('give the soak length: minutes or sim_seconds')
         calibration_rtf = calibrate(out_dir, domain_id, calibration_s)
         sim_seconds = max(1.0, round(minutes * 60.0 * calibration_rtf))
-    run_dir = out_dir / 'soak'
-    run_dir.mkdir(parents=True)
-    params_file = out_dir / 'soak_duration.yaml'
-    write_duration_file(params_file, sim_seconds)
-    with open(run_dir / 'bringup_stderr.log', 'w', encoding='utf-8') as errors:
-        process = subprocess.Popen(bringup_command(run_dir, params_file),
-                                   env=graph_environment(domain_id), stdout=subprocess.DEVNULL,
-                                   stderr=errors)
-        nodes = {}
-        try:
-            startup_wall_s = sample_graph(process, run_dir, sample_s, nodes,
-                                          hang_guard_s(sim_seconds))
-        finally:
-            stop(process, nodes)
-    check_bringup(process, run_dir)
+    nodes = {}
+    with bringup_run(out_dir, 'soak', sim_seconds, domain_id, nodes) as (process, run_dir):
+        startup_wall_s = sample_graph(process, run_dir, sample_s, nodes,
+                                      hang_guard_s(sim_seconds))
     missing = sorted(set(NODES) - set(nodes))
     if missing or startup_wall_s is None:
         raise SoakError(f'node processes not found ({", ".join(missing) or "none missing"}) or '

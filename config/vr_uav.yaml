@@ -34,7 +34,7 @@
 
 /**/plant:
   ros__parameters:
-    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
+    nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours
     uncertainty_profile: none   # none (truth = Table 1) or paper_6_3 (Sec. 6.3 profiles)
     sensors:
       delay_s: 0.0              # s, odometry delay, whole plant steps; 0 = none (paper)
@@ -50,12 +50,12 @@
     # (wall time) is declared lost; `continue` flies on (zero wind; hover-hold m g / 4 per
     # rotor, tilts 0, for actuator_cmd), paced at real time, reports ERROR and lets the input
     # rejoin when it returns; `abort` exits 1 naming it.
-    lockstep_timeout_s: 5.0     # s wall (an input not heard yet at all: start_timeout_s)
+    lockstep_timeout_s: 5.0     # s wall (an input not heard yet at all: start_timeout_s, 60 s default)
     lost_input_policy: continue  # continue | abort
 
 /**/wind:
   ros__parameters:
-    nice: 19                    # nice of the callback thread (0 elsewhere; the recorder's
+    nice: 19                    # 0..19, nice of the callback thread (0 elsewhere; the recorder's
                                 # record loop also 19): wind answers /clock off the odom ->
                                 # actuator_cmd chain, so it yields the cores to it; ours
     wind_scale: 1.0             # multiplies the disturbance (swept in the README)
@@ -64,7 +64,7 @@
 
 /**/setpoint:
   ros__parameters:
-    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
+    nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours
     # Inspection-pose sequence: segment i moves the whole pose to (x, y, z, roll, pitch, yaw)
     # with a quintic over [start_s[i], end_s[i]]; before the first, hold the start pose.
     mission:
@@ -81,11 +81,11 @@
     geofence_max_m: [50.0, 50.0, 30.0]    # m, world; ours
     goal_speed_mps: 1.0         # m/s, average speed used to time a transition to a goal; ours
     goal_turn_rate_dps: 10.0    # deg/s, average attitude rate for the same; ours
-    goal_rate_limit_hz: 5.0     # goals/s accepted (sliding second, wall clock); more are refused; ours
+    goal_rate_limit_hz: 5.0     # goals/s accepted (sliding second, wall clock; 0 = unlimited); more are refused; ours
 
 /**/controller:
   ros__parameters:
-    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
+    nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours
     controller: arcfc           # arcfc (P1+P2+P3) | cfc (P1+P2) | smc (Sec. 6.3 baseline)
     gains:                      # ARCFC/CFC: the paper gives no values; these are ours
       K: [2.0, 2.0, 2.0, 5.0, 5.0, 5.0]   # 1/s, servo constraint b = qd_dot - K (q - qd), Eq. 15
@@ -111,7 +111,7 @@
 
 /**/allocator:
   ros__parameters:
-    nice: 0                     # nice of the callback thread (on the odom -> actuator_cmd chain)
+    nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours
     # Realtime mode (ours): no wrench_cmd this long (wall) -> hover-hold actuator_cmd
     # (m g / 4 N per rotor, tilts 0) at the control rate, ERROR on /diagnostics, until it returns.
     wrench_timeout_s: 1.0       # s wall; above odom_timeout_s, so a lost odom alone (the

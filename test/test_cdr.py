@@ -127,30 +127,24 @@ def test_actuators_by_name_in_any_order_with_extra_joints():
     assert_same(cdr.decode_actuators(serialize_message(msg)), conv.actuators_from_msg(msg))
 
 
-@pytest.mark.parametrize(('msg', 'problem'), [
-    (joint_state(list(topics.JOINT_NAMES[1:]), [0.0] * 11, [0.0] * 11, [0.0] * 11),
+@pytest.mark.parametrize(('decode', 'from_msg', 'msg', 'problem'), [
+    (cdr.decode_actuators, conv.actuators_from_msg,
+     joint_state(list(topics.JOINT_NAMES[1:]), [0.0] * 11, [0.0] * 11, [0.0] * 11),
      "actuator JointState has no joint 'rotor1_spin'"),
-    (joint_state(list(topics.JOINT_NAMES), [0.0] * 12, [], [0.0] * 12),
+    (cdr.decode_actuators, conv.actuators_from_msg,
+     joint_state(list(topics.JOINT_NAMES), [0.0] * 12, [], [0.0] * 12),
      'actuator JointState has 12 joint names but 0 velocity values'),
-])
-def test_malformed_actuators_raise_what_conversions_raises(msg, problem):
-    for decode in (lambda: cdr.decode_actuators(serialize_message(msg)),
-                   lambda: conv.actuators_from_msg(msg)):
-        with pytest.raises(ValueError, match=f'^{problem}$'):
-            decode()
-
-
-@pytest.mark.parametrize(('msg', 'problem'), [
-    (MultiDOFJointTrajectory(joint_names=['base_link']),
+    (cdr.decode_reference, conv.reference_from_msg,
+     MultiDOFJointTrajectory(joint_names=['base_link']),
      'reference MultiDOFJointTrajectory has no point'),
-    (MultiDOFJointTrajectory(joint_names=['base_link'], points=[MultiDOFJointTrajectoryPoint()]),
+    (cdr.decode_reference, conv.reference_from_msg,
+     MultiDOFJointTrajectory(joint_names=['base_link'], points=[MultiDOFJointTrajectoryPoint()]),
      'reference point needs one transform, one velocity and one acceleration'),
 ])
-def test_malformed_references_raise_what_conversions_raises(msg, problem):
-    for decode in (lambda: cdr.decode_reference(serialize_message(msg)),
-                   lambda: conv.reference_from_msg(msg)):
+def test_malformed_messages_raise_what_conversions_raises(decode, from_msg, msg, problem):
+    for attempt in (lambda: decode(serialize_message(msg)), lambda: from_msg(msg)):
         with pytest.raises(ValueError, match=f'^{problem}$'):
-            decode()
+            attempt()
 
 
 def test_a_reference_of_several_points_decodes_its_first():

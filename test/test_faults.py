@@ -237,8 +237,8 @@ def test_lockstep_abort_exits_1_naming_the_lost_wind_topics(harness):
 # --- realtime: the controller dies, the plant stalls ------------------------------------
 
 HOVER_THRUST_N = 6.73 * 9.8 / 4     # Table 1 m g / 4, N per rotor
-# wrench_timeout_s and odom_timeout_s (0.5 s in config/vr_uav.yaml): a loaded machine's pauses
-# must not count as a lost input.
+# wrench_timeout_s and odom_timeout_s (1.0 s and 0.5 s in config/vr_uav.yaml): a loaded
+# machine's pauses must not count as a lost input.
 WATCHDOG_S = 2.0
 REALTIME = {'*': LONG, 'plant': PLANT_START, 'allocator': {'wrench_timeout_s': WATCHDOG_S},
             'controller': {'odom_timeout_s': WATCHDOG_S}}
@@ -305,8 +305,8 @@ def test_realtime_allocator_holds_hover_while_the_controller_is_dead(harness):
 
 
 def test_realtime_controller_holds_hover_while_the_plant_is_stopped(harness):
-    # The allocator's watchdog is given longer than the controller's (both 0.5 s in the base
-    # config): with equal limits it races the controller's hover-hold and reports a stale
+    # The allocator's watchdog is given longer than the controller's (REALTIME sets both to
+    # WATCHDOG_S): with equal limits it races the controller's hover-hold and reports a stale
     # wrench_cmd too.
     graph, probe = harness(43, {**REALTIME, 'allocator': {'wrench_timeout_s': 2 * WATCHDOG_S}},
                            mode='realtime')

@@ -53,16 +53,19 @@ def controller(domain):
     assert process.returncode == 0, output
 
 
-@pytest.mark.parametrize(('name', 'nice'), [('wind_node', 19), ('arcfc_node', 0)])
-def test_the_callback_thread_runs_at_the_configured_nice(probe, name, nice):
-    """config/vr_uav.yaml: wind (off the odom -> actuator_cmd chain) at 19, the controller at
-    0; the thread running the callbacks, never the DDS threads."""
+@pytest.mark.parametrize(('name', 'override', 'nice'), [
+    ('wind_node', [], 19),                    # config/vr_uav.yaml: off the odom -> ... chain
+    ('arcfc_node', ['-p', 'controller:nice:=7'], 7),  # 0 in the config and the process
+])
+def test_the_callback_thread_runs_at_the_configured_nice(probe, name, override, nice):
+    """The thread running the callbacks gets `nice`, never the DDS threads."""
     node, executor = probe
     received = []
     node.create_subscription(String, topics.DESCRIPTION, received.append,
                              topics.DESCRIPTION_QOS)
-    process = subprocess.Popen([str(executable(name)), '--ros-args', '--params-file', str(BASE)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    process = subprocess.Popen(
+        [str(executable(name)), '--ros-args', '--params-file', str(BASE), *override],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         spin_until(executor, lambda: received)      # configured: the priority is set next
         deadline = time.monotonic() + 10.0

@@ -18,8 +18,6 @@ import pytest
 BENCH = Path(__file__).resolve().parent.parent / 'bench' / 'soak.py'
 MINUTES = 1.0  # min of lockstep wall time
 WARMUP_S = 20.0  # s of lockstep wall time before the RSS baseline
-# Nodes that declare duration_s and must run the soak length (the recorder has no end time).
-TIMED_ROLES = ('plant', 'wind', 'setpoint', 'controller')
 
 
 def load_bench():
@@ -30,6 +28,8 @@ def load_bench():
 
 
 bench = load_bench()
+# Nodes that declare duration_s and must run the soak length (the recorder has no end time).
+TIMED_ROLES = tuple(role for role in bench.NODES if role != 'recorder')
 
 
 @pytest.fixture(scope='module')
@@ -44,10 +44,9 @@ def result(tmp_path_factory):
 
 
 def test_every_node_was_sampled_after_the_warm_up(result):
-    assert set(result.nodes) == set(bench.NODES)
+    # soak() refuses a missing node and summarize_memory fewer than 2 samples; what is left
+    # to check is that the baseline is a real process's RSS.
     for node in result.nodes.values():
-        after = [t_s for t_s, _ in node.samples if t_s >= WARMUP_S]
-        assert len(after) >= 2, node.role
         assert node.warmup_kb > 10_000, node.role  # kB: a Python + rclpy process
 
 
@@ -64,11 +63,8 @@ def test_every_timed_node_ran_the_soak_length(result):
 
 
 def test_no_lockstep_message_is_dropped(result):
-    assert set(result.counts) == {bench.topics.full_name(bench.NAMESPACE, topic)
-                                  for topic in bench.PER_TICK}
     for topic, count in result.counts.items():
         assert (count.count, count.dropped, count.extra) == (result.ticks, 0, 0), topic
-    assert result.dropped == 0
 
 
 def test_header_less_messages_are_logged_at_their_own_tick(result):

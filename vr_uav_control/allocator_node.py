@@ -136,13 +136,14 @@ class AllocatorNode(RoleNode):
         if not self._stale:
             self._stale = True
             self._stale_diagnostics.report(Diagnostics.ERROR, sentence)
-        stamp_ns = self.get_clock().now().nanoseconds
+        self._publish_command(self.get_clock().now().nanoseconds, thrust, alpha, beta)
+
+    def _publish_command(self, stamp_ns, thrust, alpha, beta):
         self._command_pub.publish(cdr.encode_actuators(
             stamp_ns, thrust, alpha, beta, rotor_speed_radps(thrust, self._thrust_coeff)))
 
     def _publish(self, stamp_ns, thrust, alpha, beta, unallocated_force, unallocated_torque):
-        self._command_pub.publish(cdr.encode_actuators(
-            stamp_ns, thrust, alpha, beta, rotor_speed_radps(thrust, self._thrust_coeff)))
+        self._publish_command(stamp_ns, thrust, alpha, beta)
         self._unallocated_pub.publish(cdr.encode_wrench(
             stamp_ns, unallocated_force, unallocated_torque, topics.BODY_FRAME))
 

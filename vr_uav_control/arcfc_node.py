@@ -58,8 +58,8 @@ from vr_uav_control.node_common import (
 )
 from vr_uav_control.params_file import nest
 from vr_uav_control.reference import reference_from_wire
-from vr_uav_control.safety import Watchdog, hover_hold_wrench
-from vr_uav_control.scenario import build_supervised_controller, timing, vehicle
+from vr_uav_control.safety import Watchdog
+from vr_uav_control.scenario import build_supervised_controller, timing
 from vr_uav_msgs_py import cdr, topics
 
 GAINS = 'gains.'
@@ -109,7 +109,6 @@ class ControllerNode(RoleNode):
         self.params = declare_parameters(self, self.ROLE, SPECS)
         self.supervisor = build_supervised_controller(self.params)
         self.controller = self.supervisor.controller
-        self._failsafe_wrench = hover_hold_wrench(vehicle(self.params))
         self._faults = {}        # diagnostics status -> sentence while the fault lasts
         self._odometry = {}      # stamp_ns -> (position, quaternion, velocity, omega)
         self._references = {}    # stamp_ns -> reference wire tuple
@@ -253,7 +252,7 @@ class ControllerNode(RoleNode):
         self._report('odom', f'no odom for {self._odom_watchdog.age_s(now_s):.2f} s (limit '
                      f'odom_timeout_s = {self._odom_watchdog.timeout_s} s): hover-hold '
                      'commanded', None)
-        force, torque = self._failsafe_wrench
+        force, torque = self.supervisor.failsafe_wrench
         self._wrench_pub.publish(cdr.encode_wrench(stamp_ns, force, torque,
                                                     topics.BODY_FRAME))
 

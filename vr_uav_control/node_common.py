@@ -501,7 +501,7 @@ def run(node_class, args=None):
     try:
         if _configure(node):
             node.follow_sim_clock()
-            lower_thread_priority(node.params.get('nice', 0))  # after the DDS threads start
+            lower_thread_priority(node.params['nice'])  # after the DDS threads start
             node.spin()
             exit_code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):

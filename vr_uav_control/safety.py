@@ -14,6 +14,7 @@ import numpy as np
 
 from vr_uav_control.controllers import ControlOutput, Reference
 from vr_uav_control.errors import ControlError
+from vr_uav_control.kinematics import wrap_angle, wrap_angle_value
 from vr_uav_sim.vehicle import ROTOR_COUNT
 
 
@@ -76,7 +77,7 @@ def non_finite_field(named_arrays):
 
 def _finite(values):
     """True if no element is NaN or inf. On Python floats: numpy's isfinite + all costs
-    ~2.5 us per small array, this ~0.4 us, and the controller checks seven arrays a tick."""
+    ~2.5 us per small array, this ~0.4 us, and the controller checks nine arrays a tick."""
     return all(map(math.isfinite, np.ravel(values).tolist()))
 
 
@@ -103,16 +104,13 @@ class ReferenceGuard:
         self._slew_m = recovery_speed_mps * control_dt_s
         self._slew_rad = recovery_rate_radps * control_dt_s
         self._accepted = None
-        self.holding = False
 
     def check(self, reference: Reference):
         """(reference to fly, None) or (the held pose, reason); (None, reason) before any."""
         reason = self._reason(reference)
         if reason is None:
             self._accepted = reference
-            self.holding = False
             return reference, None
-        self.holding = True
         if self._accepted is None:
             return None, reason
         held = self._accepted.q.copy()
@@ -128,7 +126,7 @@ class ReferenceGuard:
         distance = float(np.linalg.norm(offset))
         if distance > self._slew_m:
             offset *= self._slew_m / distance
-        turn = np.clip(_wrap(target[3:] - held[3:]), -self._slew_rad, self._slew_rad)
+        turn = np.clip(wrap_angle(target[3:] - held[3:]), -self._slew_rad, self._slew_rad)
         return np.concatenate((held[:3] + offset, held[3:] + turn))
 
     def _reason(self, reference):
@@ -139,19 +137,20 @@ class ReferenceGuard:
             return f'reference {field} is not finite'
         if self._accepted is None:
             return None
-        step = _norm(reference.q[:3] - self._accepted.q[:3])
-        if self.max_step_m and step > self.max_step_m:
-            return (f'reference position jumped {step:.3f} m in one tick (limit '
-                    f'reference_max_step_m = {self.max_step_m} m)')
-        turn = max(map(abs, _wrap(reference.q[3:] - self._accepted.q[3:]).tolist()))
-        if self.max_step_rad and turn > self.max_step_rad:
-            return (f'reference attitude jumped {math.degrees(turn):.2f} deg in one tick (limit '
-                    f'reference_max_step_deg = {math.degrees(self.max_step_rad):.2f} deg)')
+        if self.max_step_m:
+            step = _norm(reference.q[:3] - self._accepted.q[:3])
+            if step > self.max_step_m:
+                return (f'reference position jumped {step:.3f} m in one tick (limit '
+                        f'reference_max_step_m = {self.max_step_m} m)')
+        if self.max_step_rad:
+            # Largest change of one ZYX Euler angle (roll, pitch, yaw; rad), wrapped.
+            turn = max(abs(wrap_angle_value(new - old)) for new, old in zip(
+                reference.q[3:].tolist(), self._accepted.q[3:].tolist(), strict=True))
+            if turn > self.max_step_rad:
+                return (f'reference attitude jumped {math.degrees(turn):.2f} deg in one tick '
+                        f'(limit reference_max_step_deg = '
+                        f'{math.degrees(self.max_step_rad):.2f} deg)')
         return None
-
-
-def _wrap(angles):
-    return (angles + np.pi) % (2.0 * np.pi) - np.pi
 
 
 class Watchdog:
@@ -171,7 +170,8 @@ class Watchdog:
         return self.last_s is not None and now_s - self.last_s > self.timeout_s
 
     def age_s(self, now_s):
-        return math.inf if self.last_s is None else now_s - self.last_s
+        """Seconds since the last feed (the watchdog has been fed: see expired)."""
+        return now_s - self.last_s
 
 
 class RateLimit:
@@ -214,10 +214,12 @@ class SupervisedController:
         self.controller = controller
         self.limits = limits
         self.guard = guard
-        self._hover = hover_hold_wrench(vehicle)
+        self.failsafe_wrench = hover_hold_wrench(vehicle)
 
     def update(self, q, q_dot, reference: Reference, saturated=False):
-        """(ControlOutput, Supervision) for state q, q_dot (6,) and the wire reference."""
+        """(ControlOutput, Supervision) for the generalized state q = [position m, world;
+        ZYX Euler angles rad] (6,) and its rate q_dot (m/s, rad/s), as generalized_state
+        gives them (Eqs. 2, 4), and the wire reference."""
         field = non_finite_field((('position and attitude', q), ('velocity', q_dot)))
         if field is not None:
             return self._failsafe(), Supervision(fault_reason=f'odom {field} is not finite')
@@ -232,6 +234,6 @@ class SupervisedController:
         return self._failsafe(), Supervision(reference_reason, reason, reset=True)
 
     def _failsafe(self):
-        force, torque = self._hover
+        force, torque = self.failsafe_wrench
         return ControlOutput(force.copy(), torque.copy(), np.zeros(6), np.zeros(6),
                              self.controller.eta_hat)

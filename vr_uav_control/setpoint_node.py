@@ -101,7 +101,7 @@ class SetpointNode(RoleNode):
             self.get_logger().warn(warning)
         self._next_stamp_ns = 0        # the tick answered next; a goal starts there
         self._goal_rate = RateLimit(self.params['goal_rate_limit_hz'])
-        self._flood_reported_s = -math.inf
+        self._flood_report = RateLimit(1.0 / FLOOD_REPORT_S)
         self._pending_ns = []          # stamps held until the output gate opens
         self._reference_pub = self.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE,
                                                     LOCKSTEP_QOS)
@@ -130,8 +130,7 @@ class SetpointNode(RoleNode):
     def _on_goal(self, msg):
         now_s = time.monotonic()
         if not self._goal_rate.allow(now_s):
-            if now_s - self._flood_reported_s >= FLOOD_REPORT_S:
-                self._flood_reported_s = now_s
+            if self._flood_report.allow(now_s):
                 sentence = ('goal refused, the last valid goal stays: more than '
                             f'{self.params["goal_rate_limit_hz"]:g} goals in one second '
                             '(goal_rate_limit_hz)')

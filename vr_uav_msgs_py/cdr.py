@@ -20,13 +20,25 @@ from another DDS) goes through rclpy's deserializer and the `conversions` functi
 well-formed message decodes. A truncated buffer raises ValueError, as a malformed message
 does in `conversions`.
 """
+import functools
 import struct
 
 import numpy as np
 from rclpy.serialization import deserialize_message
 
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py.topics import BODY_FRAME, JOINT_NAMES, TOPIC_CLASSES, WORLD_FRAME
+from vr_uav_msgs_py.topics import (
+    ACTUATOR_CMD,
+    BODY_FRAME,
+    CLOCK,
+    JOINT_NAMES,
+    ODOM,
+    REFERENCE,
+    TOPIC_CLASSES,
+    WIND_VELOCITY,
+    WORLD_FRAME,
+    WRENCH_CMD,
+)
 
 NS_PER_S = conv.NS_PER_S
 HEADER_LE = b'\x00\x01\x00\x00'  # encapsulation of plain CDR, little endian
@@ -143,8 +155,21 @@ def _reader(data, topic):
     return _Reader(data) if data[:2] == HEADER_LE[:2] else None
 
 
-def _typed(data, topic):
-    return deserialize_message(bytes(data), TOPIC_CLASSES[topic])
+def _decoder(default_topic, from_msg):
+    """Make a decoder `decode(data, topic=default_topic)` of a function `read(reader)`.
+
+    `read` parses little-endian plain CDR with a _Reader; any other encapsulation goes
+    through rclpy's deserializer (the topic's message class) and `from_msg`.
+    """
+    def wrap(read):
+        @functools.wraps(read)
+        def decode(data, topic=default_topic):
+            reader = _reader(data, topic)
+            if reader is None:
+                return from_msg(deserialize_message(bytes(data), TOPIC_CLASSES[topic]))
+            return read(reader)
+        return decode
+    return wrap
 
 
 # --- rosgraph_msgs/Clock ------------------------------------------------------------------
@@ -154,11 +179,9 @@ def encode_clock(stamp_ns):
     return HEADER_LE + _STAMP.pack(*divmod(int(stamp_ns), NS_PER_S))
 
 
-def decode_clock(data):
+@_decoder(CLOCK, conv.clock_from_msg)
+def decode_clock(reader):
     """conversions.clock_from_msg of CDR bytes: integer sim ns."""
-    reader = _reader(data, '/clock')
-    if reader is None:
-        return conv.clock_from_msg(_typed(data, '/clock'))
     return reader.stamp_ns()
 
 
@@ -179,12 +202,10 @@ def encode_odom(stamp_ns, position_m, quaternion_wxyz, velocity_body_mps,
     return bytes(writer)
 
 
-def decode_odom(data):
-    """conversions.odom_from_msg of CDR bytes: (stamp_ns, position, quaternion_wxyz,
-    velocity_body, omega_body)."""
-    reader = _reader(data, 'odom')
-    if reader is None:
-        return conv.odom_from_msg(_typed(data, 'odom'))
+@_decoder(ODOM, conv.odom_from_msg)
+def decode_odom(reader):
+    """conversions.odom_from_msg of CDR bytes: (stamp_ns, position m world, quaternion_wxyz
+    body -> world, velocity m/s base_link, omega rad/s base_link)."""
     stamp_ns, _ = reader.header()
     reader.string()                              # child_frame_id
     pose = reader.doubles(7 + 36)                # position, orientation xyzw, covariance
@@ -213,11 +234,11 @@ def encode_reference(stamp_ns, position_m, quaternion_wxyz, velocity_world_mps,
     return bytes(writer)
 
 
-def decode_reference(data):
-    """conversions.reference_from_msg of CDR bytes (the first point); ValueError as there."""
-    reader = _reader(data, 'reference')
-    if reader is None:
-        return conv.reference_from_msg(_typed(data, 'reference'))
+@_decoder(REFERENCE, conv.reference_from_msg)
+def decode_reference(reader):
+    """conversions.reference_from_msg of CDR bytes (the first point): (stamp_ns, position m,
+    quaternion_wxyz, velocity m/s, Euler rates rad/s, acceleration m/s^2, Euler accelerations
+    rad/s^2), world axes, ZYX angles; ValueError as there."""
     stamp_ns, _ = reader.header()
     reader.strings()                             # joint_names
     if reader.u32() == 0:
@@ -239,7 +260,7 @@ def decode_reference(data):
 # --- geometry_msgs/WrenchStamped, Vector3Stamped ------------------------------------------
 
 def encode_wrench(stamp_ns, force, torque, frame_id):
-    """conversions.wrench_to_msg as CDR bytes."""
+    """conversions.wrench_to_msg as CDR bytes: force (3,) N, torque (3,) N m, frame_id axes."""
     writer = _Writer()
     writer.header(stamp_ns, frame_id)
     writer.doubles(np.concatenate((np.asarray(force, dtype=np.float64),
@@ -247,29 +268,28 @@ def encode_wrench(stamp_ns, force, torque, frame_id):
     return bytes(writer)
 
 
-def decode_wrench(data, topic='wrench_cmd'):
-    """conversions.wrench_from_msg of CDR bytes: (stamp_ns, force (3,), torque (3,))."""
-    reader = _reader(data, topic)
-    if reader is None:
-        return conv.wrench_from_msg(_typed(data, topic))
+@_decoder(WRENCH_CMD, conv.wrench_from_msg)
+def decode_wrench(reader):
+    """conversions.wrench_from_msg of CDR bytes: (stamp_ns, force (3,) N, torque (3,) N m) in
+    the header's frame (base_link on wrench_cmd and allocator/unallocated, world on
+    wind/wrench)."""
     stamp_ns, _ = reader.header()
     values = reader.doubles(6)
     return stamp_ns, values[0:3], values[3:6]
 
 
 def encode_vector3(stamp_ns, vec, frame_id):
-    """conversions.vector3_to_msg as CDR bytes."""
+    """conversions.vector3_to_msg as CDR bytes: vec (3,) in frame_id axes (e.g. wind m/s)."""
     writer = _Writer()
     writer.header(stamp_ns, frame_id)
     writer.doubles(vec)
     return bytes(writer)
 
 
-def decode_vector3(data, topic='wind/velocity'):
-    """conversions.vector3_from_msg of CDR bytes: (stamp_ns, vec (3,))."""
-    reader = _reader(data, topic)
-    if reader is None:
-        return conv.vector3_from_msg(_typed(data, topic))
+@_decoder(WIND_VELOCITY, conv.vector3_from_msg)
+def decode_vector3(reader):
+    """conversions.vector3_from_msg of CDR bytes: (stamp_ns, vec (3,)) in the header's frame
+    (wind/velocity: air velocity m/s, world)."""
     stamp_ns, _ = reader.header()
     return stamp_ns, reader.doubles(3)
 
@@ -289,11 +309,9 @@ def encode_actuators(stamp_ns, thrust_n, alpha_rad, beta_rad, rotor_speed_radps,
     return bytes(writer)
 
 
-def decode_actuators(data, topic='actuator_cmd'):
+@_decoder(ACTUATOR_CMD, conv.actuators_from_msg)
+def decode_actuators(reader):
     """conversions.actuators_from_msg of CDR bytes; joints by name, ValueError as there."""
-    reader = _reader(data, topic)
-    if reader is None:
-        return conv.actuators_from_msg(_typed(data, topic))
     stamp_ns, _ = reader.header()
     names = reader.strings()
     position, velocity, effort = (reader.double_sequence() for _ in range(3))

@@ -105,6 +105,11 @@ def full_name(namespace, topic):
     return f'/{namespace}/{topic}' if namespace else f'/{topic}'
 
 
+def is_topic(topic, name):
+    """True if absolute `topic` is the project's `name` (relative: under any namespace)."""
+    return topic == name or topic.endswith('/' + name.lstrip('/'))
+
+
 def qos_for(topic):
     """The QoS profile this project publishes `topic` with (absolute or relative name).
 
@@ -112,6 +117,6 @@ def qos_for(topic):
     profile; any other topic gets DEFAULT_QOS.
     """
     for name, profile in TOPIC_QOS.items():
-        if topic == name or topic.endswith('/' + name.lstrip('/')):
+        if is_topic(topic, name):
             return profile
     return DEFAULT_QOS

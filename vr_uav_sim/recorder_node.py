@@ -59,7 +59,12 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from vr_uav_control.node_common import LOCKSTEP_TOPICS, Diagnostics, lower_thread_priority
+from vr_uav_control.node_common import (
+    LOCKSTEP_TOPICS,
+    RECORDER_PARAMETERS,
+    Diagnostics,
+    lower_thread_priority,
+)
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import NS_PER_S, BagError, BagWriter
@@ -110,7 +115,7 @@ def is_stamped(msg_class):
 def topic_class(topic):
     """Message class of absolute `topic`, matched on a vr_uav name in any namespace."""
     for name, msg_class in topics.TOPIC_CLASSES.items():
-        if topic == name or topic.endswith('/' + name.lstrip('/')):
+        if topics.is_topic(topic, name):
             return msg_class
     raise SimError(f"parameter 'topics' lists '{topic}', which is not a vr_uav topic "
                    f"(known: {', '.join(topics.TOPIC_CLASSES)})")
@@ -128,8 +133,7 @@ def companion_topic(topic):
 def single_writer(topic):
     """True for a lockstep topic (one publishing node; node_common.LOCKSTEP_TOPICS), whose
     publication sequence numbers then count every message published on it."""
-    return any(topic == name or topic.endswith('/' + name.lstrip('/'))
-               for name, _, _ in LOCKSTEP_TOPICS)
+    return any(topics.is_topic(topic, name) for name, _, _ in LOCKSTEP_TOPICS)
 
 
 def subscription_qos(topic):
@@ -261,7 +265,6 @@ class RecorderNode(Node):
         self._companion_clocks = {companion: HeaderlessClock() for companion in map(
             companion_topic, self._topic_classes) if companion in self._topic_classes}
         self._latest_clock_ns = 0  # sim ns, for stamps of an unknown encapsulation
-        self._taken = 0  # messages taken (written or waiting for their clock)
         self._published_ns = 0  # source timestamp (ns) of the last message taken
         self._diagnostics = Diagnostics(self, LOSS_STATUS)
         self._record_loop_group = TakenByRecordLoop()
@@ -335,14 +338,12 @@ class RecorderNode(Node):
 
     def _describe(self):
         """The `description` document: this node's resolved parameters."""
-        names = ('bag_path', 'chunk_size_bytes', 'drain_timeout_s', 'nice', 'topics',
-                 'use_sim_time')
+        names = (*RECORDER_PARAMETERS, 'use_sim_time')
         return {'node': NODE_NAME, 'package': 'vr_uav_control',
                 'parameters': {name: self.get_parameter(name).value for name in names}}
 
     def _take(self, channel, info):
         """Book-keeping of one taken message; its publication time (source timestamp, ns)."""
-        self._taken += 1
         self._published_ns = info['source_timestamp']
         lost = channel.lost_before(info['publication_sequence_number'])
         if lost:

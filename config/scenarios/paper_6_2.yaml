@@ -33,4 +33,4 @@
   ros__parameters:
     controller: cfc             # Sec. 6.2: "reduces to the nominal CFC part"
     divergence:
-      force_n: 0.0              # off: the QUAV baseline is meant to fail here (18 kN demanded)
+      force_n: 0.0              # N; 0 = off: the QUAV baseline is meant to fail here (18 kN demanded; README Reliability)
