@@ -14,7 +14,7 @@ from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-from test_nodes import BASE, START_TIMEOUT_S, executable, set_parameter, spin_until
+from test_nodes import BASE, START_TIMEOUT_S, executable, set_parameter, spin_for, spin_until
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control.kinematics import generalized_state, quaternion_from_euler
@@ -230,7 +230,7 @@ def test_every_malformed_goal_is_refused_with_its_sentence(setpoint):
         spin_until(executor, lambda n=index + 1: len(statuses(diagnostics, 'setpoint: goal'))
                    >= n)
         answers = statuses(diagnostics, 'setpoint: goal')
-        executor.spin_once(timeout_sec=0.25)   # stay under goal_rate_limit_hz (5 per s)
+        spin_for(executor, 0.25)   # stay under goal_rate_limit_hz (5 per s)
     output = stop(process)
     assert [s.level for s in answers] == [DiagnosticStatus.WARN] * len(BAD_GOALS)
     for status, (_, sentence) in zip(answers, BAD_GOALS, strict=True):
@@ -244,7 +244,7 @@ def test_a_goal_flood_is_cut_at_the_rate_limit(setpoint):
         goal_pub.publish(goal([0.1 * index, 0.0, 5.0], LEVEL))
     spin_until(executor, lambda: any(s.level == DiagnosticStatus.WARN
                                      for s in statuses(diagnostics, 'setpoint: goal')))
-    executor.spin_once(timeout_sec=0.5)
+    spin_for(executor, 0.5)     # the rest of the answers
     output = stop(process)
     answers = statuses(diagnostics, 'setpoint: goal')
     accepted = [s for s in answers if s.level == DiagnosticStatus.OK]

@@ -110,6 +110,13 @@ def test_the_node_clock_follows_clock_through_one_raw_subscription(domain):
     assert raw == [True]
 
 
+def spin_for(executor, seconds):
+    """Serve callbacks for `seconds` of wall time (spin_once alone returns at the first)."""
+    deadline = time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        executor.spin_once(timeout_sec=left)
+
+
 def spin_until(executor, condition, timeout_s=START_TIMEOUT_S):
     deadline = time.monotonic() + timeout_s
     while not condition():

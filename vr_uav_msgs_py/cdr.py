@@ -84,6 +84,20 @@ class _Reader:
     def strings(self):
         return [self.string() for _ in range(self.u32())]
 
+    def skip_string(self):
+        """Step over a string (not decoded)."""
+        self._take(self.u32(), 1)
+
+    def skip_strings(self):
+        """Step over a string[] (not decoded)."""
+        for _ in range(self.u32()):
+            self.skip_string()
+
+    def skip_doubles(self, count):
+        """Step over a float64[count] (not copied)."""
+        if count:
+            self._take(8 * count, 8)
+
     def doubles(self, count):
         """float64 array (count,), a fresh copy in native byte order."""
         if count == 0:
@@ -95,8 +109,10 @@ class _Reader:
         return self.doubles(self.u32())
 
     def header(self):
-        """(stamp_ns, frame_id) of a std_msgs/Header."""
-        return self.stamp_ns(), self.string()
+        """stamp_ns of a std_msgs/Header; its frame_id is stepped over (the topic fixes it)."""
+        stamp_ns = self.stamp_ns()
+        self.skip_string()
+        return stamp_ns
 
 
 class _Writer:
@@ -206,10 +222,12 @@ def encode_odom(stamp_ns, position_m, quaternion_wxyz, velocity_body_mps,
 def decode_odom(reader):
     """conversions.odom_from_msg of CDR bytes: (stamp_ns, position m world, quaternion_wxyz
     body -> world, velocity m/s base_link, omega rad/s base_link)."""
-    stamp_ns, _ = reader.header()
-    reader.string()                              # child_frame_id
-    pose = reader.doubles(7 + 36)                # position, orientation xyzw, covariance
-    twist = reader.doubles(6 + 36)               # linear, angular, covariance
+    stamp_ns = reader.header()
+    reader.skip_string()                         # child_frame_id
+    pose = reader.doubles(7)                     # position, orientation xyzw
+    reader.skip_doubles(36)                      # pose covariance
+    twist = reader.doubles(6)                    # linear, angular
+    reader.skip_doubles(36)                      # twist covariance: the buffer is whole
     return (stamp_ns, pose[0:3], pose[[6, 3, 4, 5]], twist[0:3], twist[3:6])
 
 
@@ -239,8 +257,8 @@ def decode_reference(reader):
     """conversions.reference_from_msg of CDR bytes (the first point): (stamp_ns, position m,
     quaternion_wxyz, velocity m/s, Euler rates rad/s, acceleration m/s^2, Euler accelerations
     rad/s^2), world axes, ZYX angles; ValueError as there."""
-    stamp_ns, _ = reader.header()
-    reader.strings()                             # joint_names
+    stamp_ns = reader.header()
+    reader.skip_strings()                        # joint_names
     if reader.u32() == 0:
         raise ValueError('reference MultiDOFJointTrajectory has no point')
     counts, fields = [], []
@@ -273,7 +291,7 @@ def decode_wrench(reader):
     """conversions.wrench_from_msg of CDR bytes: (stamp_ns, force (3,) N, torque (3,) N m) in
     the header's frame (base_link on wrench_cmd and allocator/unallocated, world on
     wind/wrench)."""
-    stamp_ns, _ = reader.header()
+    stamp_ns = reader.header()
     values = reader.doubles(6)
     return stamp_ns, values[0:3], values[3:6]
 
@@ -290,7 +308,7 @@ def encode_vector3(stamp_ns, vec, frame_id):
 def decode_vector3(reader):
     """conversions.vector3_from_msg of CDR bytes: (stamp_ns, vec (3,)) in the header's frame
     (wind/velocity: air velocity m/s, world)."""
-    stamp_ns, _ = reader.header()
+    stamp_ns = reader.header()
     return stamp_ns, reader.doubles(3)
 
 
@@ -312,7 +330,7 @@ def encode_actuators(stamp_ns, thrust_n, alpha_rad, beta_rad, rotor_speed_radps,
 @_decoder(ACTUATOR_CMD, conv.actuators_from_msg)
 def decode_actuators(reader):
     """conversions.actuators_from_msg of CDR bytes; joints by name, ValueError as there."""
-    stamp_ns, _ = reader.header()
+    stamp_ns = reader.header()
     names = reader.strings()
     position, velocity, effort = (reader.double_sequence() for _ in range(3))
     return conv.actuator_values(stamp_ns, names, position, velocity, effort)
