@@ -327,8 +327,13 @@ def test_only_the_record_loop_thread_is_niced(context, start_recorder, tmp_path,
     process = start_recorder(tmp_path / 'bag', '-p', f'nice:={nice}')
     try:
         source = Source(context)
-        source.wait_matched([process])      # subscribed: the loop is running
-        values = thread_nice_values(process.pid)
+        source.wait_matched([process])
+        # Subscribed means the node exists; main() lowers the thread just after that.
+        deadline = time.monotonic() + MATCH_TIMEOUT_S
+        while (values := thread_nice_values(process.pid))[process.pid] != nice:
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.02)
         source.destroy()
     finally:
         process.send_signal(signal.SIGINT)
