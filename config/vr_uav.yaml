@@ -56,7 +56,7 @@
 /**/wind:
   ros__parameters:
     nice: 19                    # 0..19, nice of the callback thread (0 elsewhere; the recorder's
-                                # record loop also 19): wind answers /clock off the odom ->
+                                # record loop 0 by default): wind answers /clock off the odom ->
                                 # actuator_cmd chain, so it yields the cores to it; ours
     wind_scale: 1.0             # multiplies the disturbance (swept in the README)
     wind:

@@ -6,10 +6,12 @@ publishers' 1000: a recorder that falls behind a fast lockstep graph buffers the
 instead of dropping the oldest messages. No executor dispatches them: the record loop waits
 on one wait set and takes every queued message at each wake-up, at most one wake-up per
 BATCH_S (a Python callback per message cost ~0.2 ms of CPU, a core the lockstep chain needed);
-the executor only serves the node's parameter services, every POLL_S. That loop's thread runs
-at nice `nice` (19): it yields the two cores to the lockstep chain whenever a node of it wakes
-up, while the DDS threads, at the process's priority, keep taking the samples off the wire
-into the reader history at once (a whole process at nice 10 made writers retransmit to it).
+the executor only serves the node's parameter services, every POLL_S. `nice` (default 0) can
+lower that loop's thread alone (the DDS threads keep the process's priority): at 19 it yields
+the cores to the lockstep chain (graph p99 2.93 vs 3.97 ms over 8 interleaved pairs), but
+under CPU load from other processes it was starved long enough to end its drain with
+messages still in flight (test_recorder's SIGINT/SIGTERM test lost the tail in 3 of 4 runs
+beside two busy loops, 0 of 3 at nice 0). So it is off by default.
 
 Loss is never silent: on a lockstep topic (one writer), a gap in the publication sequence
 numbers of the messages taken means the writer published messages this reader never got
@@ -74,7 +76,7 @@ NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
 CHUNK_SIZE_BYTES = 1 << 20  # bytes, default MCAP chunk size (a SIGKILL loses the open chunk)
 CHUNK_SIZE_RANGE = IntegerRange(from_value=1 << 10, to_value=1 << 26, step=1)  # bytes
-DEFAULT_NICE = 19  # nice value of the record loop's thread (see the `nice` parameter)
+DEFAULT_NICE = 0  # nice value of the record loop's thread (see the `nice` parameter)
 LOSS_STATUS = 'recorder: messages'  # /diagnostics name of a gap in a lockstep topic
 POLL_S = 0.1  # s, how often the record loop looks at the stop request and serves services
 # s, shortest time between two wake-ups of the record loop: it then takes every message that
@@ -289,7 +291,8 @@ class RecorderNode(Node):
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_DRAIN_S)]))
         self._nice = self._declare('nice', DEFAULT_NICE, _descriptor(
             'nice value of the thread that takes and writes the messages (its DDS threads keep '
-            "the process's): 19 lets the lockstep chain have the cores first; 0 = unchanged",
+            "the process's): 19 lets the lockstep chain have the cores first but can lose the "
+            'tail of a bag on a loaded machine; 0 = unchanged',
             integer_range=[IntegerRange(from_value=0, to_value=19, step=1)]))
         self._chunk_size_bytes = self._declare('chunk_size_bytes', CHUNK_SIZE_BYTES, _descriptor(
             'MCAP chunk size (bytes): each chunk is on disk once it fills, so a SIGKILL loses '
