@@ -7,6 +7,7 @@ them in `bin/`, so the same executables are also shipped as `data_files` wrapper
 """
 from glob import glob
 import os
+import runpy
 import stat
 import sys
 
@@ -14,15 +15,13 @@ from setuptools import setup
 
 PACKAGE = 'vr_uav_control'
 
-# Executables that `ros2 run vr_uav_control <name>` must find, and their modules.
+# Executables that `ros2 run vr_uav_control <name>` must find, and their modules: the roster
+# (vr_uav_msgs_py/roster.py, pure data, read without importing the package).
+_ROSTER = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                      'vr_uav_msgs_py', 'roster.py'))
 ROS_EXECUTABLES = {
-    'plant_node': 'vr_uav_sim.plant_node:main',
-    'wind_node': 'vr_uav_sim.wind_node:main',
-    'setpoint_node': 'vr_uav_control.setpoint_node:main',
-    'arcfc_node': 'vr_uav_control.arcfc_node:main',
-    'allocator_node': 'vr_uav_control.allocator_node:main',
-    'recorder_node': 'vr_uav_sim.recorder_node:main',
-    'bag_player': 'vr_uav_control.bag_player:main',
+    **{role.executable: f'{role.module}:main' for role in _ROSTER['ROLES']},
+    **{name: f'{module}:main' for name, module in _ROSTER['OTHER_EXECUTABLES'].items()},
 }
 # Command-line tools for pip users (bin/ only).
 CLI_TOOLS = {

@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from vr_uav_control.lockstep import LockstepLoop  # noqa: E402
 from vr_uav_control.offline import run  # noqa: E402
-from vr_uav_control.params_file import read_params_files, scenario_files  # noqa: E402
+from vr_uav_msgs_py.params_file import read_params_files, scenario_files  # noqa: E402
 
 
 def merged(rate_hz, seconds):

@@ -58,12 +58,12 @@ import time
 import numpy as np
 
 from vr_uav_control import bringup
-from vr_uav_control.node_common import LOCKSTEP_TOPICS
-from vr_uav_control.params_file import node_parameters, read_params_files
-from vr_uav_control.scenario import timing
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader, message_class
-from vr_uav_sim.recorder_node import is_stamped
+from vr_uav_msgs_py.params_file import node_parameters, read_params_files
+from vr_uav_msgs_py.recorder_node import is_stamped
+from vr_uav_msgs_py.topics import LOCKSTEP_TOPICS
+from vr_uav_sim.builders import timing
 
 SCENARIO = 'paper_6_3'
 NAMESPACE = topics.DEFAULT_NAMESPACE

@@ -23,12 +23,10 @@ from launch.launch_description import LaunchDescription
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from vr_uav_msgs_py.roster import ROLES
+
 PACKAGE = 'vr_uav_control'
 NAMESPACE = 'vr_uav'
-# (role = node name, executable), recorder first.
-NODES = (('recorder', 'recorder_node'), ('plant', 'plant_node'), ('wind', 'wind_node'),
-         ('setpoint', 'setpoint_node'), ('controller', 'arcfc_node'),
-         ('allocator', 'allocator_node'))
 ARGUMENTS = (
     ('scenario', 'paper_6_3', 'scenario name in config/scenarios/ or a path to a YAML file'),
     ('controller', '', "arcfc, cfc or smc; empty: the scenario's"),
@@ -72,7 +70,7 @@ def nodes(context):
     files = parameter_files(_argument(context, 'scenario'))
     table = overrides(context)
     actions = []
-    for role, executable in NODES:
+    for role, executable in ((role.name, role.executable) for role in ROLES):
         parameters = [*files, table['*'], table.get(role, {})]
         node = Node(package=PACKAGE, executable=executable, name=role, namespace=NAMESPACE,
                     parameters=[p for p in parameters if p], output='screen')

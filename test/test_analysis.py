@@ -12,9 +12,9 @@ from vr_uav_control import analyze, figures
 from vr_uav_control.flight_log import load_flight
 from vr_uav_control.kinematics import quaternion_from_euler
 from vr_uav_control.metrics import compute_metrics
-from vr_uav_control.offline import description
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.bag import BagReader, BagWriter
+from vr_uav_msgs_py.conversions import description
 from vr_uav_msgs_py.topics import JOINT_NAMES, SPIN_JOINTS
 
 RATE_HZ = 100.0

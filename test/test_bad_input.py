@@ -18,12 +18,12 @@ from test_nodes import BASE, START_TIMEOUT_S, executable, set_parameter, spin_fo
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control.kinematics import generalized_state, quaternion_from_euler
-from vr_uav_control.node_common import LOCKSTEP_QOS
-from vr_uav_control.params_file import node_parameters, read_params_files
 from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.scenario import build_controller
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.params_file import node_parameters, read_params_files
+from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS
 
 WEIGHT_N = 6.73 * 9.8                   # Table 1 m g
 PERIOD_NS = 4_000_000                   # 250 Hz

@@ -15,7 +15,8 @@ import yaml
 
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import BagError, BagReader, BagWriter, message_definition
+from vr_uav_msgs_py.bag import BagReader, BagWriter, message_definition
+from vr_uav_msgs_py.errors import MsgsError
 
 TICK_NS = 4_000_000  # 250 Hz
 TICKS = 60
@@ -119,7 +120,7 @@ def test_our_reader_deserializes(recorded):
 
 
 def test_unknown_topic_filter_is_an_error(recorded):
-    with pytest.raises(BagError, match="topic '/vr_uav/odm' is not in bag"):
+    with pytest.raises(MsgsError, match="topic '/vr_uav/odm' is not in bag"):
         list(BagReader(recorded[0]).raw_messages(['/vr_uav/odm']))
 
 
@@ -243,7 +244,7 @@ def test_writer_refuses_an_existing_folder(tmp_path):
     bag_dir = tmp_path / 'old'
     bag_dir.mkdir()
     (bag_dir / 'keep.txt').write_text('recorded')
-    with pytest.raises(BagError, match='already exists; refusing to overwrite') as error:
+    with pytest.raises(MsgsError, match='already exists; refusing to overwrite') as error:
         BagWriter(bag_dir)
     assert_one_sentence(error, bag_dir)
     assert [p.name for p in bag_dir.iterdir()] == ['keep.txt']
@@ -252,29 +253,29 @@ def test_writer_refuses_an_existing_folder(tmp_path):
 def test_writer_rejects_misuse_and_closes_once(tmp_path):
     bag = BagWriter(tmp_path / 'b')
     bag.add_topic(ODOM, TYPES[ODOM])
-    with pytest.raises(BagError, match="topic '/clock' was not added"):
+    with pytest.raises(MsgsError, match="topic '/clock' was not added"):
         bag.write('/clock', b'\0\1\0\0', 0)
-    with pytest.raises(BagError, match="already in .* as 'nav_msgs/msg/Odometry'"):
+    with pytest.raises(MsgsError, match="already in .* as 'nav_msgs/msg/Odometry'"):
         bag.add_topic(ODOM, TYPES['/clock'])
-    with pytest.raises(BagError, match='negative'):
+    with pytest.raises(MsgsError, match='negative'):
         bag.write_msg(ODOM, conv.odom_to_msg(0, [0] * 3, [1, 0, 0, 0], [0] * 3, [0] * 3), -1)
     bag.close()
     bag.close()
-    with pytest.raises(BagError, match='already closed'):
+    with pytest.raises(MsgsError, match='already closed'):
         bag.write_msg(ODOM, conv.odom_to_msg(0, [0] * 3, [1, 0, 0, 0], [0] * 3, [0] * 3), 0)
     reader = BagReader(tmp_path / 'b')
     assert (reader.topics, reader.message_counts) == ({ODOM: TYPES[ODOM]}, {ODOM: 0})
 
 
 def test_reader_rejects_a_missing_or_non_bag_folder(tmp_path):
-    with pytest.raises(BagError, match='does not exist') as error:
+    with pytest.raises(MsgsError, match='does not exist') as error:
         BagReader(tmp_path / 'absent')
     assert_one_sentence(error, tmp_path / 'absent')
-    with pytest.raises(BagError, match='is missing') as error:
+    with pytest.raises(MsgsError, match='is missing') as error:
         BagReader(tmp_path)
     assert_one_sentence(error, tmp_path / 'metadata.yaml')
     (tmp_path / 'metadata.yaml').write_text('key: [unclosed\n')
-    with pytest.raises(BagError, match='not readable YAML') as error:
+    with pytest.raises(MsgsError, match='not readable YAML') as error:
         BagReader(tmp_path)
     assert_one_sentence(error, tmp_path / 'metadata.yaml')
 
@@ -290,7 +291,7 @@ def test_reader_rejects_a_damaged_mcap(recorded, tmp_path, damage, complaint):
     bag_dir.mkdir()
     (bag_dir / 'metadata.yaml').write_bytes((recorded[0] / 'metadata.yaml').read_bytes())
     mcap_path(bag_dir).write_bytes(damage(mcap_path(recorded[0]).read_bytes()))
-    with pytest.raises(BagError, match=complaint) as error:
+    with pytest.raises(MsgsError, match=complaint) as error:
         BagReader(bag_dir)
     assert_one_sentence(error, mcap_path(bag_dir))
 
@@ -300,14 +301,14 @@ def test_reader_rejects_a_missing_mcap_and_a_foreign_profile(tmp_path):
     BagWriter(bag_dir).close()
     mcap_file = mcap_path(bag_dir)
     mcap_file.unlink()
-    with pytest.raises(BagError, match='listed in metadata.yaml but missing') as error:
+    with pytest.raises(MsgsError, match='listed in metadata.yaml but missing') as error:
         BagReader(bag_dir)
     assert_one_sentence(error, mcap_file)
     with mcap_file.open('wb') as stream:
         writer = Writer(stream, compression=CompressionType.NONE)
         writer.start(profile='ros1', library='test')
         writer.finish()
-    with pytest.raises(BagError, match="profile 'ros1', not 'ros2'") as error:
+    with pytest.raises(MsgsError, match="profile 'ros1', not 'ros2'") as error:
         BagReader(bag_dir)
     assert_one_sentence(error, mcap_file)
 
@@ -320,7 +321,7 @@ def test_reader_rejects_metadata_that_disagrees_with_the_mcap(recorded, tmp_path
     (bag_dir / 'metadata.yaml').write_text(
         metadata.replace(f'message_count: {count}\n  topics', 'message_count: 3\n  topics'))
     mcap_path(bag_dir).write_bytes(mcap_path(recorded[0]).read_bytes())
-    with pytest.raises(BagError, match=f'lists 3 messages but .* hold {count}') as error:
+    with pytest.raises(MsgsError, match=f'lists 3 messages but .* hold {count}') as error:
         BagReader(bag_dir)
     assert_one_sentence(error, bag_dir / 'metadata.yaml')
 
@@ -333,6 +334,6 @@ def test_reader_detects_a_damaged_message_payload(recorded, tmp_path):
     at = data.index(b'arcfc')  # inside the description message, so inside a chunk
     mcap_path(bag_dir).write_bytes(data[:at] + b'ARCFC' + data[at + 5:])
     reader = BagReader(bag_dir)  # the summary is intact
-    with pytest.raises(BagError, match='is corrupt: reading its messages failed') as error:
+    with pytest.raises(MsgsError, match='is corrupt: reading its messages failed') as error:
         list(reader.raw_messages())
     assert_one_sentence(error, mcap_path(bag_dir))

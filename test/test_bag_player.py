@@ -12,9 +12,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from vr_uav_control import bag_player
+from vr_uav_msgs_py import bag_player, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader, BagWriter, message_class, qos_to_dict
 
 TICKS = 200                 # 2 s at 100 Hz
@@ -103,7 +102,7 @@ def sink(bag_dir):
 
 def _play(bag_dir, *options):
     return subprocess.run(
-        [sys.executable, '-m', 'vr_uav_control.bag_player', str(bag_dir), *options],
+        [sys.executable, '-m', 'vr_uav_msgs_py.bag_player', str(bag_dir), *options],
         capture_output=True, text=True, timeout=PLAYER_TIMEOUT_S, check=False)
 
 

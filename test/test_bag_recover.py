@@ -29,7 +29,8 @@ from rosbags.highlevel import AnyReader
 
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import BagError, BagReader, BagWriter
+from vr_uav_msgs_py.bag import BagReader, BagWriter
+from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.recover import main, recover_bag
 
 CLOCK = '/clock'
@@ -226,7 +227,7 @@ def test_an_existing_output_folder_is_refused(source, tmp_path):
     out_dir = tmp_path / 'out'
     out_dir.mkdir()
     (out_dir / 'keep.txt').write_text('earlier recovery')
-    with pytest.raises(BagError) as error:
+    with pytest.raises(MsgsError) as error:
         recover_bag(bag_dir, out_dir)
     assert str(error.value) == (f'{out_dir} already exists; recovery writes a new bag folder '
                                 'and refuses to overwrite anything')
@@ -243,7 +244,7 @@ def test_a_file_without_a_whole_chunk_is_refused(source, tmp_path, size, complai
     if size == 'first chunk':
         size = chunks[0][0] + chunks[0][1] - 1
     bag_dir = cut_copy(source_dir, tmp_path, size)
-    with pytest.raises(BagError) as error:
+    with pytest.raises(MsgsError) as error:
         recover_bag(bag_dir, tmp_path / 'out')
     assert str(error.value) == f'{mcap_file(bag_dir)} ' + complaint.format(size=size)
     assert not (tmp_path / 'out').exists()
@@ -288,7 +289,7 @@ EXIT_TIMEOUT_S = 15.0
 
 
 def recorder_command(bag_dir, chunk_size_bytes):
-    return [sys.executable, '-m', 'vr_uav_sim.recorder_node', '--ros-args',
+    return [sys.executable, '-m', 'vr_uav_msgs_py.recorder_node', '--ros-args',
             '--params-file', str(CONFIG / 'vr_uav.yaml'),
             '--params-file', str(CONFIG / 'scenarios' / 'paper_6_3.yaml'),
             '-p', f'bag_path:={bag_dir}', '-p', f'chunk_size_bytes:={chunk_size_bytes}',
@@ -378,7 +379,7 @@ def test_sigkilled_recorder_leaves_whole_chunks_that_recover_to_a_published_pref
     published = stream_until_killed(context, process, bag_dir)
     assert process.returncode == -signal.SIGKILL
     assert [path.name for path in bag_dir.iterdir()] == ['bag_0.mcap']  # no metadata.yaml
-    with pytest.raises(BagError):
+    with pytest.raises(MsgsError):
         BagReader(bag_dir)
     on_disk = whole_chunk_counts(mcap_file(bag_dir))
 

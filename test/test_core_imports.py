@@ -1,52 +1,122 @@
-"""Core modules import numpy/scipy only: importing them with rclpy blocked must work."""
+"""The layers import one way: vr_uav_msgs_py <- vr_uav_sim <- vr_uav_control.
+
+Core modules import numpy/scipy (and the pure data modules of vr_uav_msgs_py) only: they
+import with rclpy blocked. vr_uav_sim imports with vr_uav_control blocked, vr_uav_msgs_py
+with both blocked, and a node module loads none of the heavy stacks it does not use.
+"""
 import pkgutil
 import subprocess
 import sys
 
+import pytest
+
 import vr_uav_control
+import vr_uav_msgs_py
 import vr_uav_sim
 
-# Modules that wire cores to ROS (nodes, bring-up, recorder, player) or to the wire format
-# (offline runner, bag analysis) are not cores.
+# Modules that wire cores to ROS (nodes, bring-up, recorder, player, node plumbing) or to the
+# wire format (offline runner, bag analysis) are not cores.
 NOT_CORE = ('_node', 'bringup', 'recorder', 'player', 'offline', 'tick_messages', 'flight_log',
-            'analyze', 'campaign', 'demo', 'node_common', 'figures', 'report')
-
-
-def core_modules():
-    names = []
-    for package in (vr_uav_sim, vr_uav_control):
-        for info in pkgutil.iter_modules(package.__path__):
-            if not any(marker in info.name for marker in NOT_CORE):
-                names.append(f'{package.__name__}.{info.name}')
-    return sorted(names)
-
+            'analyze', 'campaign', 'demo', 'figures', 'report')
+# vr_uav_msgs_py modules that are plain data or plain YAML: cores may read them.
+PURE_MSGS = ('vr_uav_msgs_py.errors', 'vr_uav_msgs_py.params_file', 'vr_uav_msgs_py.parameters',
+             'vr_uav_msgs_py.roster')
 
 BLOCKER = """
 import importlib.abc, sys
+blocked = tuple(sys.argv[1].split(','))
+allowed = tuple(filter(None, sys.argv[2].split(',')))
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        root = name.split('.')[0]
-        if root in ('rclpy', 'rosidl_runtime_py', 'vr_uav_msgs_py') or name.endswith('_msgs'):
-            raise ImportError(f'core module imported ROS package {name}')
+        if name in allowed:
+            return None
+        if any(name == b or name.startswith(b + '.') for b in blocked) or (
+                '_msgs' in blocked and name.endswith('_msgs')):
+            raise ImportError(f'blocked import of {name}')
 sys.meta_path.insert(0, Block())
 import importlib
-for module in sys.argv[1:]:
+for module in sys.argv[3:]:
     importlib.import_module(module)
-print('imported', len(sys.argv) - 1)
+print('imported', len(sys.argv) - 3)
 """
+
+
+def _modules(package, keep=lambda name: True):
+    return sorted(f'{package.__name__}.{info.name}' for info in pkgutil.iter_modules(
+        package.__path__) if keep(info.name))
+
+
+def _import_blocked(blocked, modules, allowed=()):
+    return subprocess.run([sys.executable, '-c', BLOCKER, ','.join(blocked), ','.join(allowed),
+                           *modules], capture_output=True, text=True, check=False)
+
+
+def core_modules():
+    def is_core(name):
+        return not any(marker in name for marker in NOT_CORE)
+    return _modules(vr_uav_sim, is_core) + _modules(vr_uav_control, is_core)
 
 
 def test_core_modules_do_not_import_ros():
     modules = core_modules()
     assert 'vr_uav_sim.plant' in modules and 'vr_uav_control.controllers' in modules
-    result = subprocess.run([sys.executable, '-c', BLOCKER, *modules], capture_output=True,
-                            text=True, check=False)
+    result = _import_blocked(('rclpy', 'rosidl_runtime_py', 'vr_uav_msgs_py', '_msgs'),
+                             modules + list(PURE_MSGS),
+                             allowed=('vr_uav_msgs_py', *PURE_MSGS))
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == f'imported {len(modules) + len(PURE_MSGS)}'
+
+
+def test_vr_uav_sim_imports_with_vr_uav_control_blocked():
+    modules = _modules(vr_uav_sim)
+    assert 'vr_uav_sim.plant_node' in modules and 'vr_uav_sim.wind_node' in modules
+    result = _import_blocked(('vr_uav_control',), modules)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == f'imported {len(modules)}'
 
 
-def test_the_blocker_does_block():
-    result = subprocess.run([sys.executable, '-c', BLOCKER, 'vr_uav_msgs_py.conversions'],
-                            capture_output=True, text=True, check=False)
-    assert result.returncode != 0
-    assert 'core module imported ROS package' in result.stderr
+def test_vr_uav_msgs_py_imports_with_both_higher_layers_blocked():
+    modules = _modules(vr_uav_msgs_py)
+    assert 'vr_uav_msgs_py.recorder_node' in modules and 'vr_uav_msgs_py.ros_node' in modules
+    result = _import_blocked(('vr_uav_control', 'vr_uav_sim'), modules)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == f'imported {len(modules)}'
+
+
+@pytest.mark.parametrize('blocked, module', [
+    (('rclpy',), 'vr_uav_msgs_py.conversions'),
+    (('vr_uav_control',), 'vr_uav_control.lockstep'),
+    (('vr_uav_sim',), 'vr_uav_msgs_py.recorder_node'),
+])
+def test_the_blocker_does_block(blocked, module):
+    """A module that does import the blocked layer fails (recorder_node: only when the layer
+    is imported; so this case must pass, and proves the others are not vacuous)."""
+    result = _import_blocked(blocked, [module])
+    if module == 'vr_uav_msgs_py.recorder_node':
+        assert result.returncode == 0, result.stderr
+    else:
+        assert result.returncode != 0
+        assert 'blocked import of' in result.stderr
+
+
+HEAVY = ('mcap', 'scipy.optimize', 'matplotlib', 'vr_uav_control.offline', 'vr_uav_msgs_py.bag')
+LOADED = """
+import importlib, sys
+importlib.import_module(sys.argv[1])
+print(' '.join(name for name in sys.argv[2:] if name in sys.modules))
+"""
+
+
+@pytest.mark.parametrize('module, allowed', [
+    ('vr_uav_sim.wind_node', ()),
+    ('vr_uav_sim.plant_node', ()),
+    # The allocator core solves its constrained QP with scipy.optimize.
+    ('vr_uav_control.allocator_node', ('scipy.optimize',)),
+    ('vr_uav_control.arcfc_node', ('scipy.optimize',)),
+    ('vr_uav_control.setpoint_node', ('scipy.optimize',)),
+    ('vr_uav_msgs_py.recorder_node', ('mcap', 'vr_uav_msgs_py.bag')),
+])
+def test_node_modules_load_only_the_stacks_they_use(module, allowed):
+    result = subprocess.run([sys.executable, '-c', LOADED, module, *HEAVY], capture_output=True,
+                            text=True, check=True)
+    assert set(result.stdout.split()) == set(allowed)

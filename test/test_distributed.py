@@ -36,9 +36,9 @@ import yaml
 from vr_uav_control import bringup
 from vr_uav_control.offline import run as run_offline
 from vr_uav_control.offline import write_metrics
-from vr_uav_control.params_file import node_parameters, read_params_files
-from vr_uav_control.scenario import timing
 from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.params_file import node_parameters, read_params_files
+from vr_uav_sim.builders import timing
 
 SCENARIO = 'paper_6_3'
 SIDE_A = ('recorder', 'plant', 'wind')             # start order within each side

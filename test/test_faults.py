@@ -22,9 +22,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from vr_uav_control.node_common import LOCKSTEP_QOS
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS
 
 PERIOD_NS = 4_000_000               # 250 Hz, config/vr_uav.yaml
 # Above the DDS heartbeat period (3 s): a tick's message sent to a reader that has not

@@ -21,10 +21,10 @@ from rosgraph_msgs.msg import Clock
 
 from vr_uav_control.kinematics import euler_from_quaternion, quaternion_from_euler, wrap_angle
 from vr_uav_control.offline import run as run_offline
-from vr_uav_control.params_file import node_parameters, read_params_files
-from vr_uav_control.scenario import timing
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.params_file import node_parameters, read_params_files
+from vr_uav_sim.builders import timing
 
 SCENARIO = 'paper_6_3'
 NAMESPACE = topics.DEFAULT_NAMESPACE

@@ -24,13 +24,13 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control import arcfc_node
 from vr_uav_control.kinematics import generalized_state, quaternion_from_euler
-from vr_uav_control.node_common import LOCKSTEP_QOS, SIM_CLOCK_QOS, RoleNode
-from vr_uav_control.offline import description
-from vr_uav_control.params_file import node_parameters, read_params_files
 from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.scenario import build_controller
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py.conversions import description
+from vr_uav_msgs_py.params_file import node_parameters, read_params_files
+from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, SIM_CLOCK_QOS, RoleNode
 
 BASE = Path(__file__).resolve().parent.parent / 'config' / 'vr_uav.yaml'
 START_TIMEOUT_S = 90.0   # a node imports scipy; CI machines are slow

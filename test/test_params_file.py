@@ -4,8 +4,11 @@ import math
 import pytest
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.params_file import nest, node_parameters, read_params_files, scenario_files
-from vr_uav_control.scenario import Timing, actuator_params, build_controller, build_trajectory
+from vr_uav_control.scenario import build_controller, build_trajectory
+from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.params_file import nest, node_parameters, read_params_files, scenario_files
+from vr_uav_sim.builders import Timing, actuator_params
+from vr_uav_sim.errors import SimError
 
 
 def write(tmp_path, text, name='p.yaml'):
@@ -33,24 +36,24 @@ def test_every_shipped_scenario_builds(tmp_path):
 
 def test_malformed_yaml_names_file_and_line(tmp_path):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    a: [1.0, 2.0\n')
-    with pytest.raises(ControlError, match=r'p.yaml is not valid YAML at line \d+'):
+    with pytest.raises(MsgsError, match=r'p.yaml is not valid YAML at line \d+'):
         read_params_files([path])
 
 
 def test_section_without_ros_parameters(tmp_path):
     path = write(tmp_path, 'controller:\n  nu: 1.0\n')
-    with pytest.raises(ControlError, match="section 'controller' must hold exactly one key"):
+    with pytest.raises(MsgsError, match="section 'controller' must hold exactly one key"):
         read_params_files([path])
 
 
 def test_mixed_type_list_is_refused(tmp_path):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    gains:\n      K: [1, 2.0]\n')
-    with pytest.raises(ControlError, match='parameter gains.K mixes types'):
+    with pytest.raises(MsgsError, match='parameter gains.K mixes types'):
         read_params_files([path])
 
 
 def test_unknown_scenario_lists_known_ones():
-    with pytest.raises(ControlError, match="scenario 'nope' not found.*paper_6_2"):
+    with pytest.raises(MsgsError, match="scenario 'nope' not found.*paper_6_2"):
         scenario_files('nope')
 
 
@@ -61,7 +64,7 @@ def test_unknown_scenario_lists_known_ones():
     (250.0, math.nan, 'plant_dt_s must be a finite number'),
 ])
 def test_rates_that_do_not_divide(rate, dt, needle):
-    with pytest.raises(ControlError, match=needle):
+    with pytest.raises(SimError, match=needle):
         Timing(rate, dt, 20.0)
 
 
@@ -82,7 +85,7 @@ def test_zero_means_no_limit_and_degrees_convert():
     limits = actuator_params({'actuators.tilt_max_deg': 45.0, 'actuators.thrust_max_n': 0.0})
     assert limits.tilt_max_rad == pytest.approx(math.pi / 4)
     assert math.isinf(limits.thrust_max_n)
-    with pytest.raises(ControlError, match='actuators.max_thrust is not a known parameter'):
+    with pytest.raises(SimError, match='actuators.max_thrust is not a known parameter'):
         actuator_params({'actuators.max_thrust': 3.0})
 
 

@@ -31,7 +31,7 @@ from std_msgs.msg import Float64, String
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader
-from vr_uav_sim.recorder_node import HeaderlessClock, header_stamp_ns, is_stamped
+from vr_uav_msgs_py.recorder_node import HeaderlessClock, header_stamp_ns, is_stamped
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 NAMESPACE = '/vr_uav'
@@ -59,7 +59,7 @@ def stamp_ns(k):
 
 
 def recorder_command(*ros_args):
-    return [sys.executable, '-m', 'vr_uav_sim.recorder_node', '--ros-args', *ros_args]
+    return [sys.executable, '-m', 'vr_uav_msgs_py.recorder_node', '--ros-args', *ros_args]
 
 
 @pytest.fixture

@@ -7,16 +7,17 @@ import pytest
 from vr_uav_control.controllers import Reference
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import generalized_state
-from vr_uav_control.params_file import config_dir, node_parameters, read_params_files
 from vr_uav_control.safety import (
     DivergenceLimits,
     RateLimit,
     ReferenceGuard,
     Watchdog,
-    hover_hold_command,
     hover_hold_wrench,
 )
-from vr_uav_control.scenario import build_supervised_controller, vehicle
+from vr_uav_control.scenario import build_supervised_controller
+from vr_uav_msgs_py.params_file import config_dir, node_parameters, read_params_files
+from vr_uav_sim.builders import vehicle
+from vr_uav_sim.stepping import hover_hold_command
 
 WEIGHT_N = 6.73 * 9.8          # Table 1 m g
 

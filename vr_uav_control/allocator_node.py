@@ -22,33 +22,16 @@ from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.node_common import (
-    DOUBLE,
-    LOCKSTEP_QOS,
-    MODE,
-    NICE,
-    SCENARIO,
-    VEHICLE_KIND,
-    WAIT_FOR_RECORDER,
-    Diagnostics,
-    ParamSpec,
-    RoleNode,
-    actuator_specs,
-    declare_parameters,
-    publish_description,
-    run,
-    timing_specs,
-    vehicle_specs,
-)
-from vr_uav_control.safety import Watchdog, hover_hold_command
-from vr_uav_control.scenario import build_allocator, timing, vehicle
-from vr_uav_control.tick_messages import rotor_speed_radps
+from vr_uav_control.safety import Watchdog
+from vr_uav_control.scenario import build_allocator
 from vr_uav_msgs_py import cdr, topics
+from vr_uav_msgs_py.parameters import ALLOCATOR
+from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
+from vr_uav_msgs_py.ros_params import declare_parameters
+from vr_uav_sim.builders import timing, vehicle
+from vr_uav_sim.stepping import hover_hold_command, rotor_speed_radps
 
-SPECS = (SCENARIO, NICE, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
-         *actuator_specs(),
-         ParamSpec('wrench_timeout_s', DOUBLE, 's', 'realtime: wall time without wrench_cmd '
-                   'before the hover-hold failsafe', low=0.001))
+SPECS = ALLOCATOR
 STATUS = 'allocator: wrench_cmd'
 STALE_STATUS = 'allocator: wrench_cmd stale'
 

@@ -17,19 +17,20 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.figures import FIGURES, MissingDataError, label_runs
 from vr_uav_control.flight_log import load_flight
 from vr_uav_control.metrics import compute_metrics, finite_or_none
-from vr_uav_msgs_py.bag import METADATA_FILE, BagError
+from vr_uav_msgs_py.bag import METADATA_FILE
+from vr_uav_msgs_py.errors import MsgsError
 
 
 def resolve_bag_dir(path):
-    """The bag folder of `path`: itself, or path/bag for a run folder (BagError if neither)."""
+    """The bag folder of `path`: itself, or path/bag for a run folder (MsgsError if neither)."""
     path = Path(path)
     if (path / METADATA_FILE).is_file():
         return path
     if (path / 'bag' / METADATA_FILE).is_file():
         return path / 'bag'
     if not path.is_dir():
-        raise BagError(f'{path} does not exist or is not a folder')
-    raise BagError(f'{path} is not a rosbag2 bag (no {METADATA_FILE}) nor a run folder holding '
+        raise MsgsError(f'{path} does not exist or is not a folder')
+    raise MsgsError(f'{path} is not a rosbag2 bag (no {METADATA_FILE}) nor a run folder holding '
                    'one in bag/')
 
 
@@ -103,7 +104,7 @@ def report_text(runs, metrics_list, drawn, skipped):
 def analyze(paths, out_dir, workers=1):
     """Read the bags and write metrics.json, the figures and report.md into out_dir.
 
-    Returns (drawn file names, skip sentences); BagError or ControlError on bad input.
+    Returns (drawn file names, skip sentences); MsgsError or ControlError on bad input.
     """
     out_dir = Path(out_dir)
     logs = load_logs(paths, workers)
@@ -128,7 +129,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         drawn, skipped = analyze(args.bags, args.out, args.workers)
-    except (BagError, ControlError) as error:
+    except (MsgsError, ControlError) as error:
         print(f'vr_uav_analyze: {error}', file=sys.stderr)
         return 2
     for sentence in skipped:

@@ -37,67 +37,18 @@ from vr_uav_control.allocator import is_saturated
 from vr_uav_control.controllers import ControllerGains
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import generalized_state
-from vr_uav_control.node_common import (
-    DOUBLE,
-    DOUBLES,
-    LOCKSTEP_QOS,
-    MODE,
-    NICE,
-    SCENARIO,
-    STRING,
-    WAIT_FOR_RECORDER,
-    Diagnostics,
-    ParamSpec,
-    RoleNode,
-    declare_parameters,
-    plain,
-    publish_description,
-    run,
-    timing_specs,
-    vehicle_specs,
-)
-from vr_uav_control.params_file import nest
 from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.safety import Watchdog
-from vr_uav_control.scenario import build_supervised_controller, timing
+from vr_uav_control.scenario import build_supervised_controller
 from vr_uav_msgs_py import cdr, topics
+from vr_uav_msgs_py.parameters import CONTROLLER
+from vr_uav_msgs_py.params_file import nest
+from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
+from vr_uav_msgs_py.ros_params import declare_parameters, plain
+from vr_uav_sim.builders import timing
 
 GAINS = 'gains.'
-
-
-def _gain(name, kind, unit, text, low=None):
-    return ParamSpec(f'{GAINS}{name}', kind, unit, text, low=low, read_only=False)
-
-
-SPECS = (
-    SCENARIO, NICE, MODE, WAIT_FOR_RECORDER, *timing_specs(), *vehicle_specs(),
-    ParamSpec('controller', STRING, '', 'control law', choices=('arcfc', 'cfc', 'smc')),
-    ParamSpec('odom_timeout_s', DOUBLE, 's', 'realtime: wall time without odom before the '
-              'hover-hold failsafe', low=0.001),
-    ParamSpec('reference_max_step_m', DOUBLE, 'm', 'largest reference position step per tick; '
-              '0 = off', low=0.0),
-    ParamSpec('reference_max_step_deg', DOUBLE, 'deg', 'largest reference attitude step per '
-              'tick; 0 = off', low=0.0),
-    ParamSpec('reference_recovery_speed_mps', DOUBLE, 'm/s', 'speed at which the held pose '
-              'slews toward a refused reference stream', low=0.001),
-    ParamSpec('reference_recovery_rate_dps', DOUBLE, 'deg/s', 'the same per Euler angle',
-              low=0.001),
-    ParamSpec('divergence.force_n', DOUBLE, 'N', '|wrench_cmd force| counted as diverged; '
-              '0 = off', low=0.0),
-    ParamSpec('divergence.torque_nm', DOUBLE, 'N m', '|wrench_cmd torque| counted as '
-              'diverged; 0 = off', low=0.0),
-    _gain('K', DOUBLES, '1/s', 'servo-constraint gain, 6 entries (Eq. 15)'),
-    _gain('nu', DOUBLE, '1/s', 'P2 gain (Eq. 23)', low=0.0),
-    _gain('P', DOUBLES, '1', 'diagonal of P > 0, 6 entries (Eq. 21)'),
-    _gain('sigma1', DOUBLE, '1', 'adaptation gain (Eq. 61)', low=0.0),
-    _gain('sigma2', DOUBLE, '1/s', 'adaptation leakage (Eq. 61)', low=0.0),
-    _gain('xi', DOUBLE, '1', 'boundary layer of gamma (Eq. 31)', low=0.0),
-    _gain('eta_hat0', DOUBLE, '1', 'initial eta_hat (Eq. 61)', low=0.0),
-    _gain('eta_hat_max', DOUBLE, '1', 'clamp on eta_hat (anti-windup)', low=0.0),
-    _gain('smc_gamma', DOUBLES, '1/s', 'SMC Gamma, 6 entries (Sec. 6.3)'),
-    _gain('smc_xi', DOUBLES, '1', 'SMC switching gain Xi, 6 entries (Sec. 6.3)'),
-    _gain('smc_phi', DOUBLES, '1/s', 'SMC Phi, 6 entries (Sec. 6.3)'),
-)
+SPECS = CONTROLLER
 
 
 class ControllerNode(RoleNode):

@@ -34,16 +34,14 @@ import yaml
 
 from vr_uav_control.errors import ControlError
 from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, write_metrics
-from vr_uav_control.params_file import read_params_files, scenario_files
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import BagError
+from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.params_file import read_params_files, scenario_files
+from vr_uav_msgs_py.roster import PRODUCERS, ROLES
 
 PACKAGE = 'vr_uav_control'
-# (role, executable) in start order; the producers stop before the recorder.
-NODES = (('recorder', 'recorder_node'), ('plant', 'plant_node'), ('wind', 'wind_node'),
-         ('setpoint', 'setpoint_node'), ('controller', 'arcfc_node'),
-         ('allocator', 'allocator_node'))
-PRODUCERS = ('wind', 'setpoint', 'controller', 'allocator')
+# (role, executable) in start order (roster.ROLES); the producers stop before the recorder.
+NODES = tuple((role.name, role.executable) for role in ROLES)
 STOP_GRACE_S = {'recorder': 10.0}   # SIGINT -> exit, s; others STOP_GRACE_DEFAULT_S
 STOP_GRACE_DEFAULT_S = 5.0
 ESCALATION_GRACE_S = 3.0            # SIGTERM -> exit, s
@@ -215,7 +213,7 @@ def stop_graph(graph):
 
 
 def run(args):
-    """The whole bring-up; returns the metrics. Raises BringupError, ControlError, BagError."""
+    """The whole bring-up; returns the metrics. Raises BringupError, ControlError, MsgsError."""
     out_dir = Path(args.out)
     if (out_dir / 'bag').exists():
         raise BringupError(f'{out_dir / "bag"} already exists; refusing to overwrite a bag')
@@ -245,7 +243,7 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         metrics = run(args)
-    except (ControlError, BagError, ValueError) as error:
+    except (ControlError, MsgsError, ValueError) as error:
         print(f'vr_uav_bringup: {error}', file=sys.stderr)
         return 2
     except BringupError as error:

@@ -26,7 +26,7 @@ import numpy as np
 from vr_uav_control.errors import ControlError
 from vr_uav_control.figures import campaign_boxplot
 from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, run
-from vr_uav_msgs_py.bag import BagError
+from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_sim.errors import SimError
 
 CONTROLLERS = ('arcfc', 'cfc', 'smc')
@@ -120,7 +120,7 @@ def execute(options, jobs, workers):
             for future in done:
                 job = pending.pop(future)
                 error = future.exception()
-                if isinstance(error, ValueError):  # ControlError, SimError, BagError: bad input
+                if isinstance(error, ValueError):  # ControlError, SimError, MsgsError: bad input
                     pool.shutdown(cancel_futures=True)
                     raise ControlError(f'run {job.name}: {error}') from error
                 if error is not None:
@@ -223,7 +223,7 @@ def main(argv=None):
         options.out.mkdir(parents=True, exist_ok=True)
         results = execute(options, jobs, options.workers)
         write_outputs(options, jobs, results)
-    except (ControlError, SimError, BagError) as error:
+    except (ControlError, SimError, MsgsError) as error:
         print(f'vr_uav_campaign: {error}', file=sys.stderr)
         return 2
     print(f'{options.out}/campaign.md, campaign.json and box plots written ({len(jobs)} runs)')

@@ -10,8 +10,9 @@ import numpy as np
 from vr_uav_control.flight_data import FlightLog, Series
 from vr_uav_control.kinematics import euler_from_quaternion
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import BagError, BagReader, message_class
+from vr_uav_msgs_py.bag import BagReader, message_class
 from vr_uav_msgs_py.columnar import extract
+from vr_uav_msgs_py.errors import MsgsError
 
 # Numeric fields read straight from the CDR bytes (vr_uav_msgs_py.columnar), per topic.
 _STAMP = {'sec': 'header.stamp.sec', 'nanosec': 'header.stamp.nanosec'}
@@ -74,12 +75,12 @@ def _joint_slices(reader, topic, bag_dir):
         alpha = [order[f'rotor{i}_alpha'] for i in range(1, topics.ROTOR_COUNT + 1)]
         beta = [order[f'rotor{i}_beta'] for i in range(1, topics.ROTOR_COUNT + 1)]
     except KeyError as missing:
-        raise BagError(f'{topic} in {bag_dir} has no joint {missing}') from None
+        raise MsgsError(f'{topic} in {bag_dir} has no joint {missing}') from None
     return spin, alpha + beta
 
 
 def load_flight(bag_dir):
-    """Read a bag of this project's layout into a FlightLog (BagError if it is not one)."""
+    """Read a bag of this project's layout into a FlightLog (MsgsError if it is not one)."""
     reader = BagReader(bag_dir)
     namespace = _namespace(reader.topics)
     present = {topic: topics.full_name(namespace, topic) for topic in _FIELDS}
@@ -95,7 +96,7 @@ def load_flight(bag_dir):
             columns[topic] = extract(raw[name], message_class(reader.topics[name]),
                                      _FIELDS[topic])
         except ValueError as error:
-            raise BagError(f'{name} in {bag_dir} does not decode: {error}') from None
+            raise MsgsError(f'{name} in {bag_dir} does not decode: {error}') from None
     series = {}
     for topic, build in ((topics.ODOM, _pose), (topics.REFERENCE, _reference),
                          (topics.UNALLOCATED, _wrench), (topics.WIND_WRENCH, _wrench)):

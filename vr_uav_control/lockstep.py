@@ -13,17 +13,13 @@ import numpy as np
 from vr_uav_control.allocator import Allocation
 from vr_uav_control.controllers import ControlOutput
 from vr_uav_control.kinematics import generalized_state
-from vr_uav_control.params_file import node_parameters
 from vr_uav_control.reference import reference_from_wire, reference_to_wire
-from vr_uav_control.scenario import (
-    build_allocator,
-    build_plant,
-    build_supervised_controller,
-    build_trajectory,
-    build_wind,
-    timing,
-)
+from vr_uav_control.scenario import build_allocator, build_supervised_controller, build_trajectory
+from vr_uav_msgs_py.params_file import node_parameters
+from vr_uav_msgs_py.roster import SIMULATED_ROLES
+from vr_uav_sim.builders import build_plant, build_wind, timing
 from vr_uav_sim.sensors import Measurement
+from vr_uav_sim.stepping import advance
 from vr_uav_sim.wind import WindSample
 
 
@@ -49,28 +45,12 @@ class Tick:
     actuator_state: ActuatorState
 
 
-def advance(plant, sensors, thrust_n, alpha_rad, beta_rad, wind, substeps):
-    """One control period: `substeps` plant steps under a held command and wind sample.
-
-    The sensor model gets every plant step's true state when it delays or adds noise, and
-    only the period's last one when it is perfect (nothing else can be read). The offline
-    loop and plant_node both step through here, so they stay identical.
-    """
-    if sensors.perfect:
-        plant.step(thrust_n, alpha_rad, beta_rad, wind, substeps)
-        sensors.push(plant.measurement())
-        return
-    for _ in range(substeps):
-        plant.step(thrust_n, alpha_rad, beta_rad, wind)
-        sensors.push(plant.measurement())
-
-
 class LockstepLoop:
     """Builds every core from merged parameter files and runs the scenario tick by tick."""
 
     def __init__(self, merged_params):
         self.params = {node: node_parameters(merged_params, node)
-                       for node in ('plant', 'wind', 'setpoint', 'controller', 'allocator')}
+                       for node in SIMULATED_ROLES}
         self.timing = timing(self.params['plant'])
         self.plant, self.sensors = build_plant(self.params['plant'])
         self.wind = build_wind(self.params['wind'])

@@ -12,13 +12,13 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.flight_log import load_flight
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.metrics import compute_metrics, finite_or_none
-from vr_uav_control.params_file import node_parameters, read_params_files, scenario_files
 from vr_uav_control.tick_messages import resolve, tick_messages
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import BagError, BagWriter
-
-GRAPH_NODES = ('plant', 'wind', 'setpoint', 'controller', 'allocator')
+from vr_uav_msgs_py.bag import BagWriter
+from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.params_file import node_parameters, read_params_files, scenario_files
+from vr_uav_msgs_py.roster import SIMULATED_ROLES
 
 
 def add_scenario_arguments(parser):
@@ -49,19 +49,13 @@ def resolve_parameters(args):
     return merged
 
 
-def description(node, params):
-    """The JSON a node publishes on `description` (transient local)."""
-    return {'node': node, 'package': 'vr_uav_control',
-            'parameters': {name: params[name] for name in sorted(params)}}
-
-
 def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
     """Run the scenario, write out_dir/bag and out_dir/metrics.json; return the metrics."""
     loop = LockstepLoop(merged)
     thrust_coeff = loop.plant.vehicle.thrust_coeff
     with BagWriter(Path(out_dir) / 'bag') as bag:
-        for node in GRAPH_NODES:
-            document = description(node, node_parameters(merged, node))
+        for node in SIMULATED_ROLES:
+            document = conv.description(node, node_parameters(merged, node))
             bag.write_msg(resolve(namespace, topics.DESCRIPTION),
                           conv.description_to_msg(document), 0)
         for tick in loop.ticks():
@@ -84,7 +78,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         metrics = run(resolve_parameters(args), args.out)
-    except (ControlError, BagError, ValueError) as error:
+    except (ControlError, MsgsError, ValueError) as error:
         print(f'vr_uav_offline: {error}', file=sys.stderr)
         return 2
     print(json.dumps({key: metrics[key] for key in ('scenario', 'controller', 'vehicle',

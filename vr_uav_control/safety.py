@@ -15,18 +15,11 @@ import numpy as np
 from vr_uav_control.controllers import ControlOutput, Reference
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import wrap_angle, wrap_angle_value
-from vr_uav_sim.vehicle import ROTOR_COUNT
 
 
 def hover_hold_wrench(vehicle):
     """(force_body_n (3,), torque_body_nm (3,)) of the hover-hold failsafe."""
     return (np.array([0.0, 0.0, vehicle.mass_kg * vehicle.gravity_mps2]), np.zeros(3))
-
-
-def hover_hold_command(vehicle):
-    """(thrust_n (4,), alpha_rad (4,), beta_rad (4,)) of the hover-hold failsafe."""
-    return (np.full(ROTOR_COUNT, vehicle.hover_thrust_n), np.zeros(ROTOR_COUNT),
-            np.zeros(ROTOR_COUNT))
 
 
 @dataclass(frozen=True)

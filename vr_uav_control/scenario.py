@@ -1,10 +1,10 @@
-"""Config -> cores. One builder per node role, shared by the nodes and the offline runner, so
-both resolve the same YAML into the same objects.
+"""Config -> the control cores: one builder per control role (controller, allocator,
+setpoint), shared by the nodes and the offline runner; the sim roles' builders are
+vr_uav_sim.builders.
 
-Every builder takes the flat parameter dict a node resolves (see `params_file`) and raises
-ControlError / SimError (both ValueError) naming the parameter and the limit.
+Every builder takes the flat parameter dict a node resolves (vr_uav_msgs_py.params_file) and
+raises ControlError (a ValueError) naming the parameter and the limit.
 """
-from dataclasses import dataclass
 import math
 
 import numpy as np
@@ -13,149 +13,12 @@ from vr_uav_control.allocator import Allocator
 from vr_uav_control.controllers import Controller, ControllerGains
 from vr_uav_control.errors import ControlError
 from vr_uav_control.model import NominalModel
-from vr_uav_control.params_file import finite_or_inf, nest
 from vr_uav_control.reference import Trajectory, check_pose
 from vr_uav_control.safety import DivergenceLimits, ReferenceGuard, SupervisedController
-from vr_uav_sim.actuators import ActuatorParams
-from vr_uav_sim.aero import DragParams
-from vr_uav_sim.plant import Plant, initial_state
-from vr_uav_sim.sensors import SensorModel, SensorParams
-from vr_uav_sim.uncertainty import make_profile
-from vr_uav_sim.vehicle import VehicleParams, require_finite
-from vr_uav_sim.wind import make_wind
-
-MISSION_COLUMNS = ('start_s', 'end_s', 'x_m', 'y_m', 'z_m', 'roll_deg', 'pitch_deg', 'yaw_deg')
-
-
-@dataclass(frozen=True)
-class Timing:
-    """Lockstep timing: a control tick every `period_ns`, `substeps` plant steps per tick."""
-
-    control_rate_hz: float
-    plant_dt_s: float
-    duration_s: float
-
-    def __post_init__(self):
-        require_finite('control_rate_hz', self.control_rate_hz, low=0.0, low_open=True,
-                       error=ControlError)
-        require_finite('plant_dt_s', self.plant_dt_s, low=0.0, low_open=True,
-                       error=ControlError)
-        require_finite('duration_s', self.duration_s, low=0.0, low_open=True,
-                       error=ControlError)
-        ratio = 1.0 / (self.control_rate_hz * self.plant_dt_s)
-        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ControlError(f'control_rate_hz {self.control_rate_hz} must divide the plant '
-                               f'rate {1.0 / self.plant_dt_s:g} Hz (plant_dt_s '
-                               f'{self.plant_dt_s}) into a whole number of plant steps per tick')
-        if abs(1e9 / self.control_rate_hz - round(1e9 / self.control_rate_hz)) > 1e-3:
-            raise ControlError(f'control_rate_hz {self.control_rate_hz} must give a whole '
-                               'number of nanoseconds per tick')
-
-    @property
-    def substeps(self):
-        return int(round(1.0 / (self.control_rate_hz * self.plant_dt_s)))
-
-    @property
-    def period_ns(self):
-        return int(round(1e9 / self.control_rate_hz))
-
-    @property
-    def control_dt_s(self):
-        return self.period_ns * 1e-9
-
-    @property
-    def tick_count(self):
-        return int(round(self.duration_s * self.control_rate_hz))
-
-
-def timing(params):
-    return Timing(float(params['control_rate_hz']), float(params['plant_dt_s']),
-                  float(params['duration_s']))
-
-
-def vehicle(params):
-    return VehicleParams.from_mapping(nest(params, 'vehicle'))
-
-
-def actuator_params(params):
-    """ActuatorParams from `actuators.*` (degrees in YAML, 0 = none for rates and limits)."""
-    config = nest(params, 'actuators')
-    known = {'thrust_min_n', 'thrust_max_n', 'tilt_max_deg', 'rotor_time_constant_s',
-             'tilt_bandwidth_hz', 'tilt_rate_limit_dps'}
-    _refuse_unknown(config, known, 'actuators')
-    return ActuatorParams(
-        rotor_time_constant_s=float(config.get('rotor_time_constant_s', 0.0)),
-        tilt_bandwidth_hz=finite_or_inf(config.get('tilt_bandwidth_hz', 0.0)),
-        tilt_rate_limit_radps=math.radians(finite_or_inf(config.get('tilt_rate_limit_dps', 0.0))),
-        thrust_min_n=float(config.get('thrust_min_n', 0.0)),
-        thrust_max_n=finite_or_inf(config.get('thrust_max_n', 0.0)),
-        tilt_max_rad=math.radians(finite_or_inf(config.get('tilt_max_deg', 0.0))))
-
-
-def sensor_params(params):
-    config = nest(params, 'sensors')
-    _refuse_unknown(config, {'delay_s', 'position_noise_m', 'velocity_noise_mps',
-                             'attitude_noise_deg', 'angular_rate_noise_dps'}, 'sensors')
-    return SensorParams(
-        delay_s=float(config.get('delay_s', 0.0)),
-        position_noise_m=float(config.get('position_noise_m', 0.0)),
-        velocity_noise_mps=float(config.get('velocity_noise_mps', 0.0)),
-        attitude_noise_rad=math.radians(float(config.get('attitude_noise_deg', 0.0))),
-        angular_rate_noise_radps=math.radians(float(config.get('angular_rate_noise_dps', 0.0))))
-
-
-def drag_params(params):
-    config = nest(params, 'drag')
-    _refuse_unknown(config, {'air_density_kgpm3', 'cd_area_m2', 'center_of_pressure_m'}, 'drag')
-    return DragParams(air_density_kgpm3=float(config.get('air_density_kgpm3', 1.225)),
-                      drag_area_body_m2=tuple(config.get('cd_area_m2', (0.0, 0.0, 0.0))),
-                      center_of_pressure_body_m=tuple(config.get('center_of_pressure_m',
-                                                                 (0.0, 0.0, 0.0))))
-
-
-def seeds(params):
-    """Independent child seeds (wind, sensors) from the root `seed`."""
-    seed = int(params.get('seed', 0))
-    if seed < 0:
-        raise ControlError(f'seed must be >= 0 (got {seed})')
-    wind_seed, sensor_seed = np.random.SeedSequence(seed).spawn(2)
-    return wind_seed, sensor_seed
-
-
-def build_plant(params):
-    """(Plant, SensorModel) of the plant node."""
-    config = vehicle(params)
-    time = timing(params)
-    plant = Plant(config, dt_s=time.plant_dt_s, vehicle_kind=params.get('vehicle_kind', 'vr_uav'),
-                  uncertainty=make_profile(params.get('uncertainty_profile', 'none'), config),
-                  actuators=actuator_params(params), drag=drag_params(params),
-                  state=initial_state(params.get('initial_position_m', (0.0, 0.0, 0.0))))
-    sensors = SensorModel(sensor_params(params), time.plant_dt_s, seeds(params)[1])
-    sensors.push(plant.measurement())
-    return plant, sensors
-
-
-def wind_spec(params):
-    """Nested wind spec for `make_wind` from flat `wind.*` parameters.
-
-    `wind.model` names the model; a model's parameters sit under `wind.<model>.*`; a
-    composite lists its parts by name in `wind.parts`.
-    """
-    config = nest(params, 'wind')
-    model = config.get('model', 'none')
-
-    def part(name):
-        return {'model': name, **nest(config, name)}
-
-    if model == 'composite':
-        return {'model': 'composite', 'parts': [part(name) for name in config.get('parts', [])]}
-    return part(model)
-
-
-def build_wind(params):
-    time = timing(params)
-    return make_wind(wind_spec(params), time.control_dt_s, seeds(params)[0],
-                     float(params.get('wind_scale', 1.0)))
+from vr_uav_msgs_py.parameters import MISSION_COLUMNS
+from vr_uav_msgs_py.params_file import finite_or_inf, nest
+from vr_uav_sim.builders import actuator_params, timing, vehicle
+from vr_uav_sim.vehicle import require_finite
 
 
 def build_controller(params):

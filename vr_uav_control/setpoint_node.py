@@ -21,26 +21,6 @@ from geometry_msgs.msg import PoseStamped
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.node_common import (
-    DOUBLE,
-    DOUBLES,
-    INITIAL_POSITION,
-    LOCKSTEP_QOS,
-    NICE,
-    SCENARIO,
-    STRING,
-    VEHICLE_KIND,
-    WAIT_FOR_RECORDER,
-    Diagnostics,
-    ParamSpec,
-    RoleNode,
-    actuator_specs,
-    declare_parameters,
-    publish_description,
-    run,
-    timing_specs,
-    vehicle_specs,
-)
 from vr_uav_control.reference import (
     check_pose,
     goal_duration,
@@ -49,38 +29,18 @@ from vr_uav_control.reference import (
     unwrapped_goal,
 )
 from vr_uav_control.safety import RateLimit
-from vr_uav_control.scenario import (
-    MISSION_COLUMNS,
-    build_allocator,
-    build_trajectory,
-    geofence,
-    timing,
-    vehicle,
-)
+from vr_uav_control.scenario import build_allocator, build_trajectory, geofence
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py.parameters import SETPOINT
+from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
+from vr_uav_msgs_py.ros_params import declare_parameters
+from vr_uav_sim.builders import timing, vehicle
 
 _MISSION_UNITS = {'start_s': 's', 'end_s': 's', 'x_m': 'm', 'y_m': 'm', 'z_m': 'm',
                   'roll_deg': 'deg', 'pitch_deg': 'deg', 'yaw_deg': 'deg'}
 
-SPECS = (
-    SCENARIO, NICE, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(),
-    *vehicle_specs(), *actuator_specs(),
-    *(ParamSpec(f'mission.{column}', DOUBLES, _MISSION_UNITS[column],
-                f'mission column {column}: segment i moves the pose over [start_s, end_s]')
-      for column in MISSION_COLUMNS),
-    ParamSpec('mission_feasibility', STRING, '',
-              'enforce: refuse an infeasible mission pose; warn: fly it',
-              choices=('enforce', 'warn')),
-    ParamSpec('geofence_min_m', DOUBLES, 'm', 'lower corner x, y, z of allowed goals, world'),
-    ParamSpec('geofence_max_m', DOUBLES, 'm', 'upper corner x, y, z of allowed goals, world'),
-    ParamSpec('goal_speed_mps', DOUBLE, 'm/s', 'average speed that times a goal transition',
-              low=0.01, high=100.0),
-    ParamSpec('goal_turn_rate_dps', DOUBLE, 'deg/s', 'average attitude rate of the same',
-              low=0.1, high=3600.0),
-    ParamSpec('goal_rate_limit_hz', DOUBLE, '1/s', 'goals accepted per sliding second of wall '
-              'time; 0 = unlimited', low=0.0),
-)
+SPECS = SETPOINT
 FLOOD_REPORT_S = 1.0      # s, at most one refusal line and diagnostic per this, wall
 GOAL_STATUS = 'setpoint: goal'
 

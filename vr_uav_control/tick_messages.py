@@ -3,15 +3,9 @@
 Each function here is the conversion the matching node performs, so the offline bag and the
 graph's bag carry the same topics, types, frames and values.
 """
-import numpy as np
-
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
-
-
-def rotor_speed_radps(thrust_n, thrust_coeff):
-    """sqrt(F_i): rotor speed (rad/s) of a thrust through the nominal s_f."""
-    return np.sqrt(np.maximum(thrust_n, 0.0) / thrust_coeff)
+from vr_uav_sim.stepping import rotor_speed_radps
 
 
 def tick_messages(tick, thrust_coeff):

@@ -26,6 +26,7 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 import yaml
 
+from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.topics import qos_for
 from vr_uav_msgs_py.topics import type_name as class_type_name
 
@@ -50,20 +51,16 @@ _DELIMITER = '=' * 80 + '\n'
 _DAMAGED = (McapError, ValueError, EOFError, KeyError, struct.error, MemoryError)
 
 
-class BagError(ValueError):
-    """A bag that cannot be written or read: one sentence naming the file and the problem."""
-
-
 def _msg_file(msg_type):
     """Path of the installed .msg of 'pkg/msg/Type' (or 'pkg/Type') in the ament index."""
     match = _TYPE_NAME.match(msg_type)
     if match is None:
-        raise BagError(f"message type '{msg_type}' is not of the form pkg/msg/Type")
+        raise MsgsError(f"message type '{msg_type}' is not of the form pkg/msg/Type")
     package, name = match.groups()
     try:
         share = get_package_share_directory(package, print_warning=False)
     except (PackageNotFoundError, ValueError, OSError):
-        raise BagError(f"package '{package}' of message type '{msg_type}' is not in the ament "
+        raise MsgsError(f"package '{package}' of message type '{msg_type}' is not in the ament "
                        'index (check AMENT_PREFIX_PATH)') from None
     return Path(share, 'msg', f'{name}.msg')
 
@@ -74,7 +71,7 @@ def _msg_text(msg_type):
     try:
         return path.read_text(encoding='utf-8')
     except OSError:
-        raise BagError(f"{path} (the definition of '{msg_type}') cannot be read") from None
+        raise MsgsError(f"{path} (the definition of '{msg_type}') cannot be read") from None
 
 
 def _dependencies(text, package):
@@ -234,7 +231,7 @@ class BagWriter:
         try:
             self._dir.mkdir(parents=True)
         except FileExistsError:
-            raise BagError(f'bag folder {self._dir} already exists; refusing to overwrite a '
+            raise MsgsError(f'bag folder {self._dir} already exists; refusing to overwrite a '
                            'recorded bag') from None
         self._file_name = f'{self._dir.name}_0.mcap'
         self._stream = _WriteThrough(self._dir / self._file_name)
@@ -265,7 +262,7 @@ class BagWriter:
         known = self._topics.get(name)
         if known is not None:
             if known.type_name != type_name:
-                raise BagError(f"topic '{name}' is already in {self._dir} as "
+                raise MsgsError(f"topic '{name}' is already in {self._dir} as "
                                f"'{known.type_name}', not '{type_name}'")
             return
         profiles = _profiles(name, qos)
@@ -291,9 +288,9 @@ class BagWriter:
         self._check_open()
         entry = self._topics.get(topic)
         if entry is None:
-            raise BagError(f"topic '{topic}' was not added to {self._dir}; call add_topic first")
+            raise MsgsError(f"topic '{topic}' was not added to {self._dir}; call add_topic first")
         if log_time_ns < 0:
-            raise BagError(f"log time {log_time_ns} ns of topic '{topic}' is negative")
+            raise MsgsError(f"log time {log_time_ns} ns of topic '{topic}' is negative")
         self._writer.add_message(entry.channel_id, log_time_ns, serialized, log_time_ns)
         entry.count += 1
         if self._first_ns is None:
@@ -323,7 +320,7 @@ class BagWriter:
 
     def _check_open(self):
         if self._closed:
-            raise BagError(f'bag {self._dir} is already closed')
+            raise MsgsError(f'bag {self._dir} is already closed')
 
     def _metadata(self):
         """rosbag2_bagfile_information (version 9) of what was written; times in ns."""
@@ -350,28 +347,28 @@ class BagWriter:
 
 def _required(info, key, path):
     if key not in info:
-        raise BagError(f"{path} has no '{key}' entry")
+        raise MsgsError(f"{path} has no '{key}' entry")
     return info[key]
 
 
 def _read_metadata(bag_dir):
     """The rosbag2_bagfile_information mapping of bag_dir/metadata.yaml, checked for MCAP."""
     if not bag_dir.is_dir():
-        raise BagError(f'bag folder {bag_dir} does not exist')
+        raise MsgsError(f'bag folder {bag_dir} does not exist')
     path = bag_dir / METADATA_FILE
     try:
         document = yaml.safe_load(path.read_text(encoding='utf-8'))
     except FileNotFoundError:
-        raise BagError(f'{path} is missing, so {bag_dir} is not a rosbag2 bag') from None
+        raise MsgsError(f'{path} is missing, so {bag_dir} is not a rosbag2 bag') from None
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
-        raise BagError(f'{path} is not readable YAML ({type(err).__name__})') from None
+        raise MsgsError(f'{path} is not readable YAML ({type(err).__name__})') from None
     if not isinstance(document, dict) or not isinstance(
             document.get('rosbag2_bagfile_information'), dict):
-        raise BagError(f"{path} has no 'rosbag2_bagfile_information' mapping")
+        raise MsgsError(f"{path} has no 'rosbag2_bagfile_information' mapping")
     info = document['rosbag2_bagfile_information']
     storage = _required(info, 'storage_identifier', path)
     if storage != 'mcap':
-        raise BagError(f"{path} names storage '{storage}'; only 'mcap' bags are supported")
+        raise MsgsError(f"{path} names storage '{storage}'; only 'mcap' bags are supported")
     return info, path
 
 
@@ -383,32 +380,32 @@ def _read_summary(path):
             profile = reader.get_header().profile
             summary = reader.get_summary()
     except FileNotFoundError:
-        raise BagError(f'{path} is listed in {METADATA_FILE} but missing') from None
+        raise MsgsError(f'{path} is listed in {METADATA_FILE} but missing') from None
     except OSError as err:
-        raise BagError(f'{path} cannot be read ({err.strerror})') from None
+        raise MsgsError(f'{path} cannot be read ({err.strerror})') from None
     except InvalidMagic:
-        raise BagError(f'{path} is not an MCAP file (it lacks the MCAP magic bytes)') from None
+        raise MsgsError(f'{path} is not an MCAP file (it lacks the MCAP magic bytes)') from None
     except _DAMAGED:
-        raise BagError(f'{path} is truncated or corrupt: its MCAP footer and summary cannot '
+        raise MsgsError(f'{path} is truncated or corrupt: its MCAP footer and summary cannot '
                        'be read') from None
     if profile != PROFILE:
-        raise BagError(f"{path} has MCAP profile '{profile}', not '{PROFILE}'")
+        raise MsgsError(f"{path} has MCAP profile '{profile}', not '{PROFILE}'")
     if summary is None or summary.statistics is None:
-        raise BagError(f'{path} has no summary statistics; it was not closed properly')
+        raise MsgsError(f'{path} has no summary statistics; it was not closed properly')
     for channel in summary.channels.values():
         if channel.message_encoding != MESSAGE_ENCODING:
-            raise BagError(f"{path} stores topic '{channel.topic}' as "
+            raise MsgsError(f"{path} stores topic '{channel.topic}' as "
                            f"'{channel.message_encoding}', not '{MESSAGE_ENCODING}'")
     return summary
 
 
 def message_class(msg_type):
-    """The rclpy message class of 'pkg/msg/Type'; BagError if it cannot be imported."""
+    """The rclpy message class of 'pkg/msg/Type'; MsgsError if it cannot be imported."""
     package, _, name = msg_type.rpartition('/')
     try:
         return getattr(importlib.import_module(package.replace('/', '.')), name)
     except (ImportError, AttributeError, ValueError):
-        raise BagError(f"message type '{msg_type}' cannot be imported") from None
+        raise MsgsError(f"message type '{msg_type}' cannot be imported") from None
 
 
 class BagReader:
@@ -429,7 +426,7 @@ class BagReader:
         listed = _required(info, 'message_count', metadata_path)
         stored = sum(self.message_counts.values())
         if listed != stored:
-            raise BagError(f'{metadata_path} lists {listed} messages but the MCAP files of '
+            raise MsgsError(f'{metadata_path} lists {listed} messages but the MCAP files of '
                            f'{self._dir} hold {stored}')
 
     def _add_summary(self, summary):
@@ -445,13 +442,13 @@ class BagReader:
         selected = [topics] if isinstance(topics, str) else list(topics)
         for topic in selected:
             if topic not in self.topics:
-                raise BagError(f"topic '{topic}' is not in bag {self._dir}")
+                raise MsgsError(f"topic '{topic}' is not in bag {self._dir}")
         return selected
 
     def raw_messages(self, topics=None, log_time_order=True):
         """Iterator of (topic, log_time_ns, CDR bytes) in log-time order (ties: write order).
 
-        topics: None for all, one topic name, or an iterable of names (BagError if unknown).
+        topics: None for all, one topic name, or an iterable of names (MsgsError if unknown).
         log_time_order=False yields file order (cheaper; per topic that is write order).
         """
         selected = self._select(topics)
@@ -473,7 +470,7 @@ class BagReader:
             try:
                 msg = deserialize_message(data, classes[topic])
             except RuntimeError:  # rclpy's RMWError: the CDR does not match the type
-                raise BagError(f"message of '{topic}' at {log_time_ns} ns in {self._dir} is not "
+                raise MsgsError(f"message of '{topic}' at {log_time_ns} ns in {self._dir} is not "
                                f"valid CDR of '{self.topics[topic]}'") from None
             yield topic, log_time_ns, msg
 
@@ -485,5 +482,5 @@ class BagReader:
                                                                 log_time_order=log_time_order):
                     yield channel.topic, message.log_time, message.data
         except (*_DAMAGED, OSError) as err:
-            raise BagError(f'{path} is corrupt: reading its messages failed with '
+            raise MsgsError(f'{path} is corrupt: reading its messages failed with '
                            f'{type(err).__name__}') from None

@@ -285,6 +285,13 @@ def float64_array_from_msg(msg):
     return np.array(msg.data, dtype=np.float64)
 
 
+def description(node, params):
+    """The JSON object a node publishes on `description` (transient local): its role and its
+    resolved parameters."""
+    return {'node': node, 'package': 'vr_uav_control',
+            'parameters': {name: params[name] for name in sorted(params)}}
+
+
 def description_to_msg(description):
     """std_msgs/String holding a JSON object (keys sorted) of a node's resolved parameters."""
     return String(data=json.dumps(description, sort_keys=True))

@@ -24,7 +24,8 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import MCAP0_MAGIC
 import yaml
 
-from vr_uav_msgs_py.bag import _DAMAGED, MESSAGE_ENCODING, PROFILE, BagError, BagWriter
+from vr_uav_msgs_py.bag import _DAMAGED, MESSAGE_ENCODING, PROFILE, BagWriter
+from vr_uav_msgs_py.errors import MsgsError
 
 RECORD_HEAD = struct.Struct('<BQ')  # opcode, content length (bytes)
 # Chunk content before its records: start and end time (ns), uncompressed size (bytes),
@@ -158,7 +159,7 @@ class _Copy:
         elif isinstance(record, Message):
             topic = self.topics.get(record.channel_id)
             if topic is None:
-                raise BagError(f'{self._path} has a message on channel {record.channel_id}, '
+                raise MsgsError(f'{self._path} has a message on channel {record.channel_id}, '
                                'which no record before it defines')
             self.writer.write(topic, record.data, record.log_time)
             self.counts[topic] += 1
@@ -166,10 +167,10 @@ class _Copy:
     def _add_channel(self, channel):
         schema = self.schemas.get(channel.schema_id)
         if schema is None:
-            raise BagError(f"{self._path} has topic '{channel.topic}' without a schema "
+            raise MsgsError(f"{self._path} has topic '{channel.topic}' without a schema "
                            'before it, so its type is unknown')
         if channel.message_encoding != MESSAGE_ENCODING:
-            raise BagError(f"{self._path} stores topic '{channel.topic}' as "
+            raise MsgsError(f"{self._path} stores topic '{channel.topic}' as "
                            f"'{channel.message_encoding}', not '{MESSAGE_ENCODING}'")
         if self.writer is None:
             self.writer = BagWriter(self._out_dir)
@@ -182,10 +183,10 @@ class _Copy:
 
 def _source_file(bag_dir):
     if not bag_dir.is_dir():
-        raise BagError(f'bag folder {bag_dir} does not exist')
+        raise MsgsError(f'bag folder {bag_dir} does not exist')
     files = sorted(bag_dir.glob('*.mcap'))
     if len(files) != 1:
-        raise BagError(f'bag folder {bag_dir} holds {len(files)} .mcap files; recovery '
+        raise MsgsError(f'bag folder {bag_dir} holds {len(files)} .mcap files; recovery '
                        'handles a bag of exactly one')
     return files[0]
 
@@ -194,17 +195,17 @@ def _check_header(path, records):
     """The first whole record must be the MCAP header of a 'ros2' profile file."""
     first = next(records, None)
     if first is None:
-        raise BagError(f'{path} ends before its first record is whole; there is nothing to '
+        raise MsgsError(f'{path} ends before its first record is whole; there is nothing to '
                        'recover')
     opcode, content = first
     if opcode != Opcode.HEADER:
-        raise BagError(f'{path} does not start with an MCAP header record')
+        raise MsgsError(f'{path} does not start with an MCAP header record')
     try:
         profile = Header.read(_data(content)).profile
     except _DAMAGED:
-        raise BagError(f'{path} has a damaged MCAP header record') from None
+        raise MsgsError(f'{path} has a damaged MCAP header record') from None
     if profile != PROFILE:
-        raise BagError(f"{path} has MCAP profile '{profile}', not '{PROFILE}'")
+        raise MsgsError(f"{path} has MCAP profile '{profile}', not '{PROFILE}'")
 
 
 def recover_bag(bag_dir, out_dir):
@@ -212,12 +213,12 @@ def recover_bag(bag_dir, out_dir):
 
     bag_dir may lack metadata.yaml and the MCAP summary and footer (a killed recorder);
     a closed bag is copied whole. Reading stops at the first record the file ends inside,
-    or at a chunk that fails its CRC. Returns a Recovery (counts per topic). BagError if
+    or at a chunk that fails its CRC. Returns a Recovery (counts per topic). MsgsError if
     out_dir exists (nothing is overwritten), or if no whole chunk defines a topic.
     """
     bag_dir, out_dir = Path(bag_dir), Path(out_dir)
     if out_dir.exists():
-        raise BagError(f'{out_dir} already exists; recovery writes a new bag folder and '
+        raise MsgsError(f'{out_dir} already exists; recovery writes a new bag folder and '
                        'refuses to overwrite anything')
     path = _source_file(bag_dir)
     result = Recovery()
@@ -226,17 +227,17 @@ def recover_bag(bag_dir, out_dir):
         with path.open('rb') as stream:
             result.file_bytes = os.fstat(stream.fileno()).st_size
             if stream.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
-                raise BagError(f'{path} is not an MCAP file (it lacks the MCAP magic bytes)')
+                raise MsgsError(f'{path} is not an MCAP file (it lacks the MCAP magic bytes)')
             records = _Records(stream, result.file_bytes)
             _check_header(path, records)
             _copy_records(records, copy, result)
     except OSError as err:
-        raise BagError(f'recovering {path} into {out_dir} failed ({err.strerror})') from None
+        raise MsgsError(f'recovering {path} into {out_dir} failed ({err.strerror})') from None
     finally:
         if copy.writer is not None:
             copy.writer.close()
     if copy.writer is None:
-        raise BagError(f'{path} holds no whole chunk ({result.file_bytes} bytes); there is '
+        raise MsgsError(f'{path} holds no whole chunk ({result.file_bytes} bytes); there is '
                        'nothing to recover')
     result.counts = copy.counts
     return result
@@ -321,7 +322,7 @@ def _report(result, bag_dir, out_dir):
 
 
 def main(argv=None):
-    """Console entry: recover BAG_DIR into OUT_DIR; exit 2 with one sentence on BagError."""
+    """Console entry: recover BAG_DIR into OUT_DIR; exit 2 with one sentence on MsgsError."""
     parser = argparse.ArgumentParser(prog='vr_uav_bag_recover',
                                      description=__doc__.split('\n')[0])
     parser.add_argument('bag_dir', metavar='BAG_DIR', type=Path,
@@ -331,7 +332,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         result = recover_bag(args.bag_dir, args.out_dir)
-    except BagError as error:
+    except MsgsError as error:
         print(f'vr_uav_bag_recover: {error}', file=sys.stderr)
         return 2
     for line in _report(result, args.bag_dir, args.out_dir):

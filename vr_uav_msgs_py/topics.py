@@ -120,3 +120,24 @@ def qos_for(topic):
         if is_topic(topic, name):
             return profile
     return DEFAULT_QOS
+
+
+# The lockstep graph: (topic, publishing role, subscribing roles); the recorder takes all.
+LOCKSTEP_TOPICS = (
+    (CLOCK, 'plant', ('wind', 'setpoint')),
+    (ODOM, 'plant', ('controller',)),
+    (ACTUATOR_STATE, 'plant', ()),
+    (WIND_WRENCH, 'wind', ('plant',)),
+    (WIND_VELOCITY, 'wind', ('plant',)),
+    (REFERENCE, 'setpoint', ('controller',)),
+    (WRENCH_CMD, 'controller', ('allocator',)),
+    (ETA_HAT, 'controller', ()),
+    (CONSTRAINT_ERROR, 'controller', ()),
+    (ACTUATOR_CMD, 'allocator', ('plant',)),
+    (UNALLOCATED, 'allocator', ('controller',)),
+)
+
+
+def lockstep_writer(topic):
+    """The role that publishes lockstep `topic` (relative name), or None."""
+    return next((writer for name, writer, _ in LOCKSTEP_TOPICS if name == topic), None)

@@ -15,7 +15,7 @@ has never delivered a message yet: `start_timeout_s`) is named in one
 sentence (log and /diagnostics 'plant: inputs' ERROR). With `lost_input_policy: abort` the
 plant then exits with code 1; with `continue` the input is declared lost and no longer
 awaited: wind/wrench and wind/velocity are replaced by zero, actuator_cmd by the hover-hold
-command (safety.hover_hold_command), and while anything is lost the ticks are paced at real
+command (stepping.hover_hold_command), and while anything is lost the ticks are paced at real
 time (one control period of wall time each). A lost input rejoins when a message stamped at
 the current tick arrives (OK on /diagnostics). A returning producer is usually behind (its
 round trip is longer than a paced tick, or it works through the backlog of the ticks it
@@ -25,11 +25,11 @@ each further message of it restarts the lockstep_timeout_s wait, and if none com
 long it is lost again (ERROR) and the ticks are paced on.
 
 Start gate: tick 0 waits until every lockstep topic has had its publishers and subscribers
-for GATE_SETTLE_S (node_common.missing_endpoints; the recorder too if `wait_for_recorder`)
+for GATE_SETTLE_S (ros_node.missing_endpoints; the recorder too if `wait_for_recorder`)
 and the plant's own odom and actuator_state writers have matched their readers (the other
-producers hold their first output the same way: node_common.RoleNode.gate_outputs);
+producers hold their first output the same way: ros_node.RoleNode.gate_outputs);
 `start_timeout_s` bounds the wait (0: forever), with a line every 5 s naming what is still
-missing. Lockstep topics are transient local (node_common.LOCKSTEP_QOS), so a match that
+missing. Lockstep topics are transient local (ros_node.LOCKSTEP_QOS), so a match that
 completes after tick 0 still delivers it.
 
 Realtime (`mode: realtime`): a wall-clock timer at control_rate_hz publishes tick k and steps
@@ -50,61 +50,23 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from vr_uav_control.lockstep import advance
-from vr_uav_control.node_common import (
-    DOUBLE,
-    DOUBLES,
-    INITIAL_POSITION,
+from vr_uav_msgs_py import cdr, topics
+from vr_uav_msgs_py.parameters import PLANT
+from vr_uav_msgs_py.ros_node import (
     LOCKSTEP_QOS,
-    MODE,
-    NICE,
-    SCENARIO,
-    SEED,
-    STRING,
-    VEHICLE_KIND,
-    WAIT_FOR_RECORDER,
     Diagnostics,
-    ParamSpec,
     RoleNode,
-    actuator_specs,
-    declare_parameters,
     expected_readers,
     missing_endpoints,
     publish_description,
     run,
-    timing_specs,
-    vehicle_specs,
 )
-from vr_uav_control.safety import hover_hold_command
-from vr_uav_control.scenario import build_plant, timing
-from vr_uav_control.tick_messages import rotor_speed_radps
-from vr_uav_msgs_py import cdr, topics
+from vr_uav_msgs_py.ros_params import declare_parameters
+from vr_uav_sim.builders import build_plant, timing
+from vr_uav_sim.stepping import advance, hover_hold_command, rotor_speed_radps
 from vr_uav_sim.wind import WindSample
 
-SPECS = (
-    SCENARIO, NICE, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *timing_specs(),
-    *vehicle_specs(), *actuator_specs(),
-    ParamSpec('uncertainty_profile', STRING, '', 'truth vs nominal: none or paper_6_3'),
-    ParamSpec('sensors.delay_s', DOUBLE, 's', 'odometry delay, whole plant steps', low=0.0),
-    ParamSpec('sensors.position_noise_m', DOUBLE, 'm', '1-sigma, world axes', low=0.0),
-    ParamSpec('sensors.velocity_noise_mps', DOUBLE, 'm/s', '1-sigma, body axes', low=0.0),
-    ParamSpec('sensors.attitude_noise_deg', DOUBLE, 'deg', '1-sigma small rotation', low=0.0),
-    ParamSpec('sensors.angular_rate_noise_dps', DOUBLE, 'deg/s', '1-sigma, body axes',
-              low=0.0),
-    ParamSpec('drag.air_density_kgpm3', DOUBLE, 'kg/m^3', 'air density', low=0.0),
-    ParamSpec('drag.cd_area_m2', DOUBLES, 'm^2', 'Cd*A per body axis; 0 = no drag'),
-    ParamSpec('drag.center_of_pressure_m', DOUBLES, 'm', 'centre of pressure, body axes'),
-    MODE,
-    ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input of a tick may be missing',
-              low=0.001),
-    ParamSpec('lost_input_policy', STRING, '', 'after lockstep_timeout_s: continue (substitute '
-              'and pace at real time) or abort (exit 1)', choices=('continue', 'abort')),
-    ParamSpec('start_timeout_s', DOUBLE, 's', 'wall time to wait for the graph; 0 = forever',
-              low=0.0, default=60.0),
-    ParamSpec('latency_log_path', STRING, '',
-              'file of per-tick odom -> actuator_cmd wall latencies (us); empty = off',
-              default=''),
-)
+SPECS = PLANT
 GATE_PERIOD_S = 0.02        # start-gate poll
 # The graph must look complete this long before tick 0: the plant sees its own matches only,
 # and the other participants' matches (e.g. setpoint -> recorder) settle within this.

@@ -12,7 +12,6 @@ from typing import Protocol
 
 import numpy as np
 from scipy.linalg import block_diag, cholesky, expm, solve_discrete_lyapunov
-from scipy.signal import lfilter
 
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.vehicle import require_vector3
@@ -350,6 +349,9 @@ class DrydenTurbulence:
 
 def _ar1(start: float, a: float, drive: np.ndarray) -> np.ndarray:
     """x_0 = start, x_{k+1} = a x_k + drive_k for the n drives: (n + 1,)."""
+    # Imported here: scipy.signal loads scipy.optimize (~0.3 s), which the wind and plant
+    # nodes otherwise never need.
+    from scipy.signal import lfilter
     return lfilter([1.0], [1.0, -a], np.concatenate(([start], drive)))
 
 

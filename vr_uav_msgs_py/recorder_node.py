@@ -55,22 +55,17 @@ import rclpy
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from vr_uav_control.node_common import (
-    LOCKSTEP_TOPICS,
-    RECORDER_PARAMETERS,
-    Diagnostics,
-    lower_thread_priority,
-)
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import NS_PER_S, BagError, BagWriter
-from vr_uav_sim.errors import SimError
+from vr_uav_msgs_py import rclpy_private, topics
+from vr_uav_msgs_py.bag import NS_PER_S, BagWriter
+from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.parameters import RECORDER_PARAMETERS
+from vr_uav_msgs_py.ros_node import Diagnostics, lower_thread_priority
 
 NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
@@ -119,7 +114,7 @@ def topic_class(topic):
     for name, msg_class in topics.TOPIC_CLASSES.items():
         if topics.is_topic(topic, name):
             return msg_class
-    raise SimError(f"parameter 'topics' lists '{topic}', which is not a vr_uav topic "
+    raise MsgsError(f"parameter 'topics' lists '{topic}', which is not a vr_uav topic "
                    f"(known: {', '.join(topics.TOPIC_CLASSES)})")
 
 
@@ -133,9 +128,9 @@ def companion_topic(topic):
 
 
 def single_writer(topic):
-    """True for a lockstep topic (one publishing node; node_common.LOCKSTEP_TOPICS), whose
+    """True for a lockstep topic (one publishing node; topics.LOCKSTEP_TOPICS), whose
     publication sequence numbers then count every message published on it."""
-    return any(topics.is_topic(topic, name) for name, _, _ in LOCKSTEP_TOPICS)
+    return any(topics.is_topic(topic, name) for name, _, _ in topics.LOCKSTEP_TOPICS)
 
 
 def subscription_qos(topic):
@@ -298,27 +293,27 @@ class RecorderNode(Node):
             'MCAP chunk size (bytes): each chunk is on disk once it fills, so a SIGKILL loses '
             'at most the open one', integer_range=[CHUNK_SIZE_RANGE]))
         if not bag_path:
-            raise SimError("parameter 'bag_path' is empty; give the bag folder to write, e.g. "
+            raise MsgsError("parameter 'bag_path' is empty; give the bag folder to write, e.g. "
                            '--ros-args -p bag_path:=runs/flight1')
         if not listed:
-            raise SimError("parameter 'topics' is empty; list at least one topic to record")
+            raise MsgsError("parameter 'topics' is empty; list at least one topic to record")
         self._bag_path = Path(bag_path).expanduser()
         # Checked before the bag folder is created, so a bad list leaves nothing behind.
         resolved = dict.fromkeys(topics.full_name(namespace, topic) for topic in listed)
         self._topic_classes = {topic: topic_class(topic) for topic in resolved}
 
     def _declare(self, name, default, descriptor):
-        """Value of a declared parameter; SimError naming it if rclpy rejects the override."""
+        """Value of a declared parameter; MsgsError naming it if rclpy rejects the override."""
         try:
             return self.declare_parameter(name, default, descriptor).value
         except ParameterException as err:
-            raise SimError(f"parameter '{name}' is invalid ({err})") from None
+            raise MsgsError(f"parameter '{name}' is invalid ({err})") from None
 
     def _open_bag(self):
         try:
             return BagWriter(self._bag_path, chunk_size=self._chunk_size_bytes)
         except OSError as err:
-            raise SimError(f'bag folder {self._bag_path} cannot be created '
+            raise MsgsError(f'bag folder {self._bag_path} cannot be created '
                            f'({err.strerror})') from None
 
     def _subscribe(self, topic, msg_class):
@@ -435,8 +430,7 @@ class RecorderNode(Node):
         with ExitStack() as handles:
             for subscription in self._raw_subscriptions:
                 handles.enter_context(subscription.handle)
-            wait_set = _rclpy.WaitSet(len(self._raw_subscriptions), 0, 0, 0, 0, 0,
-                                      self.context.handle)
+            wait_set = rclpy_private.wait_set(len(self._raw_subscriptions), self.context)
             served_s = time.monotonic()
             while not stop.count:
                 self._take_ready(wait_set, POLL_S)
@@ -461,8 +455,7 @@ class RecorderNode(Node):
         for subscription in self._raw_subscriptions:
             if subscription.handle.pointer not in ready:
                 continue
-            while (message := subscription.handle.take_message(subscription.msg_type,
-                                                               True)) is not None:
+            while (message := rclpy_private.take_raw(subscription)) is not None:
                 subscription.callback(*message)
                 taken += 1
                 if published_by_ns is not None and self._published_ns > published_by_ns:
@@ -521,7 +514,7 @@ def main(args=None):
         node.record(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (SimError, BagError) as err:
+    except MsgsError as err:
         print(err, file=sys.stderr)
         return 2
     finally:

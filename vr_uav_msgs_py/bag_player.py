@@ -40,7 +40,8 @@ import yaml
 
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import METADATA_FILE, BagError, BagReader, message_class
+from vr_uav_msgs_py.bag import METADATA_FILE, BagReader, message_class
+from vr_uav_msgs_py.errors import MsgsError
 
 NODE_NAME = 'bag_player'
 POLL_S = 0.01           # s, how often the subscriber wait looks at the match counts
@@ -186,12 +187,12 @@ def parse_arguments(argv):
 
 
 def open_bag(options):
-    """(BagReader, selected topics) of the options; BagError on bad input."""
+    """(BagReader, selected topics) of the options; MsgsError on bad input."""
     reader = BagReader(options.bag)
     selected = options.topics or sorted(reader.topics)
     for topic in selected:
         if topic not in reader.topics:
-            raise BagError(f"topic '{topic}' is not in bag {options.bag} (it has "
+            raise MsgsError(f"topic '{topic}' is not in bag {options.bag} (it has "
                            f"{', '.join(sorted(reader.topics))})")
         message_class(reader.topics[topic])
     return reader, selected
@@ -201,7 +202,7 @@ def main(args=None):
     options = parse_arguments(remove_ros_args(args if args is not None else sys.argv)[1:])
     try:
         reader, selected = open_bag(options)
-    except BagError as error:
+    except MsgsError as error:
         print(f'{NODE_NAME}: {error}', file=sys.stderr)
         return 2
     rclpy.init(args=args)
@@ -216,7 +217,7 @@ def main(args=None):
             f'played {count} messages of {len(selected)} topics in {elapsed_s:.3f} s')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except BagError as error:  # a chunk found corrupt while playing
+    except MsgsError as error:  # a chunk found corrupt while playing
         print(f'{NODE_NAME}: {error}', file=sys.stderr)
         return 2
     finally:

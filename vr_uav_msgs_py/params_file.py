@@ -10,9 +10,7 @@ from pathlib import Path
 
 import yaml
 
-from vr_uav_control.errors import ControlError
-
-NODE_NAMES = ('plant', 'wind', 'setpoint', 'controller', 'allocator', 'recorder')
+from vr_uav_msgs_py.errors import MsgsError
 
 
 def _flatten(mapping, prefix, out, source):
@@ -28,14 +26,14 @@ def _flatten(mapping, prefix, out, source):
 def _check_value(name, value, source):
     values = value if isinstance(value, list) else [value]
     if value is None or (isinstance(value, list) and not value):
-        raise ControlError(f'{source}: parameter {name} has no value (null or empty list)')
+        raise MsgsError(f'{source}: parameter {name} has no value (null or empty list)')
     kinds = {type(v) for v in values}
     if kinds - {bool, int, float, str}:
-        raise ControlError(f'{source}: parameter {name} must be a bool, number, string or a '
+        raise MsgsError(f'{source}: parameter {name} must be a bool, number, string or a '
                            f'list of one of those (got {value!r})')
     if isinstance(value, list) and len(kinds) > 1:
         names = sorted(kind.__name__ for kind in kinds)
-        raise ControlError(f'{source}: parameter {name} mixes types {names}; write every '
+        raise MsgsError(f'{source}: parameter {name} mixes types {names}; write every '
                            'element the same way (e.g. 1.0, not 1)')
 
 
@@ -54,20 +52,20 @@ def read_params_files(paths):
         try:
             document = yaml.safe_load(path.read_text(encoding='utf-8'))
         except FileNotFoundError:
-            raise ControlError(f'parameter file {path} does not exist') from None
+            raise MsgsError(f'parameter file {path} does not exist') from None
         except yaml.YAMLError as error:
             mark = getattr(error, 'problem_mark', None)
             where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
-            raise ControlError(f'parameter file {path} is not valid YAML{where}: '
+            raise MsgsError(f'parameter file {path} is not valid YAML{where}: '
                                f'{getattr(error, "problem", error)}') from None
         if document is None:
             continue
         if not isinstance(document, dict):
-            raise ControlError(f'parameter file {path} must map node names to '
+            raise MsgsError(f'parameter file {path} must map node names to '
                                '{ros__parameters: ...}')
         for key, section in document.items():
             if not isinstance(section, dict) or set(section) != {'ros__parameters'}:
-                raise ControlError(f'parameter file {path}: section {key!r} must hold exactly '
+                raise MsgsError(f'parameter file {path}: section {key!r} must hold exactly '
                                    'one key, ros__parameters')
             params = merged.setdefault(_node_of(str(key)), {})
             _flatten(section['ros__parameters'] or {}, '', params, f'parameter file {path}')
@@ -101,7 +99,7 @@ def config_dir():
     try:
         return Path(get_package_share_directory('vr_uav_control')) / 'config'
     except (PackageNotFoundError, ValueError, KeyError) as error:
-        raise ControlError('cannot find the vr_uav_control config folder: not in a source '
+        raise MsgsError('cannot find the vr_uav_control config folder: not in a source '
                            'checkout and not in the ament index (is AMENT_PREFIX_PATH set to '
                            f'the install prefix?): {error}') from None
 
@@ -116,6 +114,6 @@ def scenario_files(scenario):
         path = base / 'scenarios' / f'{scenario}.yaml'
     if not path.is_file():
         known = sorted(p.stem for p in (base / 'scenarios').glob('*.yaml'))
-        raise ControlError(f'scenario {scenario!r} not found (no {path}); known scenarios: '
+        raise MsgsError(f'scenario {scenario!r} not found (no {path}); known scenarios: '
                            f'{", ".join(known)}')
     return [base / 'vr_uav.yaml', path]

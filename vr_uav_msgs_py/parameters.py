@@ -1,0 +1,241 @@
+"""The parameter contract of the graph: every parameter each role declares, as data.
+
+One `ParamSpec` row per parameter (ROS type, unit, meaning, inclusive range, run-time
+policy); `ROLE_SPECS[role]` is what node `role` declares, so the graph-wide name set
+(`graph_parameter_names`) is read from this table, never by importing the nodes. Default
+values are not here: they are the base config's (config/vr_uav.yaml), which every node
+resolves first (ros_params.declare_parameters). Pure data: no rclpy import.
+"""
+from dataclasses import dataclass
+import math
+
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS, RECORDER, VEHICLE_KINDS
+
+# ROS parameter types by name (ros_params maps them to rclpy's Parameter.Type): the table is
+# plain data, importable without rclpy.
+DOUBLE = 'double'
+INTEGER = 'integer'
+STRING = 'string'
+BOOL = 'bool'
+DOUBLES = 'double_array'
+STRINGS = 'string_array'
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared parameter: ROS type, unit, meaning, inclusive range, run-time policy."""
+
+    name: str
+    type: str                    # DOUBLE, INTEGER, STRING, BOOL, DOUBLES or STRINGS
+    unit: str
+    text: str
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = True       # read once at start; False: changeable at run time
+    choices: tuple = ()          # allowed strings
+    default: object = None       # for node-only settings the base config does not hold
+
+    def limit(self):
+        """The range as words: '>= 0.0 m', 'within [0.0, 90.0] deg'."""
+        if self.high is None or self.high == math.inf:
+            words = f'>= {self.low}'
+        elif self.low is None or self.low == -math.inf:
+            words = f'<= {self.high}'
+        else:
+            words = f'within [{self.low}, {self.high}]'
+        return f'{words} {self.unit}'.rstrip()
+
+
+def _rows(prefix, rows, **policy):
+    """ParamSpec rows `prefix + name` from (name, type, unit, text, low, high) tuples."""
+    return tuple(ParamSpec(f'{prefix}{name}', kind, unit, text, low=low, high=high, **policy)
+                 for name, kind, unit, text, low, high in rows)
+
+
+VEHICLE = _rows('vehicle.', (   # read-only geometry and constants (Table 1)
+    ('mass_kg', DOUBLE, 'kg', 'vehicle mass m', 0.0, None),
+    ('inertia_kg_m2', DOUBLES, 'kg m^2', 'principal inertia Jxx, Jyy, Jzz, body axes', None,
+     None),
+    ('arm_length_m', DOUBLE, 'm', 'arm length d (rotor offset a = c = d / sqrt 2)', 0.0, None),
+    ('rotor_height_m', DOUBLE, 'm', 'rotor plane above the CoM, h', None, None),
+    ('gravity_mps2', DOUBLE, 'm/s^2', 'gravity g', 0.0, None),
+    ('thrust_coeff', DOUBLE, 'N/(rad/s)^2', 'thrust coefficient s_f', 0.0, None),
+    ('torque_coeff', DOUBLE, 'N m/(rad/s)^2', 'reaction torque coefficient s_m', 0.0, None)))
+ACTUATORS = _rows('actuators.', (  # limits (allocator, plant, setpoint) and dynamics (plant)
+    ('thrust_min_n', DOUBLE, 'N', 'per-rotor thrust floor', 0.0, None),
+    ('thrust_max_n', DOUBLE, 'N', 'per-rotor thrust ceiling; 0 = none', 0.0, None),
+    ('tilt_max_deg', DOUBLE, 'deg', 'servo stop of |alpha_i| and |beta_i|; 0 = none', 0.0,
+     90.0),
+    ('rotor_time_constant_s', DOUBLE, 's', 'rotor thrust lag; 0 = ideal', 0.0, None),
+    ('tilt_bandwidth_hz', DOUBLE, 'Hz', 'tilt servo bandwidth; 0 = ideal', 0.0, None),
+    ('tilt_rate_limit_dps', DOUBLE, 'deg/s', 'tilt servo slew limit; 0 = none', 0.0, None)))
+TIMING = _rows('', (            # the lockstep timing every time-aware node resolves
+    ('control_rate_hz', DOUBLE, 'Hz', 'lockstep tick rate (/clock, odom, ...)', 0.0, None),
+    ('plant_dt_s', DOUBLE, 's', 'RK4 step of the truth; divides the control period', 0.0,
+     None),
+    ('duration_s', DOUBLE, 's', 'scenario length', 0.0, None)))
+
+SCENARIO = ParamSpec('scenario', STRING, '', 'scenario name written into descriptions/metrics')
+SEED = ParamSpec('seed', INTEGER, '', 'root seed of every random draw (wind, sensor noise)',
+                 low=0, high=2 ** 63 - 1)
+VEHICLE_KIND = ParamSpec('vehicle_kind', STRING, '', 'tilting rotors (vr_uav) or locked (quav)',
+                         choices=VEHICLE_KINDS)
+WAIT_FOR_RECORDER = ParamSpec('wait_for_recorder', BOOL, '',
+                              'lockstep outputs (and tick 0) also wait for the recorder',
+                              default=False)
+INITIAL_POSITION = ParamSpec('initial_position_m', DOUBLES, 'm',
+                             'start position x, y, z in world, at rest and level')
+MODE = ParamSpec('mode', STRING, '', 'lockstep (deterministic, stamp-matched) or realtime (wall '
+                 'clock, zero-order hold, stale-input failsafes)',
+                 choices=('lockstep', 'realtime'))
+NICE = ParamSpec('nice', INTEGER, '', "nice value of the thread that runs the node's callbacks "
+                 '(its DDS threads keep the process priority): 19 for a node off the '
+                 'odom -> actuator_cmd chain lets that chain have the cores first',
+                 low=0, high=19, default=0)
+
+PLANT = (
+    SCENARIO, NICE, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING,
+    *VEHICLE, *ACTUATORS,
+    ParamSpec('uncertainty_profile', STRING, '', 'truth vs nominal: none or paper_6_3'),
+    *_rows('sensors.', (
+        ('delay_s', DOUBLE, 's', 'odometry delay, whole plant steps', 0.0, None),
+        ('position_noise_m', DOUBLE, 'm', '1-sigma, world axes', 0.0, None),
+        ('velocity_noise_mps', DOUBLE, 'm/s', '1-sigma, body axes', 0.0, None),
+        ('attitude_noise_deg', DOUBLE, 'deg', '1-sigma small rotation', 0.0, None),
+        ('angular_rate_noise_dps', DOUBLE, 'deg/s', '1-sigma, body axes', 0.0, None))),
+    *_rows('drag.', (
+        ('air_density_kgpm3', DOUBLE, 'kg/m^3', 'air density', 0.0, None),
+        ('cd_area_m2', DOUBLES, 'm^2', 'Cd*A per body axis; 0 = no drag', None, None),
+        ('center_of_pressure_m', DOUBLES, 'm', 'centre of pressure, body axes', None, None))),
+    MODE,
+    ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input of a tick may be missing',
+              low=0.001),
+    ParamSpec('lost_input_policy', STRING, '', 'after lockstep_timeout_s: continue (substitute '
+              'and pace at real time) or abort (exit 1)', choices=('continue', 'abort')),
+    ParamSpec('start_timeout_s', DOUBLE, 's', 'wall time to wait for the graph; 0 = forever',
+              low=0.0, default=60.0),
+    ParamSpec('latency_log_path', STRING, '',
+              'file of per-tick odom -> actuator_cmd wall latencies (us); empty = off',
+              default=''),
+)
+
+WIND = (
+    SCENARIO, NICE, SEED, WAIT_FOR_RECORDER, *TIMING,
+    ParamSpec('wind_scale', DOUBLE, '1', 'multiplies the disturbance wrench and air velocities',
+              low=0.0),
+    ParamSpec('wind.model', STRING, '', 'wind model',
+              choices=('none', 'paper_profile', 'constant', 'dryden', 'gust', 'composite')),
+    ParamSpec('wind.parts', STRINGS, '', 'models summed by the composite model, by name'),
+    *_rows('wind.paper_profile.', (
+        ('peak_force_n', DOUBLES, 'N', 'peak disturbance force, world axes', None, None),
+        ('peak_torque_nm', DOUBLES, 'N m', 'peak disturbance torque, world axes', None, None),
+        ('ramp_start_s', DOUBLE, 's', 'envelope leaves 0', 0.0, None),
+        ('ramp_end_s', DOUBLE, 's', 'envelope reaches 1', 0.0, None),
+        ('hold_end_s', DOUBLE, 's', 'envelope starts to decay', 0.0, None),
+        ('decay_end_s', DOUBLE, 's', 'envelope back at 0', 0.0, None),
+        ('turbulence_fraction', DOUBLE, '1', 'peak oscillation / envelope', 0.0, 1.0),
+        ('turbulence_band_hz', DOUBLES, 'Hz', 'oscillation band [low, high]', None, None),
+        ('scale', DOUBLE, '1', 'multiplies the whole wrench', 0.0, None))),
+    *_rows('wind.dryden.', (
+        ('wind_speed_20ft_mps', DOUBLE, 'm/s', 'mean wind speed at 20 ft', 0.0, None),
+        ('altitude_m', DOUBLE, 'm', 'height above ground (MIL-F-8785C low altitude)', 0.0,
+         304.8),
+        ('mean_wind_world_mps', DOUBLES, 'm/s', 'mean wind, world axes', None, None),
+        ('sigma_u_mps', DOUBLE, 'm/s', 'longitudinal intensity override', 0.0, None),
+        ('sigma_v_mps', DOUBLE, 'm/s', 'lateral intensity override', 0.0, None),
+        ('sigma_w_mps', DOUBLE, 'm/s', 'vertical intensity override', 0.0, None),
+        ('min_airspeed_mps', DOUBLE, 'm/s', 'floor of the airspeed in the filters', 0.0, None))),
+    *_rows('wind.gust.', (
+        ('amplitude_world_mps', DOUBLES, 'm/s', 'peak gust velocity, world axes', None, None),
+        ('start_s', DOUBLE, 's', 'gust onset', 0.0, None),
+        ('duration_s', DOUBLE, 's', 'gust length', 0.0, None))),
+    *_rows('wind.constant.', (
+        ('velocity_world_mps', DOUBLES, 'm/s', 'steady air velocity, world axes', None, None),)),
+)
+
+# Gains may change at run time (the controller re-validates them in its on-set callback).
+GAINS = _rows('gains.', (
+    ('K', DOUBLES, '1/s', 'servo-constraint gain, 6 entries (Eq. 15)', None, None),
+    ('nu', DOUBLE, '1/s', 'P2 gain (Eq. 23)', 0.0, None),
+    ('P', DOUBLES, '1', 'diagonal of P > 0, 6 entries (Eq. 21)', None, None),
+    ('sigma1', DOUBLE, '1', 'adaptation gain (Eq. 61)', 0.0, None),
+    ('sigma2', DOUBLE, '1/s', 'adaptation leakage (Eq. 61)', 0.0, None),
+    ('xi', DOUBLE, '1', 'boundary layer of gamma (Eq. 31)', 0.0, None),
+    ('eta_hat0', DOUBLE, '1', 'initial eta_hat (Eq. 61)', 0.0, None),
+    ('eta_hat_max', DOUBLE, '1', 'clamp on eta_hat (anti-windup)', 0.0, None),
+    ('smc_gamma', DOUBLES, '1/s', 'SMC Gamma, 6 entries (Sec. 6.3)', None, None),
+    ('smc_xi', DOUBLES, '1', 'SMC switching gain Xi, 6 entries (Sec. 6.3)', None, None),
+    ('smc_phi', DOUBLES, '1/s', 'SMC Phi, 6 entries (Sec. 6.3)', None, None)),
+    read_only=False)
+
+CONTROLLER = (
+    SCENARIO, NICE, MODE, WAIT_FOR_RECORDER, *TIMING, *VEHICLE,
+    ParamSpec('controller', STRING, '', 'control law', choices=CONTROLLER_KINDS),
+    ParamSpec('odom_timeout_s', DOUBLE, 's', 'realtime: wall time without odom before the '
+              'hover-hold failsafe', low=0.001),
+    ParamSpec('reference_max_step_m', DOUBLE, 'm', 'largest reference position step per tick; '
+              '0 = off', low=0.0),
+    ParamSpec('reference_max_step_deg', DOUBLE, 'deg', 'largest reference attitude step per '
+              'tick; 0 = off', low=0.0),
+    ParamSpec('reference_recovery_speed_mps', DOUBLE, 'm/s', 'speed at which the held pose '
+              'slews toward a refused reference stream', low=0.001),
+    ParamSpec('reference_recovery_rate_dps', DOUBLE, 'deg/s', 'the same per Euler angle',
+              low=0.001),
+    ParamSpec('divergence.force_n', DOUBLE, 'N', '|wrench_cmd force| counted as diverged; '
+              '0 = off', low=0.0),
+    ParamSpec('divergence.torque_nm', DOUBLE, 'N m', '|wrench_cmd torque| counted as '
+              'diverged; 0 = off', low=0.0),
+    *GAINS,
+)
+
+ALLOCATOR = (
+    SCENARIO, NICE, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *TIMING, *VEHICLE, *ACTUATORS,
+    ParamSpec('wrench_timeout_s', DOUBLE, 's', 'realtime: wall time without wrench_cmd '
+              'before the hover-hold failsafe', low=0.001),
+)
+
+# The columns of `mission.*` (segment i moves the pose over [start_s, end_s]) and their units.
+MISSION_UNITS = {'start_s': 's', 'end_s': 's', 'x_m': 'm', 'y_m': 'm', 'z_m': 'm',
+                 'roll_deg': 'deg', 'pitch_deg': 'deg', 'yaw_deg': 'deg'}
+MISSION_COLUMNS = tuple(MISSION_UNITS)
+
+SETPOINT = (
+    SCENARIO, NICE, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING, *VEHICLE,
+    *ACTUATORS,
+    *(ParamSpec(f'mission.{column}', DOUBLES, unit,
+                f'mission column {column}: segment i moves the pose over [start_s, end_s]')
+      for column, unit in MISSION_UNITS.items()),
+    ParamSpec('mission_feasibility', STRING, '',
+              'enforce: refuse an infeasible mission pose; warn: fly it',
+              choices=('enforce', 'warn')),
+    ParamSpec('geofence_min_m', DOUBLES, 'm', 'lower corner x, y, z of allowed goals, world'),
+    ParamSpec('geofence_max_m', DOUBLES, 'm', 'upper corner x, y, z of allowed goals, world'),
+    ParamSpec('goal_speed_mps', DOUBLE, 'm/s', 'average speed that times a goal transition',
+              low=0.01, high=100.0),
+    ParamSpec('goal_turn_rate_dps', DOUBLE, 'deg/s', 'average attitude rate of the same',
+              low=0.1, high=3600.0),
+    ParamSpec('goal_rate_limit_hz', DOUBLE, '1/s', 'goals accepted per sliding second of wall '
+              'time; 0 = unlimited', low=0.0),
+)
+
+# The recorder declares its own (recorder_node: it is no RoleNode); their names count.
+RECORDER_PARAMETERS = ('bag_path', 'drain_timeout_s', 'topics', 'chunk_size_bytes', 'nice')
+
+ROLE_SPECS = {'plant': PLANT, 'wind': WIND, 'controller': CONTROLLER, 'allocator': ALLOCATOR,
+              'setpoint': SETPOINT}
+# Set on every node by rclpy itself or by a QoS override file; never "unknown".
+ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+ROS_PARAMETER_PREFIXES = ('qos_overrides.',)
+
+
+def graph_parameter_names():
+    """Every parameter name some node of the graph declares, rclpy's own included."""
+    return ({spec.name for specs in ROLE_SPECS.values() for spec in specs}
+            | set(RECORDER_PARAMETERS) | set(ROS_PARAMETERS))
+
+
+def role_parameter_names(role):
+    """The names node `role` declares (the recorder's too)."""
+    if role == RECORDER:
+        return set(RECORDER_PARAMETERS)
+    return {spec.name for spec in ROLE_SPECS[role]}

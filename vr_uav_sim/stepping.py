@@ -1,0 +1,34 @@
+"""Stepping the truth through one control period, and the hover-hold command a lost or
+non-finite actuator command is replaced by. The offline loop (vr_uav_control.lockstep) and
+plant_node both step through `advance`, so they stay identical.
+"""
+import numpy as np
+
+from vr_uav_sim.vehicle import ROTOR_COUNT
+
+
+def advance(plant, sensors, thrust_n, alpha_rad, beta_rad, wind, substeps):
+    """One control period: `substeps` plant steps under a held command and wind sample.
+
+    The sensor model gets every plant step's true state when it delays or adds noise, and
+    only the period's last one when it is perfect (nothing else can be read).
+    """
+    if sensors.perfect:
+        plant.step(thrust_n, alpha_rad, beta_rad, wind, substeps)
+        sensors.push(plant.measurement())
+        return
+    for _ in range(substeps):
+        plant.step(thrust_n, alpha_rad, beta_rad, wind)
+        sensors.push(plant.measurement())
+
+
+def hover_hold_command(vehicle):
+    """(thrust_n (4,), alpha_rad (4,), beta_rad (4,)) of the hover-hold failsafe: m g / 4 per
+    rotor through the nominal parameters, tilts 0."""
+    return (np.full(ROTOR_COUNT, vehicle.hover_thrust_n), np.zeros(ROTOR_COUNT),
+            np.zeros(ROTOR_COUNT))
+
+
+def rotor_speed_radps(thrust_n, thrust_coeff):
+    """sqrt(F_i): rotor speed (rad/s) of a thrust (N) through the nominal s_f."""
+    return np.sqrt(np.maximum(thrust_n, 0.0) / thrust_coeff)
