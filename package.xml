@@ -19,10 +19,18 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosidl_parser</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- launch/sim.launch.py only (ros2 launch); the pip path does not need them. -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- MCAP bags also need the PyPI package mcap (>= 1.1). We know of no rosdep key for it,
+       so it is not listed as one (a wrong key breaks rosdep install); setup.py
+       install_requires installs it, and `pip install mcap` does on a colcon install. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -17,8 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from vr_uav_control.offline import run  # noqa: E402
 from vr_uav_msgs_py.params_file import read_params_files, scenario_files  # noqa: E402
-
-CONTROLLERS = ('arcfc', 'cfc', 'smc')
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS  # noqa: E402
 
 
 def one_run(job):
@@ -33,11 +32,11 @@ def one_run(job):
 
 def table(results, scales, rate):
     lines = ['| wind scale | ' + ' | '.join(
-        f'{c} RMS pos (m) x, y, z | {c} RMS att (deg) r, p, y' for c in CONTROLLERS) + ' |',
-        '|---' * (1 + 2 * len(CONTROLLERS)) + '|']
+        f'{c} RMS pos (m) x, y, z | {c} RMS att (deg) r, p, y' for c in CONTROLLER_KINDS) + ' |',
+        '|---' * (1 + 2 * len(CONTROLLER_KINDS)) + '|']
     for scale in scales:
         cells = []
-        for controller in CONTROLLERS:
+        for controller in CONTROLLER_KINDS:
             metrics = results[(controller, scale, rate)]
             cells.append(', '.join(f'{v:.4f}' for v in metrics['rms_position_error_m']))
             cells.append(', '.join(f'{v:.3f}' for v in metrics['rms_attitude_error_deg']))
@@ -63,7 +62,8 @@ def main():
     parser.add_argument('--workers', type=int, default=2)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
-        jobs = [(c, s, r, folder) for r in args.rates for s in args.scales for c in CONTROLLERS]
+        jobs = [(c, s, r, folder) for r in args.rates for s in args.scales
+                for c in CONTROLLER_KINDS]
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
             results = dict(pool.map(one_run, jobs))
     for rate in args.rates:

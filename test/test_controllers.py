@@ -1,4 +1,5 @@
 """Model, kinematics and controllers: general vs reduced forms, adaptation, bad gains."""
+from dataclasses import replace
 import math
 
 from hypothesis import given, settings
@@ -16,9 +17,13 @@ from vr_uav_control.controllers import (
 )
 from vr_uav_control.errors import ControlError
 from vr_uav_control.model import NominalModel, body_wrench, generalized_input
+from vr_uav_msgs_py.params_file import config_dir, nest, node_parameters, read_params_files
 from vr_uav_sim.vehicle import VehicleParams
 
 VEHICLE = VehicleParams()
+# The gains of the base config (config/vr_uav.yaml), their one table.
+BASE_GAINS = ControllerGains.from_mapping(nest(node_parameters(read_params_files(
+    [config_dir() / 'vr_uav.yaml']), 'controller'), 'gains'))
 MODEL = NominalModel(VEHICLE)
 HOLD = Reference(np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0]), np.zeros(6), np.zeros(6))
 
@@ -101,7 +106,7 @@ def test_symmetric_model_equals_rigid_body_rotation_dynamics():
 
 def test_hover_command_is_the_weight_for_every_controller():
     for kind in ('arcfc', 'cfc', 'smc'):
-        controller = Controller(kind, MODEL, ControllerGains(), 0.004)
+        controller = Controller(kind, MODEL, BASE_GAINS, 0.004)
         output = controller.update(HOLD.q.copy(), np.zeros(6), HOLD)
         np.testing.assert_allclose(output.force_body_n[:2], 0.0, atol=1e-12)
         np.testing.assert_allclose(output.torque_body_nm, 0.0, atol=1e-12)
@@ -111,7 +116,7 @@ def test_hover_command_is_the_weight_for_every_controller():
 
 
 def test_eta_hat_grows_under_a_constant_error_and_decays_without():
-    gains = ControllerGains()
+    gains = BASE_GAINS
     controller = Controller('arcfc', MODEL, gains, 0.004)
     displaced = HOLD.q + np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])   # lambda = K e = 0.4 in x
     for _ in range(250):                                             # 1 s
@@ -126,7 +131,7 @@ def test_eta_hat_grows_under_a_constant_error_and_decays_without():
 
 
 def test_saturation_freezes_adaptation_growth():
-    controller = Controller('arcfc', MODEL, ControllerGains(), 0.004)
+    controller = Controller('arcfc', MODEL, BASE_GAINS, 0.004)
     displaced = HOLD.q + np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
     for _ in range(100):
         controller.update(displaced, np.zeros(6), HOLD, saturated=True)
@@ -134,8 +139,8 @@ def test_saturation_freezes_adaptation_growth():
 
 
 def test_arcfc_robust_term_pushes_against_the_error():
-    arcfc = Controller('arcfc', MODEL, ControllerGains(), 0.004)
-    cfc = Controller('cfc', MODEL, ControllerGains(), 0.004)
+    arcfc = Controller('arcfc', MODEL, BASE_GAINS, 0.004)
+    cfc = Controller('cfc', MODEL, BASE_GAINS, 0.004)
     displaced = HOLD.q + np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
     extra = (arcfc.update(displaced, np.zeros(6), HOLD).generalized_input
              - cfc.update(displaced, np.zeros(6), HOLD).generalized_input)
@@ -152,11 +157,11 @@ def test_arcfc_robust_term_pushes_against_the_error():
 ])
 def test_bad_gains_name_the_parameter(field, value, needle):
     with pytest.raises(ControlError, match=needle):
-        ControllerGains(**{field: value})
+        replace(BASE_GAINS, **{field: value})
 
 
 def test_unknown_gain_and_controller():
     with pytest.raises(ControlError, match='gains.kp is not a known parameter'):
         ControllerGains.from_mapping({'kp': 1.0})
     with pytest.raises(ControlError, match='controller must be one of arcfc, cfc, smc'):
-        Controller('pid', MODEL, ControllerGains(), 0.004)
+        Controller('pid', MODEL, BASE_GAINS, 0.004)

@@ -8,10 +8,14 @@ import numpy as np
 from vr_uav_control.allocator import Allocator
 from vr_uav_control.controllers import Controller, ControllerGains, Reference
 from vr_uav_control.model import NominalModel
+from vr_uav_msgs_py.params_file import config_dir, nest, node_parameters, read_params_files
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.vehicle import VehicleParams
 
 VEHICLE = VehicleParams()
+# The gains of the base config (config/vr_uav.yaml), their one table.
+BASE_GAINS = ControllerGains.from_mapping(nest(node_parameters(read_params_files(
+    [config_dir() / 'vr_uav.yaml']), 'controller'), 'gains'))
 LIMITS = ActuatorParams(thrust_min_n=0.5, thrust_max_n=40.0, tilt_max_rad=math.radians(60.0))
 finite = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e6, max_value=1e6)
 pitch = st.floats(-math.radians(79.9), math.radians(79.9))
@@ -45,7 +49,7 @@ state = st.tuples(position, position, position, angle, pitch, angle,
 @settings(max_examples=150, deadline=None)
 @given(state, state, st.sampled_from(['arcfc', 'cfc', 'smc']))
 def test_controller_is_finite_for_any_finite_state_in_the_envelope(current, desired, kind):
-    controller = Controller(kind, NominalModel(VEHICLE), ControllerGains(), 0.004)
+    controller = Controller(kind, NominalModel(VEHICLE), BASE_GAINS, 0.004)
     q, q_dot = np.array(current[:6]), np.array(current[6:])
     reference = Reference(np.array(desired[:6]), np.array(desired[6:]), np.zeros(6))
     for _ in range(3):

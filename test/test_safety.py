@@ -144,9 +144,9 @@ def test_a_non_finite_first_reference_gives_the_failsafe(params):
 
 def test_divergence_limits_are_validated_and_zero_means_off(params):
     with pytest.raises(ControlError, match=r'divergence.force_n must be > 0 .*\(got -1.0\)'):
-        DivergenceLimits(force_n=-1.0)
+        DivergenceLimits(force_n=-1.0, torque_nm=100.0)
     with pytest.raises(ControlError, match='divergence.torque_nm must be > 0'):
-        DivergenceLimits(torque_nm=math.nan)
+        DivergenceLimits(force_n=500.0, torque_nm=math.nan)
     off = build_supervised_controller({**params, 'divergence.force_n': 0.0})
     assert off.limits.force_n == math.inf
     with pytest.raises(ControlError, match='reference_max_step_m must be'):

@@ -17,8 +17,8 @@ from vr_uav_sim.wind import (
     PaperWindParams,
     PaperWindProfile,
     WindSample,
-    make_wind,
 )
+from vr_uav_sim.wind_spec import make_wind
 
 # h = 2 m = 6.562 ft, V = 10 m/s: L_u = 15.41 m (tau_u = 1.54 s), L_w = 2 m (tau_w = 0.2 s).
 DRYDEN = DrydenParams(wind_speed_20ft_mps=10.0, altitude_m=2.0, mean_wind_world_mps=(10, 0, 0))

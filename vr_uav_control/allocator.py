@@ -22,7 +22,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from vr_uav_control.errors import ControlError
-from vr_uav_sim.actuators import VEHICLE_KINDS, ActuatorParams
+from vr_uav_msgs_py.roster import VEHICLE_KINDS
+from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip, thrust_directions
 
 # Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:

@@ -68,22 +68,41 @@ def _largest(values, digits):
     return 'n/a' if values is None else f'{max(values):.{digits}f}'
 
 
-def comparison_table(runs, metrics_list):
-    """Markdown table of the headline metrics, one row per bag (README 'metrics.json')."""
-    lines = ['| bag | scenario | seed | wind scale | RMS pos x, y, z (mm) | '
-             'RMS att r, p, y (deg) | max drift (mm) | thrust HF RMS max (N) | '
-             'thrust TV max (N/s) | eta_hat max | saturated |', '|---' * 11 + '|']
-    for run, metrics in zip(runs, metrics_list, strict=True):
-        attitude = metrics['rms_attitude_error_deg']
-        drift = metrics['max_horizontal_drift_m']
-        lines.append(' | '.join((
-            f'| {run.label}', str(metrics['scenario']), str(metrics['seed']),
-            str(metrics['wind_scale']), _mm(metrics['rms_position_error_m']),
-            'n/a' if attitude is None else ', '.join(f'{v:.3f}' for v in attitude),
-            _number(None if drift is None else 1000 * drift, 1),
-            _largest(metrics['thrust_hf_rms_n'], 4),
-            _largest(metrics['thrust_total_variation_n_per_s'], 1),
-            _number(metrics['eta_hat_max'], 3), _number(metrics['saturated_fraction'], 3))) + ' |')
+def _degrees(values):
+    return 'n/a' if values is None else ', '.join(f'{v:.3f}' for v in values)
+
+
+def _drift_mm(drift):
+    return _number(None if drift is None else 1000 * drift, 1)
+
+
+# The one comparison table's columns: (header, cell of a metrics.json dict).
+COLUMNS = {
+    'scenario': ('scenario', lambda m: str(m['scenario'])),
+    'seed': ('seed', lambda m: str(m['seed'])),
+    'wind_scale': ('wind scale', lambda m: str(m['wind_scale'])),
+    'position': ('RMS pos x, y, z (mm)', lambda m: _mm(m['rms_position_error_m'])),
+    'attitude': ('RMS att r, p, y (deg)', lambda m: _degrees(m['rms_attitude_error_deg'])),
+    'drift': ('max drift (mm)', lambda m: _drift_mm(m['max_horizontal_drift_m'])),
+    'hf': ('thrust HF RMS (N)', lambda m: _largest(m['thrust_hf_rms_n'], 4)),
+    'hf_max': ('thrust HF RMS max (N)', lambda m: _largest(m['thrust_hf_rms_n'], 4)),
+    'tv': ('thrust TV max (N/s)', lambda m: _largest(m['thrust_total_variation_n_per_s'], 1)),
+    'eta': ('eta_hat max', lambda m: _number(m['eta_hat_max'], 3)),
+    'saturated': ('saturated', lambda m: _number(m['saturated_fraction'], 3)),
+}
+# The report's columns (every bag), and the headline the demo prints and README shows.
+REPORT_COLUMNS = ('scenario', 'seed', 'wind_scale', 'position', 'attitude', 'drift', 'hf_max',
+                  'tv', 'eta', 'saturated')
+HEADLINE_COLUMNS = ('position', 'attitude', 'drift', 'hf', 'eta', 'saturated')
+
+
+def comparison_table(rows, columns=REPORT_COLUMNS, first='bag'):
+    """Markdown table of metrics, one row per (label, metrics.json dict) in `rows`."""
+    headers = [first] + [COLUMNS[name][0] for name in columns]
+    lines = ['| ' + ' | '.join(headers) + ' |', '|---' * len(headers) + '|']
+    for label, metrics in rows:
+        cells = [label] + [COLUMNS[name][1](metrics) for name in columns]
+        lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
 
 
@@ -91,7 +110,9 @@ def report_text(runs, metrics_list, drawn, skipped):
     """report.md: bags, comparison table, figures (relative links), skipped figures."""
     lines = ['# Flight analysis', '', '## Bags', '']
     lines += [f'- **{run.label}**: `{run.log.bag_dir}`' for run in runs]
-    lines += ['', '## Comparison', '', comparison_table(runs, metrics_list), '',
+    lines += ['', '## Comparison', '', comparison_table(
+                  [(run.label, metrics) for run, metrics in zip(runs, metrics_list, strict=True)]),
+              '',
               'Errors are odometry minus reference at equal stamps over the whole run; '
               'see README "metrics.json".', '', '## Figures', '']
     for file_name, caption in drawn:

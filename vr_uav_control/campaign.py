@@ -25,11 +25,11 @@ import numpy as np
 
 from vr_uav_control.errors import ControlError
 from vr_uav_control.figures import campaign_boxplot
-from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, run
+from vr_uav_control.offline import resolve_parameters, run, run_arguments
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS, VEHICLE_KINDS
 from vr_uav_sim.errors import SimError
 
-CONTROLLERS = ('arcfc', 'cfc', 'smc')
 BAR_WIDTH = 30  # characters of the progress bar
 
 
@@ -47,18 +47,11 @@ class Job:
 
 
 def offline_arguments(options, job, out_dir):
-    """The vr_uav_offline arguments of one job (parsed by the offline runner's own parser)."""
-    argv = ['--scenario', options.scenario, '--controller', job.controller,
-            '--wind-scale', repr(job.wind_scale), '--seed', str(job.seed), '--out', str(out_dir)]
-    for path in options.params_file:
-        argv += ['--params-file', str(path)]
-    if options.vehicle:
-        argv += ['--vehicle', options.vehicle]
-    if options.control_rate is not None:
-        argv += ['--control-rate', repr(options.control_rate)]
-    parser = argparse.ArgumentParser()
-    add_scenario_arguments(parser)
-    return parser.parse_args(argv)
+    """The vr_uav_offline arguments of one job."""
+    return run_arguments(options.scenario, out_dir, controller=job.controller,
+                         vehicle=options.vehicle or None, wind_scale=float(job.wind_scale),
+                         seed=int(job.seed), control_rate=options.control_rate,
+                         params_files=options.params_file)
 
 
 def run_job(task):
@@ -201,10 +194,10 @@ def parse_arguments(argv):
     parser = argparse.ArgumentParser(prog='vr_uav_campaign', description=__doc__.split('\n')[0])
     parser.add_argument('--scenario', required=True,
                         help='scenario name in config/scenarios/ or a YAML path')
-    parser.add_argument('--controllers', nargs='+', choices=CONTROLLERS, required=True)
+    parser.add_argument('--controllers', nargs='+', choices=CONTROLLER_KINDS, required=True)
     parser.add_argument('--seeds', type=int, required=True, metavar='N', help='seeds 0..N-1')
     parser.add_argument('--wind-scale', nargs='+', type=float, required=True, metavar='S')
-    parser.add_argument('--vehicle', choices=('vr_uav', 'quav'))
+    parser.add_argument('--vehicle', choices=VEHICLE_KINDS)
     parser.add_argument('--control-rate', type=float, metavar='HZ')
     parser.add_argument('--params-file', action='append', default=[], metavar='YAML',
                         help='extra ros__parameters file applied last (repeatable)')

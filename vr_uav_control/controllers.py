@@ -19,9 +19,9 @@ from vr_uav_control.model import (
     body_wrench,
     inverse_dynamics,
 )
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS
 from vr_uav_sim.vehicle import build_dataclass
 
-CONTROLLER_KINDS = ('arcfc', 'cfc', 'smc')
 SIX = 6
 MAY_BE_ZERO = frozenset({'smc_phi'})   # Phi = 0 is pure switching SMC; every other gain > 0
 _IS_ANGLE = (False, False, False, True, True, True)   # q = [p, w]: the Euler part wraps
@@ -29,19 +29,20 @@ _IS_ANGLE = (False, False, False, True, True, True)   # q = [p, w]: the Euler pa
 
 @dataclass(frozen=True)
 class ControllerGains:
-    """Design constants. The paper gives none for ARCFC; ours worked in a numpy check."""
+    """Design constants. The paper gives none for ARCFC; ours worked in a numpy check. Their
+    values live in one table, the base config (config/vr_uav.yaml `gains:`)."""
 
-    K: tuple = (2.0, 2.0, 2.0, 5.0, 5.0, 5.0)   # servo-constraint gain (Eq. 15), 1/s
-    nu: float = 5.0                              # P2 gain (Eq. 23), 1/s
-    P: tuple = (1.0,) * SIX                      # diag of P > 0 (Eq. 21)
-    sigma1: float = 30.0                         # adaptation gain (Eq. 61)
-    sigma2: float = 0.5                          # leakage (Eq. 61), 1/s
-    xi: float = 0.05                             # boundary layer of gamma (Eq. 31)
-    eta_hat0: float = 0.5                        # initial eta_hat (Eq. 61)
-    eta_hat_max: float = 100.0                   # clamp on eta_hat (ours, anti-windup)
-    smc_gamma: tuple = (1.0,) * SIX              # Gamma, Sec. 6.3
-    smc_xi: tuple = (1.0,) * SIX                 # Xi (switching gain), Sec. 6.3
-    smc_phi: tuple = (0.1,) * SIX                # Phi, Sec. 6.3
+    K: tuple            # servo-constraint gain (Eq. 15), 6 entries, 1/s
+    nu: float           # P2 gain (Eq. 23), 1/s
+    P: tuple            # diag of P > 0 (Eq. 21), 6 entries
+    sigma1: float       # adaptation gain (Eq. 61)
+    sigma2: float       # leakage (Eq. 61), 1/s
+    xi: float           # boundary layer of gamma (Eq. 31)
+    eta_hat0: float     # initial eta_hat (Eq. 61)
+    eta_hat_max: float  # clamp on eta_hat (ours, anti-windup)
+    smc_gamma: tuple    # Gamma, Sec. 6.3, 6 entries, 1/s
+    smc_xi: tuple       # Xi (switching gain), Sec. 6.3, 6 entries
+    smc_phi: tuple      # Phi, Sec. 6.3, 6 entries, 1/s
 
     def __post_init__(self):
         for field in fields(self):

@@ -18,7 +18,7 @@ import sys
 import time
 
 from vr_uav_control import analyze
-from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, run
+from vr_uav_control.offline import resolve_parameters, run, run_arguments, run_argv
 
 RUNS = (
     ('6.2_vr_uav_cfc', 'paper_6_2', 'cfc', 'vr_uav'),
@@ -32,21 +32,14 @@ RUNS = (
 )
 
 
-def _arguments(scenario, controller, vehicle, out):
-    parser = argparse.ArgumentParser()
-    add_scenario_arguments(parser)
-    return parser.parse_args(['--scenario', scenario, '--controller', controller,
-                              '--vehicle', vehicle, '--out', str(out)])
-
-
 def run_graph(job):
     """One scenario through vr_uav_bringup in its own process tree."""
     name, scenario, controller, vehicle, out = job
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 90 + 5))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    command = [sys.executable, '-m', 'vr_uav_control.bringup', '--scenario', scenario,
-               '--controller', controller, '--vehicle', vehicle, '--out', str(out)]
+    command = [sys.executable, '-m', 'vr_uav_control.bringup',
+               *run_argv(scenario, out, controller=controller, vehicle=vehicle)]
     print(f'vr_uav_demo: {name}: {" ".join(command[2:])}', file=sys.stderr, flush=True)
     result = subprocess.run(command, env=env, check=False)
     if result.returncode != 0:
@@ -57,23 +50,8 @@ def run_graph(job):
 
 def run_offline(job):
     name, scenario, controller, vehicle, out = job
-    args = _arguments(scenario, controller, vehicle, out)
+    args = run_arguments(scenario, out, controller=controller, vehicle=vehicle)
     return name, run(resolve_parameters(args), out)
-
-
-def comparison_table(rows):
-    """Markdown table of the headline metrics, one row per run."""
-    lines = ['| run | RMS pos x, y, z (mm) | RMS att r, p, y (deg) | max drift (mm) | '
-             'thrust HF RMS (N) | eta_hat max | saturated |', '|---' * 7 + '|']
-    for name, metrics in rows:
-        position = ', '.join(f'{1000 * v:.2f}' for v in metrics['rms_position_error_m'])
-        attitude = ', '.join(f'{v:.3f}' for v in metrics['rms_attitude_error_deg'])
-        hf = metrics['thrust_hf_rms_n']
-        eta = metrics['eta_hat_max']
-        lines.append(f'| {name} | {position} | {attitude} | '
-                     f'{1000 * metrics["max_horizontal_drift_m"]:.1f} | '
-                     f'{max(hf):.4f} | {eta:.3f} | {metrics["saturated_fraction"]:.3f} |')
-    return '\n'.join(lines)
 
 
 def main(argv=None):
@@ -97,7 +75,7 @@ def main(argv=None):
     else:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
             rows = list(pool.map(run_offline, jobs))
-    table = comparison_table(rows)
+    table = analyze.comparison_table(rows, analyze.HEADLINE_COLUMNS, first='run')
     args.report.mkdir(parents=True, exist_ok=True)
     (args.report / 'comparison.md').write_text(table + '\n', encoding='utf-8')
     code = analyze.main([*(str(out / name / 'bag') for name, *_ in RUNS),

@@ -18,21 +18,44 @@ from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagWriter
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.params_file import node_parameters, read_params_files, scenario_files
-from vr_uav_msgs_py.roster import SIMULATED_ROLES
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS, SIMULATED_ROLES, VEHICLE_KINDS
 
 
 def add_scenario_arguments(parser):
     """Options shared by the offline runner, the bring-up and the campaign."""
     parser.add_argument('--scenario', required=True,
                         help='scenario name in config/scenarios/ or a YAML path')
-    parser.add_argument('--controller', choices=('arcfc', 'cfc', 'smc'))
-    parser.add_argument('--vehicle', choices=('vr_uav', 'quav'))
+    parser.add_argument('--controller', choices=CONTROLLER_KINDS)
+    parser.add_argument('--vehicle', choices=VEHICLE_KINDS)
     parser.add_argument('--wind-scale', type=float)
     parser.add_argument('--seed', type=int)
     parser.add_argument('--control-rate', type=float, metavar='HZ')
     parser.add_argument('--params-file', action='append', default=[], metavar='YAML',
                         help='extra ros__parameters file applied last (repeatable)')
     parser.add_argument('--out', required=True, type=Path, help='output folder')
+
+
+def run_argv(scenario, out, controller=None, vehicle=None, wind_scale=None, seed=None,
+             control_rate=None, params_files=()):
+    """The command-line words of one run (vr_uav_offline, vr_uav_bringup); None: the
+    scenario's value."""
+    argv = ['--scenario', str(scenario), '--out', str(out)]
+    for option, value in (('--controller', controller), ('--vehicle', vehicle),
+                          ('--wind-scale', wind_scale), ('--seed', seed),
+                          ('--control-rate', control_rate)):
+        if value is not None:
+            argv += [option, repr(value) if isinstance(value, float) else str(value)]
+    for path in params_files:
+        argv += ['--params-file', str(path)]
+    return argv
+
+
+def run_arguments(*args, **options):
+    """run_argv(...) parsed by the runners' own parser: the one way to build a run's
+    arguments in code (the demo, the campaign)."""
+    parser = argparse.ArgumentParser()
+    add_scenario_arguments(parser)
+    return parser.parse_args(run_argv(*args, **options))
 
 
 def resolve_parameters(args):

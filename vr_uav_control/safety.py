@@ -26,8 +26,8 @@ def hover_hold_wrench(vehicle):
 class DivergenceLimits:
     """Bounds past which the controller's output counts as diverged (ours)."""
 
-    force_n: float = 500.0      # N, |wrench_cmd force|; hover is 66 N, rotors give <= 160 N
-    torque_nm: float = 100.0    # N m, |wrench_cmd torque|; inf: no limit
+    force_n: float      # N, |wrench_cmd force|; inf: no limit (base config: divergence.*)
+    torque_nm: float    # N m, |wrench_cmd torque|; inf: no limit
 
     def __post_init__(self):
         for name in ('force_n', 'torque_nm'):

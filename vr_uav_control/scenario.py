@@ -21,6 +21,14 @@ from vr_uav_sim.builders import actuator_params, timing, vehicle
 from vr_uav_sim.vehicle import require_finite
 
 
+def _required(params, name):
+    """params[name]; its default is the base config's (config/vr_uav.yaml), nowhere else."""
+    if name not in params:
+        raise ControlError(f'{name} is not set (the base config vr_uav.yaml sets it; pass that '
+                           'file first)')
+    return params[name]
+
+
 def build_controller(params):
     kind = params.get('controller', 'arcfc')
     gains = ControllerGains.from_mapping(nest(params, 'gains'))
@@ -31,19 +39,14 @@ def build_supervised_controller(params):
     """build_controller behind safety.SupervisedController (divergence.*, reference_max_*)."""
     config = nest(params, 'divergence')
     _refuse_unknown(config, {'force_n', 'torque_nm'}, 'divergence')
-    limits = DivergenceLimits(finite_or_inf(config.get('force_n', 500.0)),
-                              finite_or_inf(config.get('torque_nm', 100.0)))
-    step_m = require_finite('reference_max_step_m', params.get('reference_max_step_m', 0.5),
-                            low=0.0, error=ControlError)
-    step_deg = require_finite('reference_max_step_deg',
-                              params.get('reference_max_step_deg', 10.0), low=0.0,
-                              error=ControlError)
-    speed = require_finite('reference_recovery_speed_mps',
-                           params.get('reference_recovery_speed_mps', 1.0), low=0.0,
-                           low_open=True, error=ControlError)
-    rate = require_finite('reference_recovery_rate_dps',
-                          params.get('reference_recovery_rate_dps', 10.0), low=0.0,
-                          low_open=True, error=ControlError)
+    limits = DivergenceLimits(finite_or_inf(_required(params, 'divergence.force_n')),
+                              finite_or_inf(_required(params, 'divergence.torque_nm')))
+    step_m, step_deg = (require_finite(name, _required(params, name), low=0.0,
+                                       error=ControlError)
+                        for name in ('reference_max_step_m', 'reference_max_step_deg'))
+    speed, rate = (require_finite(name, _required(params, name), low=0.0, low_open=True,
+                                  error=ControlError)
+                   for name in ('reference_recovery_speed_mps', 'reference_recovery_rate_dps'))
     guard = ReferenceGuard(step_m, math.radians(step_deg), speed, math.radians(rate),
                            timing(params).control_dt_s)
     return SupervisedController(build_controller(params), vehicle(params), limits, guard)

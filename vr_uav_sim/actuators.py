@@ -10,10 +10,9 @@ import math
 
 import numpy as np
 
+from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.vehicle import ROTOR_COUNT, build_dataclass, clip, require_finite
-
-VEHICLE_KINDS = ('vr_uav', 'quav')
 
 
 @dataclass(frozen=True)

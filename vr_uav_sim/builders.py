@@ -17,7 +17,7 @@ from vr_uav_sim.plant import Plant, initial_state
 from vr_uav_sim.sensors import SensorModel, SensorParams
 from vr_uav_sim.uncertainty import make_profile
 from vr_uav_sim.vehicle import VehicleParams, require_finite
-from vr_uav_sim.wind import make_wind
+from vr_uav_sim.wind_spec import make_wind
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ Table 1 of Zhou et al. (2026) gives m, J, d, g, s_m, s_f. The rotor layout is qu
 numbering in FLU body axes (MODEL.md): r1 = (+a, -c, h) front-right, r2 = (-a, +c, h)
 rear-left, r3 = (+a, +c, h) front-left, r4 = (-a, -c, h) rear-right, a = c = d / sqrt(2).
 """
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass
 import math
 
 import numpy as np
@@ -119,6 +119,12 @@ def build_dataclass(cls, mapping, section, error=SimError):
     if unknown:
         raise error(f'{section}.{unknown[0]} is not a known parameter '
                     f'(allowed: {", ".join(sorted(allowed))})')
+    missing = sorted(name for name, field in cls.__dataclass_fields__.items()
+                     if name not in mapping and field.default is MISSING
+                     and field.default_factory is MISSING)
+    if missing:
+        raise error(f'{section}.{missing[0]} is not set (the base config vr_uav.yaml sets it; '
+                    'pass that file first)')
     converted = {key: tuple(value) if isinstance(value, list) else value
                  for key, value in mapping.items()}
     return cls(**converted)
