@@ -315,7 +315,10 @@ def test_realtime_controller_holds_hover_while_the_plant_is_stopped(harness):
     start(graph, probe, 'realtime')
     clocks = probe.record(topics.CLOCK, Clock, LOCKSTEP_QOS)
     wrenches = probe.record(absolute(topics.WRENCH_CMD), WrenchStamped, LOCKSTEP_QOS)
-    probe.spin_until(lambda: len(wrenches) >= 100, 'the controller flies', graph, ROLES)
+    # The probe's /clock reader was created after the start: wait until it has matched and
+    # received (under load discovery can take longer than the 100 wrenches below).
+    probe.spin_until(lambda: len(wrenches) >= 100 and clocks, 'the controller flies and the '
+                     "probe's /clock reader has matched", graph, ROLES)
     before = len(statuses(diagnostics, 'controller: odom'))
     allocator_before = len(statuses(diagnostics, 'allocator: wrench_cmd stale'))
     graph.signal('plant', signal.SIGSTOP)
