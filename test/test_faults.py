@@ -10,6 +10,7 @@ stopped with SIGTERM mid-run leaves a bag holding a prefix of what was published
 """
 import re
 import signal
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
@@ -144,6 +145,12 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
                                topics.qos_for(topics.DIAGNOSTICS))
     start(graph, probe)
     clocks = probe.record(topics.CLOCK, Clock, LOCKSTEP_QOS)
+    # (wall s on arrival, /clock ns): volatile, so that only live ticks come, with their time
+    timed_clocks = []
+    probe.node.create_subscription(
+        Clock, topics.CLOCK,
+        lambda msg: timed_clocks.append((time.monotonic(), conv.clock_from_msg(msg))),
+        topics.LOCKSTEP_QOS)
     odoms = probe.record(absolute(topics.ODOM), Odometry, LOCKSTEP_QOS)
     winds, before = kill_wind_mid_run(graph, probe, diagnostics)
     others = [role for role in ROLES if role != 'wind']
@@ -167,6 +174,17 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
              if stamp(msg) in (stall_ns, stall_ns + 250 * PERIOD_NS)]
     assert len(moved) == 2 and np.linalg.norm(moved[1] - moved[0]) > 0.01
     assert max(stamp(msg) for msg in winds) <= stall_ns
+    # Paced at real time: one tick per control period of wall time, a rate ratio from the
+    # /clock arrivals here over the first second of paced ticks (pacing from the end of each
+    # step once ran at about half of it).
+    paced_ns = stall_ns + 250 * PERIOD_NS
+    probe.spin_until(lambda: timed_clocks and timed_clocks[-1][1] >= paced_ns,
+                     '/clock 1 s past the stall', graph, others)
+    paced = [(wall_s, clock_ns) for wall_s, clock_ns in timed_clocks
+             if stall_ns < clock_ns <= paced_ns]
+    (first_s, first_ns), (last_s, last_ns) = paced[0], paced[-1]
+    rate = (last_ns - first_ns) * 1e-9 / (last_s - first_s)
+    assert last_ns - first_ns >= 200 * PERIOD_NS and 0.7 <= rate <= 1.3, rate
 
     # The same command line again: the wind node rejoins at the plant's current tick.
     graph.start('wind')

@@ -63,28 +63,37 @@ class AllocatorNode(RoleNode):
         self.gate_outputs({topics.ACTUATOR_CMD: self._command_pub,
                            topics.UNALLOCATED: self._unallocated_pub},
                           self.params['wait_for_recorder'], self._allocate_pending)
-        # wrench_cmd arrives as CDR bytes and the outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
-        self.create_subscription(WrenchStamped, topics.WRENCH_CMD, self._on_wrench, LOCKSTEP_QOS,
-                                 raw=True)
+        self._answered_ns = -1  # lockstep: the newest wrench_cmd stamp answered
+        # wrench_cmd arrives as CDR bytes (decoded in the wire guard) and the outputs leave as
+        # CDR bytes (vr_uav_msgs_py.cdr).
+        self.subscribe_raw(WrenchStamped, topics.WRENCH_CMD, cdr.decode_wrench, self._on_wrench)
 
-    def _on_wrench(self, data):
+    def _on_wrench(self, stamp_ns, force, torque):
+        """One wrench_cmd per tick, in stamp order: in lockstep a stamp at or before the one
+        answered last is another writer's or a replay, and is refused (wire guard)."""
+        if self.params['mode'] == 'lockstep':
+            if stamp_ns <= self._answered_ns:
+                self.wire.drop(topics.WRENCH_CMD, f'stamped t = {stamp_ns * 1e-9:.3f} s, not '
+                               f'after the tick already answered (t = '
+                               f'{self._answered_ns * 1e-9:.3f} s)')
+                return
+            self._answered_ns = stamp_ns
         self._watchdog.feed(time.monotonic())
         if self._stale:
             self._stale = False
             self.get_logger().info('wrench_cmd is back')
             self._stale_diagnostics.report(Diagnostics.OK, 'wrench_cmd is back')
         if not self.outputs_matched:
-            self._pending.append(data)
+            self._pending.append((stamp_ns, force, torque))
             return
-        self._allocate(data)
+        self._allocate(stamp_ns, force, torque)
 
     def _allocate_pending(self):
-        for data in self._pending:
-            self._allocate(data)
+        for wrench in self._pending:
+            self._allocate(*wrench)
         self._pending.clear()
 
-    def _allocate(self, data):
-        stamp_ns, force, torque = cdr.decode_wrench(data)
+    def _allocate(self, stamp_ns, force, torque):
         try:
             allocation = self.allocator.allocate(force, torque)
         except ControlError as error:

@@ -6,9 +6,11 @@ LockstepLoop): generalized_state(odom), reference_from_wire(reference), controll
 It publishes wrench_cmd (force N, torque N m about the CoM, `base_link` axes) stamped t_k,
 then controller/eta_hat (the estimate used this tick) and controller/constraint_error
 (lambda, Eq. 17), which the recorder logs at the wrench_cmd's stamp. Messages are matched
-by stamp, never "latest". In realtime mode the inputs are volatile (a restarted controller
-is not handed a transient-local backlog) and the newest complete tick runs, older ones are
-dropped (a controller that fell behind does not stay behind).
+by stamp, never "latest" (stamp_match.StampMatcher: a stale or repeated odom or reference is
+refused and said, as a malformed message is, on the log and on /diagnostics 'controller:
+wire'). In realtime mode the inputs are volatile (a restarted controller is not handed a
+transient-local backlog) and the newest complete tick runs, older ones are dropped (a
+controller that fell behind does not stay behind).
 
 Gains (`gains.*`) change at run time through the standard parameter services: a candidate
 ControllerGains is built in the on-set callback (refused with the ControlError sentence) and
@@ -23,23 +25,23 @@ so every published value is finite. In realtime mode a wall-clock watchdog comma
 same hover-hold at the control rate when no odom has come for odom_timeout_s ('controller:
 odom' ERROR) until odom returns.
 """
+import functools
 import sys
 import time
 
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
-import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from vr_uav_control.allocator import is_saturated
 from vr_uav_control.controllers import ControllerGains
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import generalized_state
 from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.safety import Watchdog
 from vr_uav_control.scenario import build_supervised_controller
+from vr_uav_control.stamp_match import StampMatcher
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py.parameters import CONTROLLER
 from vr_uav_msgs_py.params_file import nest
@@ -61,10 +63,10 @@ class ControllerNode(RoleNode):
         self.supervisor = build_supervised_controller(self.params)
         self.controller = self.supervisor.controller
         self._faults = {}        # diagnostics status -> sentence while the fault lasts
-        self._odometry = {}      # stamp_ns -> (position, quaternion, velocity, omega)
-        self._references = {}    # stamp_ns -> reference wire tuple
-        self._unallocated = {}   # stamp_ns -> (6,) [force; torque]
-        self._previous_ns = None
+        realtime = self.params['mode'] == 'realtime'
+        # Refused and unanswered inputs are counted and said as malformed ones are.
+        self._matcher = StampMatcher(realtime, self.wire.drop, topics.ODOM, topics.REFERENCE,
+                                     topics.UNALLOCATED)
         self._wrench_pub = self.create_publisher(WrenchStamped, topics.WRENCH_CMD, LOCKSTEP_QOS)
         self._eta_pub = self.create_publisher(Float64, topics.ETA_HAT, LOCKSTEP_QOS)
         self._lambda_pub = self.create_publisher(Float64MultiArray, topics.CONSTRAINT_ERROR,
@@ -78,80 +80,45 @@ class ControllerNode(RoleNode):
         self._diagnostics = {name: Diagnostics(self, f'controller: {name}')
                              for name in ('reference', 'fault', 'odom')}
         self._odom_watchdog = Watchdog(self.params['odom_timeout_s'])
-        if self.params['mode'] == 'realtime':
+        if realtime:
             self._watchdog_timer = self.wall_timer(timing(self.params).control_dt_s,
                                                    self._check_odom)
         # Realtime: volatile inputs. A transient-local reader that joins late (a restarted
         # controller) is handed up to 1000 old ticks (4 s) and would fly them first.
-        inputs_qos = topics.LOCKSTEP_QOS if self.params['mode'] == 'realtime' else LOCKSTEP_QOS
-        # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, inputs_qos, raw=True)
-        self.create_subscription(MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference,
-                                 inputs_qos, raw=True)
-        self.create_subscription(WrenchStamped, topics.UNALLOCATED, self._on_unallocated,
-                                 inputs_qos, raw=True)
+        inputs_qos = topics.LOCKSTEP_QOS if realtime else LOCKSTEP_QOS
+        # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr); one
+        # that does not decode is dropped and said (RoleNode.subscribe_raw). A non-finite
+        # odom decodes: the supervisor answers it with hover-hold.
+        self.subscribe_raw(Odometry, topics.ODOM, cdr.decode_odom, self._on_odom, inputs_qos)
+        self.subscribe_raw(MultiDOFJointTrajectory, topics.REFERENCE, cdr.decode_reference,
+                           self._on_reference, inputs_qos)
+        self.subscribe_raw(WrenchStamped, topics.UNALLOCATED,
+                           functools.partial(cdr.decode_wrench, topic=topics.UNALLOCATED),
+                           self._on_unallocated, inputs_qos)
 
-    def _on_odom(self, data):
-        stamp_ns, *odometry = cdr.decode_odom(data)
-        self._odometry[stamp_ns] = odometry
+    def _on_odom(self, stamp_ns, *odometry):
         self._odom_watchdog.feed(time.monotonic())
         self._report('odom', None, 'odom is back')
+        self._matcher.odom(stamp_ns, *odometry)
         self._update()
 
-    def _on_reference(self, data):
-        stamp_ns, *wire = cdr.decode_reference(data)
-        self._references[stamp_ns] = wire
+    def _on_reference(self, stamp_ns, *wire):
+        self._matcher.reference(stamp_ns, *wire)
         self._update()
 
-    def _on_unallocated(self, data):
-        stamp_ns, force, torque = cdr.decode_wrench(data, topics.UNALLOCATED)
-        self._unallocated[stamp_ns] = np.concatenate((force, torque))
+    def _on_unallocated(self, stamp_ns, force, torque):
+        self._matcher.unallocated(stamp_ns, force, torque)
         self._update()
-
-    def _next_stamp(self):
-        """The stamp of the tick to run next, or None.
-
-        Lockstep: the oldest odom. References arrive in stamp order, so an odom older than a
-        reference already here never gets its own (the first odom and reference a (re)started
-        controller takes need not be of the same tick): it is dropped.
-        Realtime: the newest odom that has its reference; older odom and references are
-        dropped, so a controller that fell behind (its output gate opened late, the machine
-        paused) is current again at once instead of flying old ticks one per allocator round
-        trip.
-        """
-        if self.params['mode'] == 'realtime':
-            complete = [stamp for stamp in self._odometry if stamp in self._references]
-            if not complete:
-                return None
-            newest = max(complete)
-            for pending in (self._odometry, self._references):
-                for stamp in [stamp for stamp in pending if stamp < newest]:
-                    del pending[stamp]
-            return newest
-        stamp_ns = min(self._odometry)
-        while (stamp_ns not in self._references and self._references
-               and max(self._references) > stamp_ns):
-            del self._odometry[stamp_ns]
-            if not self._odometry:
-                return None
-            stamp_ns = min(self._odometry)
-        return stamp_ns
 
     def _update(self):
-        """Run the tick of _next_stamp once its inputs are all here (at most one is ready)."""
-        if not (self.outputs_matched and self._odometry):
+        """Run the tick the matcher has ready, if any (at most one is)."""
+        tick = self._matcher.next_tick() if self.outputs_matched else None
+        if tick is None:
             return
-        stamp_ns = self._next_stamp()
-        previous = self._previous_ns
-        if stamp_ns is None or stamp_ns not in self._references or (
-                previous is not None and previous not in self._unallocated):
-            return
-        saturated = previous is not None and is_saturated(
-            self._unallocated.pop(previous))
-        q, q_dot = generalized_state(*self._odometry.pop(stamp_ns))
-        reference = reference_from_wire(*self._references.pop(stamp_ns))
-        control, supervision = self.supervisor.update(q, q_dot, reference, saturated)
-        self._previous_ns = stamp_ns
+        stamp_ns = tick.stamp_ns
+        q, q_dot = generalized_state(*tick.odometry)
+        reference = reference_from_wire(*tick.reference)
+        control, supervision = self.supervisor.update(q, q_dot, reference, tick.saturated)
         # Sentences are built only on a tick with something to say (a reason, or a fault to
         # clear), not 250 times a second.
         if supervision.reference_reason or supervision.fault_reason or self._faults:
@@ -198,8 +165,9 @@ class ControllerNode(RoleNode):
         now_s = time.monotonic()
         if not self._odom_watchdog.expired(now_s):
             return
-        self._previous_ns = None    # the unallocated of a tick before the gap is not awaited
         stamp_ns = self.get_clock().now().nanoseconds
+        # the unallocated of a tick before the gap is not awaited; older inputs are dropped
+        self._matcher.failsafe(stamp_ns)
         self._report('odom', f'no odom for {self._odom_watchdog.age_s(now_s):.2f} s (limit '
                      f'odom_timeout_s = {self._odom_watchdog.timeout_s} s): hover-hold '
                      'commanded', None)

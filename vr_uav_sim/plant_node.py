@@ -7,8 +7,14 @@ Lockstep (default, `mode: lockstep`), tick k at t_k = k * period:
      "latest");
   3. step the plant `substeps` RK4 steps to t_{k+1} holding them (lockstep.advance,
      the pattern of LockstepLoop.ticks), then tick k+1.
-It exits by itself after `duration_s` (code 0). Inputs stamped before the current tick
-(a restarted producer's backlog) are dropped.
+It exits by itself after `duration_s` (code 0). The per-stamp bookkeeping is
+vr_uav_sim.input_book.InputBook (pure, tested in-process); this node wires timers, publishing,
+logging and /diagnostics to it. Refused, each counted and said on the log and /diagnostics
+('plant: wire', vr_uav_msgs_py.wire_guard) with its stamp and the current tick: an input
+stamped before the current tick (a restarted producer's backlog; see below for a lost one),
+one stamped after it (no graph node answers a tick not yet published; a foreign writer can),
+a second one for the current tick (the first wins), one that does not decode or carries NaN
+or inf.
 
 Lost inputs: an input of tick k missing for `lockstep_timeout_s` of wall time (an input that
 has never delivered a message yet: `start_timeout_s`) is named in one
@@ -16,7 +22,9 @@ sentence (log and /diagnostics 'plant: inputs' ERROR). With `lost_input_policy: 
 plant then exits with code 1; with `continue` the input is declared lost and no longer
 awaited: wind/wrench and wind/velocity are replaced by zero, actuator_cmd by the hover-hold
 command (stepping.hover_hold_command), and while anything is lost the ticks are paced at real
-time (one control period of wall time each). A lost input rejoins when a message stamped at
+time: one per control period of wall time, on a fixed schedule (a wall timer at the control
+period asks the book, which keeps the due times and makes up a lag of up to
+input_book.PACE_MAKE_UP_S). A lost input rejoins when a message stamped at
 the current tick arrives (OK on /diagnostics). A returning producer is usually behind (its
 round trip is longer than a paced tick, or it works through the backlog of the ticks it
 missed, e.g. after a network partition): its first message stamped before the current tick
@@ -38,7 +46,6 @@ with the newest inputs received so far (zero-order hold; zero thrust and wind be
 `latency_log_path` (off when empty) writes, per tick, the wall time in microseconds from the
 odom publish to the matching actuator_cmd arriving here.
 """
-import math
 import sys
 import time
 
@@ -62,8 +69,10 @@ from vr_uav_msgs_py.ros_node import (
     run,
 )
 from vr_uav_msgs_py.ros_params import declare_parameters
+from vr_uav_msgs_py.wire_guard import finite
 from vr_uav_sim.builders import build_plant, timing
-from vr_uav_sim.stepping import advance, hover_hold_command, rotor_speed_radps
+from vr_uav_sim.input_book import InputBook, Level, plant_inputs
+from vr_uav_sim.stepping import advance, rotor_speed_radps
 from vr_uav_sim.wind import WindSample
 
 SPECS = PLANT
@@ -74,7 +83,23 @@ GATE_SETTLE_S = 0.5
 GATE_REPORT_S = 5.0         # a line naming what is missing, this often
 ACK_TIMEOUT = Duration(seconds=2.0)
 DIAGNOSTICS_ACK_TIMEOUT = Duration(seconds=5.0)
-_ZERO3 = np.zeros(3)
+
+
+def _decode_command(data):
+    stamp_ns, thrust, alpha, beta, _ = cdr.decode_actuators(data)
+    return stamp_ns, (thrust, alpha, beta)
+
+
+def _decode_wind_wrench(data):
+    stamp_ns, force, torque = cdr.decode_wrench(data, topics.WIND_WRENCH)
+    return stamp_ns, (force, torque)
+
+
+# topic -> (message class, decoder of CDR bytes to (stamp_ns, the book's value)); no graph
+# node sends NaN or inf, so a message carrying one is dropped and said (wire_guard.finite).
+DECODERS = {topics.ACTUATOR_CMD: (JointState, _decode_command),
+            topics.WIND_WRENCH: (WrenchStamped, _decode_wind_wrench),
+            topics.WIND_VELOCITY: (Vector3Stamped, cdr.decode_vector3)}
 
 
 class PlantNode(RoleNode):
@@ -87,22 +112,14 @@ class PlantNode(RoleNode):
         self.timing = timing(self.params)
         self.plant, self.sensors = build_plant(self.params)
         self.done = Future()
-        self._tick = 0
-        self._commands = {}     # stamp_ns -> (thrust N, alpha rad, beta rad), each (4,)
-        self._wrenches = {}     # stamp_ns -> (force N, torque N m), world
-        self._velocities = {}   # stamp_ns -> air velocity m/s, world
-        self._held = ((np.zeros(topics.ROTOR_COUNT),) * 3, WindSample(_ZERO3, _ZERO3, _ZERO3))
-        self._inputs = {topics.ACTUATOR_CMD: self._commands, topics.WIND_WRENCH: self._wrenches,
-                        topics.WIND_VELOCITY: self._velocities}
-        # What a lost input is replaced by (lost_input_policy: continue).
-        self._substitutes = {topics.ACTUATOR_CMD: hover_hold_command(self.plant.vehicle),
-                             topics.WIND_WRENCH: (_ZERO3, _ZERO3),
-                             topics.WIND_VELOCITY: _ZERO3}
-        self._lost = set()
-        self._heard = set()         # inputs that have delivered at least one message
-        self._catching_up = {}      # lost input whose producer is back -> newest stamp_ns
+        self.book = InputBook(
+            plant_inputs(self.plant.vehicle, topics.ACTUATOR_CMD, topics.WIND_WRENCH,
+                         topics.WIND_VELOCITY),
+            self.timing.period_ns, lockstep=self.params['mode'] == 'lockstep',
+            lockstep_timeout_s=self.params['lockstep_timeout_s'],
+            start_timeout_s=self.params['start_timeout_s'],
+            lost_input_policy=self.params['lost_input_policy'])
         self._pacer = None          # wall timer stepping the ticks while an input is lost
-        self._stepped_s = 0.0       # wall time of the last step (pacing)
         self._diagnostics = Diagnostics(self, 'plant: inputs')
         self._latency_us = (np.full(self.timing.tick_count, np.nan)   # nan: not measured
                             if self.params['latency_log_path'] else None)
@@ -111,14 +128,10 @@ class PlantNode(RoleNode):
         self._state_pub = self.create_publisher(JointState, topics.ACTUATOR_STATE, LOCKSTEP_QOS)
         self._description_pub = publish_description(self, self.ROLE, self.params)
         # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
-        self.create_subscription(JointState, topics.ACTUATOR_CMD, self._on_command, LOCKSTEP_QOS,
-                                 raw=True)
-        self.create_subscription(WrenchStamped, topics.WIND_WRENCH, self._on_wind_wrench,
-                                 LOCKSTEP_QOS, raw=True)
-        self.create_subscription(Vector3Stamped, topics.WIND_VELOCITY, self._on_wind_velocity,
-                                 LOCKSTEP_QOS, raw=True)
+        for topic, (msg_class, decode) in DECODERS.items():
+            self.subscribe_raw(msg_class, topic, finite(decode, topic),
+                               self._receiver(topic))
         self._created_s = self._gate_report_s = self._started_s = time.monotonic()
-        self._progress_s = self._created_s
         self._complete_since_s = None
         self._odom_sent_ns = 0
         self._timer = self.wall_timer(GATE_PERIOD_S, self._check_gate)
@@ -155,10 +168,11 @@ class PlantNode(RoleNode):
     def _start(self):
         self.get_logger().info(f'graph complete: {self.params["mode"]} run of '
                                f'{self.timing.tick_count} ticks')
-        self._started_s = self._progress_s = time.monotonic()
+        self._started_s = time.monotonic()
+        self.book.start(self._started_s)
         if self.timing.tick_count == 0:
             self._finish()
-        elif self.params['mode'] == 'realtime':
+        elif not self.book.lockstep:
             self._timer = self.wall_timer(self.timing.control_dt_s, self._realtime_tick)
         else:
             self._timer = self.wall_timer(min(1.0, self.params['lockstep_timeout_s'] / 4),
@@ -167,68 +181,48 @@ class PlantNode(RoleNode):
 
     # --- inputs -------------------------------------------------------------------------
 
-    def _on_command(self, data):
-        stamp_ns, thrust, alpha, beta, _ = cdr.decode_actuators(data)
-        if self._latency_us is not None and stamp_ns == self._stamp_ns():
-            self._latency_us[self._tick] = (time.perf_counter_ns() - self._odom_sent_ns) * 1e-3
-        self._receive(topics.ACTUATOR_CMD, stamp_ns, (thrust, alpha, beta))
+    def _receiver(self, topic):
+        def on_message(stamp_ns, value):
+            arrived_ns = time.perf_counter_ns()
+            receipt = self.book.receive(topic, stamp_ns, value, time.monotonic())
+            if receipt.refused is not None:
+                self.wire.drop(topic, receipt.refused)
+                return
+            if (topic == topics.ACTUATOR_CMD and self._latency_us is not None
+                    and stamp_ns == self.book.stamp_ns
+                    and self.book.tick < self.timing.tick_count):
+                self._latency_us[self.book.tick] = (arrived_ns - self._odom_sent_ns) * 1e-3
+            self._say(receipt.reports)
+            if self.book.lockstep:
+                self._lockstep_step()
+        return on_message
 
-    def _on_wind_wrench(self, data):
-        stamp_ns, force, torque = cdr.decode_wrench(data, topics.WIND_WRENCH)
-        self._receive(topics.WIND_WRENCH, stamp_ns, (force, torque))
+    def _say(self, reports):
+        """Log each report; OK and ERROR ones on /diagnostics too."""
+        for report in reports:
+            if report.level is Level.ERROR:
+                self.get_logger().error(report.sentence)
+                self._diagnostics.report(Diagnostics.ERROR, report.sentence)
+                continue
+            self.get_logger().info(report.sentence)
+            if report.level is Level.OK:
+                self._diagnostics.report(Diagnostics.OK, report.sentence)
+        self._sync_pacer()
 
-    def _on_wind_velocity(self, data):
-        stamp_ns, velocity = cdr.decode_vector3(data)
-        self._receive(topics.WIND_VELOCITY, stamp_ns, velocity)
-
-    def _receive(self, topic, stamp_ns, value):
-        """Keep an input by stamp (a stale one is dropped), let a lost one rejoin, step."""
-        current_ns = self._stamp_ns()
-        self._heard.add(topic)
-        if self.params['mode'] == 'lockstep' and stamp_ns < current_ns:
-            self._catch_up(topic, stamp_ns)
-            return
-        self._inputs[topic][stamp_ns] = value
-        if (topic in self._lost or topic in self._catching_up) and stamp_ns == current_ns:
-            self._lost.discard(topic)
-            self._catching_up.pop(topic, None)
-            self._stop_pacing()
-            sentence = f'{topic} is back at t = {stamp_ns * 1e-9:.3f} s'
-            if not self._lost and not self._catching_up:
-                sentence += '; every input is back, lockstep resumes'
-            self.get_logger().info(sentence)
-            self._diagnostics.report(Diagnostics.OK, sentence)
-        self._lockstep_step()
-
-    def _catch_up(self, topic, stamp_ns):
-        """A stale message of a lost input: its producer is back but behind. Hold the current
-        tick for it (no substitute any more); each newer stale message restarts the watchdog's
-        wait. Any other stale message is dropped."""
-        if topic in self._lost:
-            self._lost.discard(topic)
-            self._stop_pacing()
-            self.get_logger().info(
-                f'{topic} resumed at t = {stamp_ns * 1e-9:.3f} s, '
-                f'{(self._stamp_ns() - stamp_ns) // self.timing.period_ns} ticks behind: '
-                f'holding tick {self._tick} until it catches up')
-        elif stamp_ns <= self._catching_up.get(topic, stamp_ns):
-            return
-        self._catching_up[topic] = stamp_ns
-        self._progress_s = time.monotonic()
-
-    def _stop_pacing(self):
-        if not self._lost and self._pacer is not None:
+    def _sync_pacer(self):
+        """While an input is lost a wall timer steps the ticks (a lost input sends nothing);
+        the book says when a tick is due."""
+        if self.book.pacing and self._pacer is None:
+            self._pacer = self.wall_timer(self.timing.control_dt_s, self._lockstep_step)
+        elif not self.book.pacing and self._pacer is not None:
             self._pacer.cancel()
             self._pacer = None
 
     # --- ticks --------------------------------------------------------------------------
 
-    def _stamp_ns(self):
-        return self._tick * self.timing.period_ns
-
     def _publish_tick(self):
         """/clock, odom and actuator_state of the current tick, in that order."""
-        stamp_ns = self._stamp_ns()
+        stamp_ns = self.book.stamp_ns
         odometry = self.sensors.measure()
         realized = self.plant.actuators
         self._clock_pub.publish(cdr.encode_clock(stamp_ns))
@@ -242,106 +236,62 @@ class PlantNode(RoleNode):
             realized.tilt_rate_radps))
 
     def _lockstep_step(self):
-        """Step to the next tick once the inputs of this one that are not lost are here
-        (and, while one is lost, a control period of wall time has passed)."""
-        stamp_ns = self._stamp_ns()
-        if self.params['mode'] != 'lockstep' or self.done.done() or not all(
-                stamp_ns in inputs for topic, inputs in self._inputs.items()
-                if topic not in self._lost):
+        """Step to the next tick once the book hands out this one's inputs."""
+        if self.done.done():
             return
-        if self._lost and time.monotonic() - self._stepped_s < self.timing.control_dt_s:
+        values = self.book.take(time.monotonic())
+        if values is None:
             return
-        command, (force, torque), velocity = (
-            inputs.pop(stamp_ns) if topic not in self._lost else self._substitutes[topic]
-            for topic, inputs in self._inputs.items())
-        self._advance(command, WindSample(force, torque, velocity))
+        self._advance(*values)
         if not self.done.done():
             self._publish_tick()
 
     def _realtime_tick(self):
         self._publish_tick()
-        self._held = self._newest_inputs()
-        self._advance(*self._held)
+        self._advance(*self.book.take_newest())
 
-    def _newest_inputs(self):
-        """(command, wind) from the newest stamp of each input; the held ones otherwise."""
-        command, wind = self._held
-        force, torque = wind.force_world_n, wind.torque_world_nm
-        velocity = wind.air_velocity_world_mps
-        if self._commands:
-            command = self._commands[max(self._commands)]
-        if self._wrenches:
-            force, torque = self._wrenches[max(self._wrenches)]
-        if self._velocities:
-            velocity = self._velocities[max(self._velocities)]
-        for inputs in (self._commands, self._wrenches, self._velocities):
-            inputs.clear()
-        return command, WindSample(force, torque, velocity)
-
-    def _advance(self, command, wind):
-        advance(self.plant, self.sensors, *command, wind, self.timing.substeps)
-        self._tick += 1
-        self._progress_s = self._stepped_s = time.monotonic()
-        if self._tick % max(1, round(self.timing.control_rate_hz)) == 0:
-            self.get_logger().info(f'progress: t = {self._tick * self.timing.control_dt_s:.1f} '
+    def _advance(self, command, wrench, velocity):
+        """Step the plant through one control period; the book's tick has moved on."""
+        advance(self.plant, self.sensors, *command, WindSample(*wrench, velocity),
+                self.timing.substeps)
+        tick = self.book.tick
+        if tick % max(1, round(self.timing.control_rate_hz)) == 0:
+            self.get_logger().info(f'progress: t = {tick * self.timing.control_dt_s:.1f} '
                                    f's of {self.params["duration_s"]} s, real-time factor '
                                    f'{self._real_time_factor():.2f}')
-        if self._tick == self.timing.tick_count:
+        if tick == self.timing.tick_count:
             self._finish()
 
     def _real_time_factor(self):
-        return self._tick * self.timing.control_dt_s / max(time.monotonic() - self._started_s,
-                                                           1e-9)
+        return self.book.tick * self.timing.control_dt_s / max(
+            time.monotonic() - self._started_s, 1e-9)
 
     # --- end ----------------------------------------------------------------------------
 
     def _watchdog(self):
-        timeout = self.params['lockstep_timeout_s']
-        waited_s = time.monotonic() - self._progress_s
-        if self.done.done() or waited_s <= timeout:
+        if self.done.done():
             return
-        stamp_ns = self._stamp_ns()
-        # An input never heard yet is starting up, not lost: its first sample can wait for
-        # the writer's DDS heartbeat (3 s) when the match completed just after it was sent.
-        # It gets start_timeout_s (0: forever), as the graph did before tick 0.
-        start_timeout = self.params['start_timeout_s'] or math.inf
-        missing = [topic for topic, inputs in self._inputs.items()
-                   if topic not in self._lost and stamp_ns not in inputs
-                   and (topic in self._heard or waited_s > start_timeout)]
-        if not missing:
+        verdict = self.book.check(time.monotonic())
+        if verdict.fail is not None:
+            self._diagnostics.report(Diagnostics.ERROR, verdict.fail)
+            self._fail(verdict.fail)
             return
-        sentence = (f'lockstep stalled at tick {self._tick} (t = {stamp_ns * 1e-9:.3f} s): no '
-                    f'{", ".join(missing)} stamped t within lockstep_timeout_s = {timeout} s')
-        if self.params['lost_input_policy'] == 'abort':
-            self._diagnostics.report(Diagnostics.ERROR, sentence)
-            self._fail(sentence)
-            return
-        substitutes = ', '.join('hover-hold (m g / 4 per rotor, tilts 0)'
-                                if topic == topics.ACTUATOR_CMD else 'zero'
-                                for topic in missing)
-        sentence += (f'; flying on with {substitutes} in its place, paced at real time, until '
-                     'it returns (lost_input_policy continue)')
-        self.get_logger().error(sentence)
-        self._diagnostics.report(Diagnostics.ERROR, sentence)
-        self._lost.update(missing)
-        for topic in missing:
-            self._catching_up.pop(topic, None)
-        if self._pacer is None:
-            self._pacer = self.wall_timer(self.timing.control_dt_s, self._lockstep_step)
-        self._progress_s = time.monotonic()
-        self._lockstep_step()
+        self._say(verdict.reports)
+        if verdict.reports:
+            self._lockstep_step()
 
     def _finish(self):
         wall_s = time.monotonic() - self._started_s
         self._timer.cancel()
         if self._pacer is not None:
             self._pacer.cancel()
-        self.get_logger().info(f'finished: {self._tick} ticks, '
-                               f'{self._tick * self.timing.control_dt_s:.3f} s of sim time in '
+        tick = self.book.tick
+        self.get_logger().info(f'finished: {tick} ticks, '
+                               f'{tick * self.timing.control_dt_s:.3f} s of sim time in '
                                f'{wall_s:.3f} s wall, real-time factor '
                                f'{self._real_time_factor():.3f}')
         if self._latency_us is not None:
-            np.savetxt(self.params['latency_log_path'], self._latency_us[:self._tick], fmt='%.1f',
+            np.savetxt(self.params['latency_log_path'], self._latency_us[:tick], fmt='%.1f',
                        header='odom publish -> actuator_cmd arrival at the plant, us, per tick')
         for publisher in (self._clock_pub, self._odom_pub, self._state_pub):
             publisher.wait_for_all_acked(ACK_TIMEOUT)
