@@ -17,18 +17,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from vr_uav_control.lockstep import LockstepLoop  # noqa: E402
 from vr_uav_control.offline import run  # noqa: E402
+from vr_uav_msgs_py import topics  # noqa: E402
 from vr_uav_msgs_py.params_file import read_params_files, scenario_files  # noqa: E402
 
 
 def merged(rate_hz, seconds):
     params = read_params_files(scenario_files('paper_6_3'))
-    params['*'].update(control_rate_hz=float(rate_hz), duration_s=float(seconds))
-    params.setdefault('controller', {})['controller'] = 'arcfc'
+    params['/**'].update(control_rate_hz=float(rate_hz), duration_s=float(seconds))
+    params.setdefault('/**/controller', {})['controller'] = 'arcfc'
     return params
 
 
 def loop_rate(rate_hz, seconds):
-    loop = LockstepLoop(merged(rate_hz, seconds))
+    loop = LockstepLoop(merged(rate_hz, seconds), topics.DEFAULT_NAMESPACE)
     start = time.perf_counter()
     for _ in loop.ticks():
         pass

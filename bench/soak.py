@@ -391,7 +391,7 @@ def soak(out_dir, domain_id, minutes=None, sim_seconds=None, warmup_s=DEFAULT_WA
     for node in nodes.values():
         summarize_memory(node, warmup_s)
     merged = read_params_files(sorted((run_dir / 'params').glob('*.yaml')))
-    plan = timing(node_parameters(merged, 'plant'))
+    plan = timing(node_parameters(merged, 'plant', NAMESPACE))
     plant_ticks, sim_s, lockstep_wall_s = plant_finished(run_dir)
     result = SoakResult(
         out_dir=out_dir, sim_seconds=float(sim_seconds), ticks=plan.tick_count,

@@ -23,9 +23,9 @@ from vr_uav_msgs_py.roster import CONTROLLER_KINDS  # noqa: E402
 def one_run(job):
     controller, scale, rate, folder = job
     merged = read_params_files(scenario_files('paper_6_3'))
-    merged['*']['control_rate_hz'] = float(rate)
-    merged.setdefault('controller', {})['controller'] = controller
-    merged.setdefault('wind', {})['wind_scale'] = float(scale)
+    merged['/**']['control_rate_hz'] = float(rate)
+    merged.setdefault('/**/controller', {})['controller'] = controller
+    merged.setdefault('/**/wind', {})['wind_scale'] = float(scale)
     metrics = run(merged, Path(folder) / f'{controller}_{scale}_{rate}')
     return (controller, scale, rate), metrics
 

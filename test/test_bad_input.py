@@ -96,7 +96,7 @@ def test_controller_answers_bad_odom_jumps_and_divergence_with_hover_hold(probe)
         np.testing.assert_allclose(forces[index], [0.0, 0.0, WEIGHT_N])
         assert not torques[index].any()
     # tick 2 flies the held pose, slewed one tick (1 m/s) toward the jumped stream
-    base = node_parameters(read_params_files([BASE]), 'controller')
+    base = node_parameters(read_params_files([BASE]), 'controller', '/')
     twin = build_controller(base)
     q, q_dot = generalized_state(hover, LEVEL, np.zeros(3), np.zeros(3))
     twin.update(q, q_dot, reference_from_wire(hover, LEVEL, *(np.zeros(3),) * 4))

@@ -23,7 +23,7 @@ from vr_uav_sim.vehicle import VehicleParams
 VEHICLE = VehicleParams()
 # The gains of the base config (config/vr_uav.yaml), their one table.
 BASE_GAINS = ControllerGains.from_mapping(nest(node_parameters(read_params_files(
-    [config_dir() / 'vr_uav.yaml']), 'controller'), 'gains'))
+    [config_dir() / 'vr_uav.yaml']), 'controller', '/vr_uav'), 'gains'))
 MODEL = NominalModel(VEHICLE)
 HOLD = Reference(np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0]), np.zeros(6), np.zeros(6))
 

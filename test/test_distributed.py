@@ -283,7 +283,7 @@ def test_scenario_over_the_link_equals_the_offline_runner(link, tmp_path):
     assert code == 0, graph.nodes['plant'].last_line()
     assert not failures
     merged = merged_parameters(graph.run_dir)
-    ticks = timing(node_parameters(merged, 'plant')).tick_count
+    ticks = timing(node_parameters(merged, 'plant', topics.DEFAULT_NAMESPACE)).tick_count
     offline_metrics = run_offline(merged, tmp_path / 'offline')
     distributed = odom_rows(graph.run_dir / 'bag')
     offline = odom_rows(tmp_path / 'offline' / 'bag')

@@ -94,7 +94,7 @@ def merged_parameters(run_dir):
 
 
 def tick_count(run_dir):
-    return timing(node_parameters(merged_parameters(run_dir), 'plant')).tick_count
+    return timing(node_parameters(merged_parameters(run_dir), 'plant', NAMESPACE)).tick_count
 
 
 def read_bag(bag_dir, wanted=()):
@@ -198,7 +198,7 @@ def test_realtime_mode_ends_by_itself(tmp_path):
               if topic != '/clock' and topic not in headerless]
     _, messages = read_bag(run_dir / 'bag', wanted)
     last_ns = (ticks - 1) * timing(node_parameters(merged_parameters(run_dir),
-                                                   'plant')).period_ns
+                                                   'plant', NAMESPACE)).period_ns
     weight_n = 6.73 * 9.8     # Table 1 m g
     for topic in wanted:
         stamps = [conv.stamp_from_msg(msg.header) for _, msg in messages[topic]]

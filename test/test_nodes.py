@@ -144,7 +144,7 @@ def test_controller_runs_as_ros2_run_does_and_describes_itself(probe, controller
                              topics.DESCRIPTION_QOS)
     spin_until(executor, lambda: received and (
         'controller', '/') in node.get_node_names_and_namespaces())
-    base = node_parameters(read_params_files([BASE]), 'controller')
+    base = node_parameters(read_params_files([BASE]), 'controller', '/')
     resolved = {spec.name: base.get(spec.name, spec.default) for spec in arcfc_node.SPECS}
     assert conv.description_from_msg(received[0]) == description(
         'controller', {**resolved, 'use_sim_time': base['use_sim_time']})
@@ -231,7 +231,7 @@ def assert_controller_uses(node, executor, gains):
     reference_pub.publish(conv.reference_to_msg(stamp_ns, *wire))
     spin_until(executor, lambda: wrenches)
     stamp, force, torque = conv.wrench_from_msg(wrenches[0])
-    base = node_parameters(read_params_files([BASE]), 'controller')
+    base = node_parameters(read_params_files([BASE]), 'controller', '/')
     q, q_dot = generalized_state(*odometry)
     reference = reference_from_wire(*wire)
     expected = build_controller({**base, **gains}).update(q, q_dot, reference, False)

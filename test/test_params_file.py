@@ -6,9 +6,17 @@ import pytest
 from vr_uav_control.errors import ControlError
 from vr_uav_control.scenario import build_controller, build_trajectory
 from vr_uav_msgs_py.errors import MsgsError
-from vr_uav_msgs_py.params_file import nest, node_parameters, read_params_files, scenario_files
+from vr_uav_msgs_py.params_file import (
+    nest,
+    node_parameters,
+    read_params_files,
+    scenario_files,
+    section_applies,
+)
 from vr_uav_sim.builders import Timing, actuator_params
 from vr_uav_sim.errors import SimError
+
+NAMESPACE = '/vr_uav'     # the graph's (topics.DEFAULT_NAMESPACE)
 
 
 def write(tmp_path, text, name='p.yaml'):
@@ -19,18 +27,18 @@ def write(tmp_path, text, name='p.yaml'):
 
 def test_scenario_overrides_base_and_nests_dotted_names():
     merged = read_params_files(scenario_files('paper_6_3'))
-    controller = node_parameters(merged, 'controller')
+    controller = node_parameters(merged, 'controller', NAMESPACE)
     assert controller['controller'] == 'arcfc'
     assert controller['gains.nu'] == 5.0
-    assert node_parameters(merged, 'plant')['uncertainty_profile'] == 'paper_6_3'
-    assert node_parameters(merged, 'plant')['control_rate_hz'] == 250.0
+    assert node_parameters(merged, 'plant', NAMESPACE)['uncertainty_profile'] == 'paper_6_3'
+    assert node_parameters(merged, 'plant', NAMESPACE)['control_rate_hz'] == 250.0
     assert nest(controller, 'gains')['K'] == [2.0, 2.0, 2.0, 5.0, 5.0, 5.0]
 
 
 def test_every_shipped_scenario_builds(tmp_path):
     for name in ('paper_6_2', 'paper_6_3', 'paper_6_3_realistic'):
         merged = read_params_files(scenario_files(name))
-        trajectory, _ = build_trajectory(node_parameters(merged, 'setpoint'))
+        trajectory, _ = build_trajectory(node_parameters(merged, 'setpoint', NAMESPACE))
         assert trajectory.end_s == 12.0
 
 
@@ -75,7 +83,7 @@ def test_timing_of_the_default():
 
 def test_nan_gain_from_config_names_it():
     merged = read_params_files(scenario_files('paper_6_3'))
-    params = node_parameters(merged, 'controller')
+    params = node_parameters(merged, 'controller', NAMESPACE)
     params['gains.sigma2'] = math.nan
     with pytest.raises(ControlError, match='gains.sigma2 must be finite'):
         build_controller(params)
@@ -91,7 +99,7 @@ def test_zero_means_no_limit_and_degrees_convert():
 
 def test_infeasible_mission_pose_is_refused_with_the_reason():
     merged = read_params_files(scenario_files('paper_6_3'))
-    params = node_parameters(merged, 'setpoint')
+    params = node_parameters(merged, 'setpoint', NAMESPACE)
     params['mission.pitch_deg'] = [0.0, 85.0]
     with pytest.raises(ControlError, match='mission pose 1: goal pitch |85.0| deg must stay '
                                            'below 80 deg'):
@@ -101,3 +109,43 @@ def test_infeasible_mission_pose_is_refused_with_the_reason():
     with pytest.raises(ControlError, match='cannot be held at a fixed position: it needs tilts '
                                            'beyond the 60.0 deg limit'):
         build_trajectory(params)
+
+
+@pytest.mark.parametrize(('section', 'fqn', 'applies'), [
+    ('/**', '/vr_uav/controller', True), ('**', '/controller', True),
+    ('/**/controller', '/vr_uav/controller', True), ('/**/controller', '/controller', True),
+    ('/**/controller', '/a/b/controller', True), ('/**/controller', '/vr_uav/plant', False),
+    ('/vr_uav/controller', '/vr_uav/controller', True),
+    ('vr_uav/controller', '/vr_uav/controller', True),
+    ('/vr_uav/controller', '/uav2/controller', False),
+    ('controller', '/vr_uav/controller', False), ('controller', '/controller', True),
+    ('/vr_uav/*', '/vr_uav/plant', True), ('/vr_uav/*', '/vr_uav/a/plant', False),
+    ('/*/controller', '/uav2/controller', True), ('/*/controller', '/controller', False),
+    ('/*/controller', '/a/b/controller', False),
+    ('*', '/controller', True), ('*', '/vr_uav/controller', False),
+    ('/vr_uav/**', '/vr_uav', True), ('/vr_uav/**', '/vr_uav/a/b', True),
+    ('/vr_uav/**', '/vr_uav2/x', False),
+])
+def test_which_sections_apply_to_a_node(section, fqn, applies):
+    assert section_applies(section, fqn) is applies
+
+
+def test_a_section_keeps_its_first_place_whatever_file_writes_it_later(tmp_path):
+    base = write(tmp_path, '/**/controller:\n  ros__parameters: {x: 1}\n'
+                           '/**:\n  ros__parameters: {x: 2}\n', 'a.yaml')
+    later = write(tmp_path, '/**/controller:\n  ros__parameters: {x: 10, y: 10}\n', 'b.yaml')
+    merged = read_params_files([base, later])
+    assert list(merged) == ['/**/controller', '/**']
+    assert node_parameters(merged, 'controller', NAMESPACE) == {'x': 2, 'y': 10}
+    assert node_parameters(merged, 'plant', NAMESPACE) == {'x': 2}
+
+
+def test_maps_above_ros_parameters_join_into_the_node_name(tmp_path):
+    path = write(tmp_path, 'vr_uav:\n  controller:\n    ros__parameters: {a: 1}\n'
+                           '/:\n  uav2:\n    controller:\n      ros__parameters: {b: 2}\n'
+                           '/vr_uav/:\n  plant:\n    ros__parameters: {c: 3}\n')
+    merged = read_params_files([path])
+    assert merged == {'vr_uav/controller': {'a': 1}, '/uav2/controller': {'b': 2},
+                      '/vr_uav/plant': {'c': 3}}
+    assert node_parameters(merged, 'controller', '/uav2') == {'b': 2}
+    assert node_parameters(merged, 'controller', 'vr_uav') == {'a': 1}

@@ -15,7 +15,7 @@ from vr_uav_sim.vehicle import VehicleParams
 VEHICLE = VehicleParams()
 # The gains of the base config (config/vr_uav.yaml), their one table.
 BASE_GAINS = ControllerGains.from_mapping(nest(node_parameters(read_params_files(
-    [config_dir() / 'vr_uav.yaml']), 'controller'), 'gains'))
+    [config_dir() / 'vr_uav.yaml']), 'controller', '/vr_uav'), 'gains'))
 LIMITS = ActuatorParams(thrust_min_n=0.5, thrust_max_n=40.0, tilt_max_rad=math.radians(60.0))
 finite = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e6, max_value=1e6)
 pitch = st.floats(-math.radians(79.9), math.radians(79.9))

@@ -24,7 +24,8 @@ WEIGHT_N = 6.73 * 9.8          # Table 1 m g
 
 @pytest.fixture
 def params():
-    return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), 'controller')
+    return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), 'controller',
+                           '/vr_uav')
 
 
 def hover_state(z=5.0):

@@ -46,10 +46,11 @@ class Tick:
 
 
 class LockstepLoop:
-    """Builds every core from merged parameter files and runs the scenario tick by tick."""
+    """Builds every core from merged parameter files (read_params_files), each role's
+    parameters resolved for its node in `namespace`, and runs the scenario tick by tick."""
 
-    def __init__(self, merged_params):
-        self.params = {node: node_parameters(merged_params, node)
+    def __init__(self, merged_params, namespace):
+        self.params = {node: node_parameters(merged_params, node, namespace)
                        for node in SIMULATED_ROLES}
         self.timing = timing(self.params['plant'])
         self.plant, self.sensors = build_plant(self.params['plant'])

@@ -61,24 +61,27 @@ def run_arguments(*args, **options):
 def resolve_parameters(args):
     """Merged parameters: base config, scenario, extra files, then the command-line options."""
     merged = read_params_files(scenario_files(args.scenario) + list(args.params_file))
-    overrides = {'controller': ('controller', args.controller),
-                 '*': ('vehicle_kind', args.vehicle), 'wind': ('wind_scale', args.wind_scale)}
-    for node, (name, value) in overrides.items():
+    # Sections as written (params_file keeps rcl's names); the bring-up's overrides.yaml
+    # writes the same ones, so both read the options through the same table entries.
+    overrides = {'/**/controller': ('controller', args.controller),
+                 '/**': ('vehicle_kind', args.vehicle),
+                 '/**/wind': ('wind_scale', args.wind_scale)}
+    for section, (name, value) in overrides.items():
         if value is not None:
-            merged.setdefault(node, {})[name] = value
+            merged.setdefault(section, {})[name] = value
     for name, value in (('seed', args.seed), ('control_rate_hz', args.control_rate)):
         if value is not None:
-            merged.setdefault('*', {})[name] = float(value) if name != 'seed' else int(value)
+            merged.setdefault('/**', {})[name] = float(value) if name != 'seed' else int(value)
     return merged
 
 
 def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
     """Run the scenario, write out_dir/bag and out_dir/metrics.json; return the metrics."""
-    loop = LockstepLoop(merged)
+    loop = LockstepLoop(merged, namespace)
     thrust_coeff = loop.plant.vehicle.thrust_coeff
     with BagWriter(Path(out_dir) / 'bag') as bag:
         for node in SIMULATED_ROLES:
-            document = conv.description(node, node_parameters(merged, node))
+            document = conv.description(node, node_parameters(merged, node, namespace))
             bag.write_msg(resolve(namespace, topics.DESCRIPTION),
                           conv.description_to_msg(document), 0)
         for tick in loop.ticks():

@@ -1,25 +1,96 @@
-"""ROS 2 parameter files (`ros__parameters` form) read without ROS, for the offline runner
-and the bring-up, resolved exactly as the nodes will see them.
+r"""ROS 2 parameter files (`ros__parameters` form) read without ROS, for the offline runner
+and the bring-up, resolved exactly as rcl and rclpy (Jazzy) resolve them for a node, so the
+offline runner and the node graph read the same values (test_params_resolution checks it
+against rclpy).
 
-Keys are node names: `/**` (every node), `/**/NAME`, `NAME` or `/NS/NAME`. Nested maps under
-`ros__parameters` become dotted names (`gains: {nu: 5.0}` -> `gains.nu`), as rcl does.
-Later files override earlier ones, key by key.
+Reading, as rcl_yaml_param_parser (src/parse.c, parse_key and find_node) does: every file in
+command-line order, every document and section of a file in order, goes into ONE table of
+sections keyed by the section name as written. Maps above `ros__parameters` join into the
+name with '/' (`vr_uav: {controller: {ros__parameters: ...}}` is `vr_uav/controller`). A name
+met again (later in a file, or in a later file) adds to its first section parameter by
+parameter and keeps that first position. Maps under `ros__parameters` become dotted names
+(`gains: {nu: 5.0}` -> `gains.nu`). A name is tokens of letters, digits and `_` (not first
+a digit), or `*` or `**`, between '/' (parse.c _validate_name).
+
+Resolving, as rclpy does (src/rclpy/node.cpp, _populate_node_parameters_from_rcl_params): a
+section applies to the node whose fully qualified name `/ns/name` fully matches the section
+name with '/' prepended if missing and every `/*` replaced by the regular expression
+`(/\w+)`: `/*` is one token, `/**` any number of tokens, none included. So `/**` is every
+node; `/**/controller` a `controller` in any namespace; `/vr_uav/controller` and
+`vr_uav/controller` that node only; a bare `controller` only `/controller` (root namespace),
+not `/vr_uav/controller`; `/vr_uav/*` every node directly in /vr_uav; `/*/controller` a
+`controller` exactly one namespace deep; `*` the root namespace's nodes; `/vr_uav/**` the
+nodes under /vr_uav at any depth and a root node named `vr_uav`. The matching sections apply
+in table order, each overriding those before it: the first position decides, not how
+specific a name is nor which file wrote last. With `/**/controller` before `/**` in the base
+file, the controller reads `/**`'s value even when a later file sets `/**/controller` again.
+A command-line `-p name:=value` goes into the `/**` section, `-p node:name:=value` into a
+section `node` (root namespace only: not `/vr_uav/node`) (rcl src/rcl/arguments.c).
+
+Refused with one sentence (MsgsError), as rcl refuses them at start-up: a name that is not a
+node name, `ros__parameters` that is not a map (`ros__parameters:` alone), a section with
+`ros__parameters` and other keys, YAML aliases. Refused because rcl's result would surprise:
+a parameter whose later write to the same section changes its type (rcl keeps one value per
+type and rclpy reads bool, integer, double, string, then the arrays, first: `a: 1` then
+`a: 2.5` stays 1), and an empty map under `ros__parameters`. Not modelled: scalar typing is
+PyYAML's (YAML 1.1), and rcl types a few scalars otherwise (`1e3` is a double for rcl, a
+string here: write 1.0e+3).
 """
 import math
 from pathlib import Path
+import re
 
 import yaml
 
 from vr_uav_msgs_py.errors import MsgsError
 
+PARAMS_KEY = 'ros__parameters'
+_TOKEN = re.compile(r'[A-Za-z_]\w*|\*\*?', re.ASCII)
+# rclpy's order of reading an rcl variant that holds values of several types.
+_RCLPY_TYPE_ORDER = ('bool', 'int', 'float', 'str', 'list of bool', 'list of int',
+                     'list of float', 'list of str')
 
-def _flatten(mapping, prefix, out, source):
-    for key, value in mapping.items():
+
+class _Pairs(list):
+    """A YAML map as [(key as written, value)] in file order, repeated keys kept."""
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe YAML with maps as _Pairs and aliases refused, as rcl reads a parameter file."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise yaml.composer.ComposerError(None, None, 'rcl does not support aliases (*name)',
+                                              mark)
+        return super().compose_node(parent, index)
+
+
+def _construct_pairs(loader, node):
+    pairs = _Pairs()
+    for key, value in node.value:
+        if not isinstance(key, yaml.ScalarNode):
+            raise yaml.constructor.ConstructorError(
+                None, None, 'a key must be a name, not a list or a map', key.start_mark)
+        pairs.append((key.value, loader.construct_object(value, deep=True)))
+    return pairs
+
+
+_Loader.add_constructor('tag:yaml.org,2002:map', _construct_pairs)
+
+
+def _flatten(pairs, prefix, out, source, section):
+    for key, value in pairs:
         name = f'{prefix}{key}'
-        if isinstance(value, dict):
-            _flatten(value, name + '.', out, source)
+        if isinstance(value, _Pairs):
+            if not value:
+                raise MsgsError(f'{source}: parameter {name} is an empty map (rcl refuses it or '
+                                'declares it unset); give it parameters or remove it')
+            _flatten(value, name + '.', out, source, section)
         else:
             _check_value(name, value, source)
+            if name in out:
+                _check_same_type(name, out[name], value, f'{source}, section {section!r}')
             out[name] = value
 
 
@@ -37,44 +108,116 @@ def _check_value(name, value, source):
                            'element the same way (e.g. 1.0, not 1)')
 
 
-def _node_of(key):
-    """Node name a top-level key applies to ('*' for every node)."""
-    if key in ('/**', '**'):
-        return '*'
-    return key.rstrip('/').split('/')[-1]
+def _type_name(value):
+    if isinstance(value, list):
+        return f'list of {type(value[0]).__name__}'
+    return type(value).__name__
+
+
+def _check_same_type(name, old, new, source):
+    """MsgsError if `new` overwrites `old` in one section with another type: rcl would keep
+    both and rclpy read the one of its first type, not necessarily the later one."""
+    old_type, new_type = _type_name(old), _type_name(new)
+    if old_type != new_type:
+        first = min(old_type, new_type, key=_RCLPY_TYPE_ORDER.index)
+        read = old if first == old_type else new
+        raise MsgsError(f'{source}: parameter {name} was {old!r} ({old_type}) and is set again '
+                        f'as {new!r} ({new_type}); rcl keeps both and the node would read '
+                        f'{read!r}: write it the same way everywhere (e.g. 1.0, not 1)')
+
+
+def _joined(prefix, key):
+    """rcl's node name of `key` under the maps `prefix` (parse.c add_name_to_ns)."""
+    if not prefix:
+        return key
+    return prefix + key if prefix.endswith('/') else f'{prefix}/{key}'
+
+
+def _check_name(name, source):
+    tokens = (name[1:] if name.startswith('/') else name).split('/')
+    bad = next((token for token in tokens if not _TOKEN.fullmatch(token)), None)
+    if bad is not None:
+        what = 'an empty token (a repeated or trailing /)' if not bad else f'token {bad!r}'
+        raise MsgsError(f'{source}: section {name!r} is not a node name rcl accepts: it has '
+                        f'{what}; write tokens of letters, digits and _ (not first a digit), '
+                        'or * or **, between /')
+
+
+def _sections(pairs, prefix, source):
+    """(node name as rcl keeps it, parameter pairs) of a document's sections, in file order."""
+    for key, section in pairs:
+        name = _joined(prefix, key)
+        keys = {inner for inner, _ in section} if isinstance(section, _Pairs) else set()
+        if keys == {PARAMS_KEY}:
+            _check_name(name, source)
+            for _, params in section:
+                if not isinstance(params, _Pairs):
+                    raise MsgsError(f'{source}: section {name!r}: ros__parameters must map '
+                                    f'names to values (got {params!r}; rcl refuses it), write '
+                                    '{} for none')
+                yield name, params
+        elif keys and PARAMS_KEY not in keys and all(
+                isinstance(inner, _Pairs) for _, inner in section):
+            yield from _sections(section, name, source)      # a namespace level
+        else:
+            raise MsgsError(f'{source}: section {name!r} must hold exactly one key, '
+                            'ros__parameters')
+
+
+def _documents(path):
+    """The YAML documents of `path` (rcl reads every one), maps as _Pairs."""
+    try:
+        return list(yaml.load_all(path.read_text(encoding='utf-8'), Loader=_Loader))
+    except FileNotFoundError:
+        raise MsgsError(f'parameter file {path} does not exist') from None
+    except yaml.YAMLError as error:
+        mark = getattr(error, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        raise MsgsError(f'parameter file {path} is not valid YAML{where}: '
+                           f'{getattr(error, "problem", error)}') from None
 
 
 def read_params_files(paths):
-    """{node name or '*': {dotted name: value}} merged over `paths` in order."""
+    """{section name as written: {dotted name: value}} over `paths` in order: rcl's one table,
+    a name keeping its first position and later writes updating it (module docstring)."""
     merged = {}
     for path in paths:
         path = Path(path)
-        try:
-            document = yaml.safe_load(path.read_text(encoding='utf-8'))
-        except FileNotFoundError:
-            raise MsgsError(f'parameter file {path} does not exist') from None
-        except yaml.YAMLError as error:
-            mark = getattr(error, 'problem_mark', None)
-            where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
-            raise MsgsError(f'parameter file {path} is not valid YAML{where}: '
-                               f'{getattr(error, "problem", error)}') from None
-        if document is None:
-            continue
-        if not isinstance(document, dict):
-            raise MsgsError(f'parameter file {path} must map node names to '
-                               '{ros__parameters: ...}')
-        for key, section in document.items():
-            if not isinstance(section, dict) or set(section) != {'ros__parameters'}:
-                raise MsgsError(f'parameter file {path}: section {key!r} must hold exactly '
-                                   'one key, ros__parameters')
-            params = merged.setdefault(_node_of(str(key)), {})
-            _flatten(section['ros__parameters'] or {}, '', params, f'parameter file {path}')
+        for document in _documents(path):
+            if document is None:
+                continue
+            if not isinstance(document, _Pairs):
+                raise MsgsError(f'parameter file {path} must map node names to '
+                                   '{ros__parameters: ...}')
+            source = f'parameter file {path}'
+            for name, params in _sections(document, '', source):
+                _flatten(params, '', merged.setdefault(name, {}), source, name)
     return merged
 
 
-def node_parameters(merged, node):
-    """Parameters node `node` resolves: the `/**` section overlaid by its own."""
-    return {**merged.get('*', {}), **merged.get(node, {})}
+def fully_qualified_name(node, namespace):
+    """'/ns/node' of node `node` in `namespace` ('/vr_uav'; '/' or '' for the root)."""
+    namespace = namespace.strip('/')
+    return f'/{namespace}/{node}' if namespace else f'/{node}'
+
+
+def section_applies(name, fqn):
+    """True if section `name` applies to the node `fqn` (rclpy: '/' prepended, every '/*' ->
+    '(/\\w+)', full regular-expression match)."""
+    pattern = name if name.startswith('/') else '/' + name
+    return re.fullmatch(pattern.replace('/*', r'(/\w+)'), fqn, re.ASCII) is not None
+
+
+def node_parameters(merged, node, namespace):
+    """{dotted name: value} node `node` in `namespace` ('/vr_uav', '/' for the root) reads from
+    read_params_files' table: the sections that apply to it, in table order, each overriding
+    the ones before."""
+    fqn = fully_qualified_name(node, namespace)
+    params = {}
+    for name, section in merged.items():
+        if section_applies(name, fqn):
+            params.update(section)
+    return params
 
 
 def nest(params, prefix):

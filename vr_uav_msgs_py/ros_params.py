@@ -67,9 +67,9 @@ def plain(value):
     return value
 
 
-def base_defaults(role):
-    """{name: value} the package's base config gives node `role`."""
-    return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), role)
+def base_defaults(role, namespace):
+    """{name: value} the package's base config gives node `role` in `namespace`."""
+    return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), role, namespace)
 
 
 def declare_parameters(node, role, specs):
@@ -79,7 +79,7 @@ def declare_parameters(node, role, specs):
     has the wrong type, is out of range or is not one of the allowed strings.
     """
     _refuse_unknown(node, role, specs)
-    defaults = base_defaults(role)
+    defaults = base_defaults(role, node.get_namespace())
     params = {'use_sim_time': node.get_parameter('use_sim_time').value}
     for spec in specs:
         value = _declare(node, spec, defaults.get(spec.name, spec.default))
