@@ -7,9 +7,12 @@ import struct
 
 import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control import analyze, figures
-from vr_uav_control.flight_log import load_flight
+from vr_uav_control.flight_log import graph_stream, load_flight
 from vr_uav_control.kinematics import quaternion_from_euler
 from vr_uav_control.metrics import compute_metrics
 from vr_uav_msgs_py import conversions as conv
@@ -151,6 +154,92 @@ def test_metrics_of_the_known_bag_are_exact(bags):
     assert metrics['eta_hat_max'] == pytest.approx(1.49, abs=1e-12)
     assert metrics['eta_hat_final'] == pytest.approx(0.99, abs=1e-12)
     assert metrics['saturated_fraction'] == 30 / TICKS
+
+
+def _foreign_messages(data, k):
+    """(relative topic, rclpy message or CDR bytes, log time ns) a foreign node adds after tick
+    k's messages; each comment names why the analysis skips it."""
+    stamp = k * TICK_NS
+    nan4 = np.full(4, np.nan)
+    three = JointState(name=['a', 'b', 'c'], position=[1.0] * 3, velocity=[1.0] * 3,
+                       effort=[1.0] * 3)
+    three.header.stamp = conv.stamp_to_msg(stamp + TICK_NS)
+    no_point = MultiDOFJointTrajectory()
+    no_point.header.stamp = conv.stamp_to_msg(stamp)
+    odom = conv.odom_to_msg(stamp, [9.0, 9.0, 9.0], [1, 0, 0, 0], np.zeros(3), np.zeros(3))
+    wind = conv.wrench_to_msg(stamp + TICK_NS, [50.0, 0, 0], [0, 0, 0], 'world')
+    return {
+        20: [('odom', conv.odom_to_msg(0, [9.0] * 3, [1, 0, 0, 0], np.zeros(3), np.zeros(3)),
+              0)],                                                      # duplicate stamp
+        30: [('odom', odom, stamp),                                     # duplicate stamp
+             ('controller/eta_hat', conv.float64_to_msg(99.0), stamp)],  # duplicate stamp
+        40: [('odom', serialize_message(odom)[:60], stamp)],            # malformed: cut
+        50: [('odom', conv.odom_to_msg(150 * TICK_NS, [9.0] * 3, [1, 0, 0, 0], np.zeros(3),
+                                       np.zeros(3)), 150 * TICK_NS)],  # duplicate: ahead
+        # written before the graph's own tick k + 1: refused by content, not by order
+        60: [('actuator_cmd', three, stamp + TICK_NS),                  # malformed: 3 joints
+             ('actuator_cmd', conv.actuators_to_msg(stamp + TICK_NS, nan4, nan4, nan4, nan4),
+              stamp + TICK_NS),                                         # malformed: NaN
+             ('actuator_cmd', JointState(), 0),                         # malformed: empty
+             ('wind/wrench', wind, stamp + TICK_NS)],                   # duplicate stamp
+        70: [('reference', no_point, stamp),                            # malformed: no point
+             ('wind/wrench', conv.wrench_to_msg(stamp + 5, [0, 0, 0], [0, 0, 0], 'world'),
+              stamp + 5),                                               # off the ticks: kept
+             ('wind/wrench', b'\x00\x00\x00\x00' + b'\xff' * 40, 0)],   # malformed: bytes
+        80: [('wind/wrench', conv.wrench_to_msg(3 * TICK_NS + 1, [0, 0, 0], [0, 0, 0],
+                                                'world'), 3 * TICK_NS)],  # out of order
+    }.get(k, [])
+
+
+def test_foreign_and_malformed_messages_are_skipped_with_counts_and_the_metrics_stay(
+        bags, tmp_path):
+    """The known ARCFC bag with a foreign node's messages in it: every one is skipped and
+    counted by reason, except the one stamped between two ticks (a limit of the rule), and
+    the metrics are the clean bag's."""
+    data = known_arrays(1.0)
+    bag_dir = tmp_path / 'bag'
+    with BagWriter(bag_dir) as bag:
+        for document in _descriptions('arcfc', 'vr_uav'):
+            bag.write_msg(f'{NS}/description', conv.description_to_msg(document), 0)
+        for k in range(TICKS):
+            stamp = k * TICK_NS
+            bag.write_msg('/clock', conv.clock_to_msg(stamp), stamp)
+            for topic, msg in _tick_messages(data, k, stamp, ALL_TOPICS):
+                bag.write_msg(f'{NS}/{topic}', msg, stamp)
+            for topic, msg, log_time_ns in _foreign_messages(data, k):
+                if isinstance(msg, bytes):
+                    bag.write(f'{NS}/{topic}', msg, log_time_ns)
+                else:
+                    bag.write_msg(f'{NS}/{topic}', msg, log_time_ns)
+    log = load_flight(bag_dir)
+    assert log.skipped == {
+        f'{NS}/odom': {'duplicate stamp': 3, 'malformed': 1},
+        f'{NS}/controller/eta_hat': {'duplicate stamp': 1},
+        f'{NS}/actuator_cmd': {'malformed': 3},
+        f'{NS}/reference': {'malformed': 1},
+        f'{NS}/wind/wrench': {'duplicate stamp': 1, 'malformed': 1, 'out of order': 1}}
+    assert len(log.wind_wrench) == TICKS + 1   # the message stamped between two ticks
+    clean = compute_metrics(load_flight(bags['ARCFC, VR-UAV'][0]))
+    metrics = compute_metrics(log)
+    assert metrics.pop('skipped_messages') == log.skipped
+    assert clean.pop('skipped_messages') == {}
+    assert metrics == clean
+    np.testing.assert_array_equal(log.thrust_cmd.values, data['thrust'])
+
+
+@pytest.mark.parametrize(('stamps', 'kept', 'skipped'), [
+    ([1, 2, 3], [0, 1, 2], {}),
+    ([], [], {}),
+    ([1, 2, 2, 3], [0, 1, 3], {'duplicate stamp': 1}),        # the first one wins
+    ([1, 2, 9, 3, 4, 5], [0, 1, 3, 4, 5], {'out of order': 1}),  # ahead
+    ([1, 2, 3, 0, 4], [0, 1, 2, 4], {'out of order': 1}),      # stale
+    ([5, 1, 2, 3, 6], [1, 2, 3, 4], {'out of order': 1}),      # ahead, first of all
+    ([1, 3, 3, 2, 4, 1], [0, 1, 4], {'duplicate stamp': 2, 'out of order': 1}),
+])
+def test_the_graph_stream_is_the_longest_run_of_growing_first_stamps(stamps, kept, skipped):
+    positions, counts = graph_stream(stamps)
+    assert positions.tolist() == kept
+    assert counts == skipped
 
 
 def png_size(path):

@@ -313,6 +313,37 @@ def test_sequence_length_must_agree():
         extract(raw, JointState, {'thrust': 'effort'})
 
 
+def test_extract_valid_keeps_the_messages_that_fit_and_says_why_the_others_do_not():
+    """A foreign writer's messages among one writer's: other joint counts, none, bytes rclpy
+    cannot read, a cut message. The rest reads as extract() reads it alone."""
+    rng = np.random.default_rng(12)
+    good = [joint_state(rng) for _ in range(6)]
+    garbage = b'\x00\x00\x00\x00' + b'\xff' * 40       # big endian, not a JointState
+    raw = serialized(good[:2]) + serialized([joint_state(rng, JOINTS[:3]), JointState()]) + [
+        garbage, serialize_message(good[0])[:30]] + serialized(good[2:])
+    fields = {'sec': 'header.stamp.sec', 'thrust': 'effort', 'q0': 'position[0]'}
+    columns, kept, skipped = columnar.extract_valid(raw, JointState, fields)
+    assert kept.tolist() == [0, 1, 6, 7, 8, 9]
+    assert sorted(skipped) == [2, 3, 4, 5]
+    assert skipped[2] == "field 'thrust' ('effort') has 3 elements where most messages have 12"
+    assert skipped[3] == ("field 'q0' ('position[0]'): 'position' has 0 elements, index 0 is "
+                          'out of range in message 3')
+    for index in (4, 5):
+        assert skipped[index].startswith(f'message {index} cannot be deserialized as '
+                                         'JointState')
+    alone = extract(serialized(good), JointState, fields)
+    assert_exact(columns, {name: values.tolist() for name, values in alone.items()})
+    with pytest.raises(ValueError, match='out of range in message 3'):
+        extract(raw, JointState, fields)     # the strict reader still refuses the batch
+
+
+def test_extract_valid_of_nothing_that_fits():
+    columns, kept, skipped = columnar.extract_valid(
+        [b'\x00\x01\x00\x00', b'\x00\x01'], JointState, {'thrust': 'effort'})
+    assert kept.size == 0 and sorted(skipped) == [0, 1]
+    assert columns['thrust'].shape == (0, 0)
+
+
 def test_empty_batch():
     got = extract([], Odometry, {'x': 'pose.pose.position.x', 'cov': 'pose.covariance',
                                  'sec': 'header.stamp.sec'})

@@ -31,7 +31,12 @@ from std_msgs.msg import Float64, String
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader
-from vr_uav_msgs_py.recorder_node import HeaderlessClock, header_stamp_ns, is_stamped
+from vr_uav_msgs_py.recorder_node import (
+    TAKEOVER_NS,
+    HeaderlessClock,
+    header_stamp_ns,
+    is_stamped,
+)
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 NAMESPACE = '/vr_uav'
@@ -321,6 +326,50 @@ def test_eta_hat_is_logged_at_the_wrench_cmd_published_before_it(context, start_
         (stamp_ns(k), k) for k in range(TICKS)]
 
 
+def test_a_second_writer_is_said_and_counts_no_false_loss(context, start_recorder, tmp_path):
+    """A foreign node's odom numbered from #1 between the source's #100..#500: its own
+    writer stream, said once with the topic's publishers; nothing counted as lost."""
+    bag_dir = tmp_path / 'bag'
+    source = Source(context)
+    foreign_node = rclpy.create_node('intruder', namespace='/elsewhere', context=context)
+    foreign = foreign_node.create_publisher(Odometry, ODOM, topics.LOCKSTEP_QOS)
+    try:
+        process = start_recorder(bag_dir)
+        source.wait_matched([process])
+        deadline = time.monotonic() + MATCH_TIMEOUT_S
+        while foreign.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, 'the recorder did not match the second writer'
+            time.sleep(0.02)
+        source.handshake()
+        foreign.publish(conv.odom_to_msg(0, [-2, 0, 0], [1, 0, 0, 0], [0, 0, 0], [0, 0, 0]))
+        assert foreign.wait_for_all_acked(ACK_TIMEOUT)
+        for k in range(TICKS):
+            source.odom.publish(conv.odom_to_msg(stamp_ns(k), [k, 0, 0], [1, 0, 0, 0],
+                                                 [0, 0, 0], [0, 0, 0]))
+            if k % 100 == 99:
+                foreign.publish(conv.odom_to_msg(0, [-3, 0, 0], [1, 0, 0, 0], [0, 0, 0],
+                                                 [0, 0, 0]))
+        for publisher in (source.odom, foreign):
+            assert publisher.wait_for_all_acked(ACK_TIMEOUT)
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=EXIT_TIMEOUT_S)
+    finally:
+        foreign_node.destroy_node()
+        source.destroy()
+    assert process.returncode == 0, stderr
+    positions = [msg.pose.pose.position.x for topic, _, msg in BagReader(bag_dir).messages()
+                 if topic == ODOM]
+    assert positions.count(-3) == TICKS // 100
+    assert [x for x in positions if x >= 0] == list(range(TICKS))
+    assert 'never received' not in stderr and 'the bag misses' not in stderr, stderr
+    said = [line for line in stderr.splitlines() if 'so another writer publishes' in line]
+    assert len(said) == 1 and f'{ODOM}: message #1 is not above the newest #' in said[0]
+    assert 'publishers now: /elsewhere/intruder, /vr_uav/recorder_test_source)' in said[0]
+    # The foreign stream: its acknowledged first message and the TICKS // 100 later ones.
+    assert (f'; more than one writer stream: {ODOM} #1-#{TICKS + 1}: {TICKS + 1} taken, 0 lost, '
+            f'#1-#{TICKS // 100 + 1}: {TICKS // 100 + 1} taken, 0 lost') in stderr
+
+
 @pytest.mark.parametrize('nice', [19, 0])
 def test_only_the_record_loop_thread_is_niced(context, start_recorder, tmp_path, nice):
     """The thread that takes and writes runs at `nice`; the DDS threads keep the process's 0."""
@@ -433,3 +482,27 @@ def test_headerless_items_beyond_the_limit_leave_without_waiting():
     stamper.add_clock(100, 10)
     assert [stamper.add(name, 200) for name in 'abc'] == [(), (), [('a', 10)]]
     assert stamper.flush() == [('b', 10), ('c', 10)]
+
+
+def test_the_clock_follows_one_writer_and_a_restarted_one_takes_over():
+    """Writer A's wrench_cmd times eta_hat; writer B's (a foreign node's) between A's times
+    nothing, whatever its stamp; when A stops, B's messages alone for TAKEOVER_NS make it the
+    clock, those messages included."""
+    stamper, a, b = HeaderlessClock(), object(), object()
+    stamper.add_clock(100, 10, a)
+    assert stamper.add('x', 150) == ()
+    assert stamper.add_clock(160, 999, b) == []     # foreign, stamped ahead: no clock
+    assert stamper.add('y', 170) == ()
+    for published_ns in range(180, 190):            # a burst, stale
+        assert stamper.add_clock(published_ns, 1, b) == []
+    assert stamper.add_clock(200, 20, a) == [('x', 10), ('y', 10)]
+    # A stops (a restart): B's messages wait, then time what came after each.
+    later = 260 + TAKEOVER_NS
+    assert stamper.add('z', 250) == ()
+    assert stamper.add_clock(260, 5, b) == []
+    assert stamper.add('w', 265) == ()
+    assert stamper.add_clock(270, 6, b) == []
+    assert stamper.add_clock(later, 7, b) == [('z', 20), ('w', 5)]
+    assert stamper.add('v', later + 5) == ()
+    assert stamper.add_clock(later + 10, 8, b) == [('v', 7)]   # B is followed now
+    assert stamper.add_clock(later + 20, 30, a) == []          # and A is the other writer

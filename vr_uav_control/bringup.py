@@ -13,7 +13,9 @@ OUT/metrics.json computed from that bag by the offline runner's code.
    plant's progress lines (sim time, real-time factor) are echoed on stderr.
 3. The plant ends the run. Then the producers get SIGINT, then the recorder (which drains
    and closes the bag); a process still alive after its grace period gets SIGTERM, then
-   SIGKILL, and the bring-up says so.
+   SIGKILL, and the bring-up says so. metrics.json is of the graph's own messages: foreign or
+   malformed ones in the bag (flight_log) are left out, counted in `skipped_messages`, and
+   named in one sentence on stderr.
 4. A node that exits early or with an error ends the run: one sentence naming it and its
    last output line, exit code 1.
 """
@@ -60,22 +62,24 @@ def parameter_files(args, params_dir):
     sources = scenario_files(args.scenario) + [Path(path) for path in args.params_file]
     merged = resolve_parameters(args)
     overrides = _difference(merged, read_params_files(sources))
-    overrides.setdefault('*', {}).update(mode=args.mode, wait_for_recorder=True)
+    overrides.setdefault('/**', {}).update(mode=args.mode, wait_for_recorder=True)
     params_dir.mkdir(parents=True, exist_ok=True)
     files = []
     for index, source in enumerate(sources):
         files.append(params_dir / f'{index:02d}_{Path(source).name}')
         shutil.copyfile(source, files[-1])
     files.append(params_dir / f'{len(sources):02d}_overrides.yaml')
-    document = {('/**' if node == '*' else f'/**/{node}'): {'ros__parameters': _nested(params)}
-                for node, params in overrides.items()}
+    # The merged table's section names and order: rcl adds a section met again to its first
+    # place, as the offline runner's table does (params_file).
+    document = {section: {'ros__parameters': _nested(params)}
+                for section, params in overrides.items()}
     files[-1].write_text('# vr_uav_bringup command-line options and run settings\n'
-                         + yaml.safe_dump(document, sort_keys=True), encoding='utf-8')
+                         + yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
     return files
 
 
 def _difference(merged, base):
-    """{node: {name: value}} of `merged` entries that `base` lacks or holds differently."""
+    """{section: {name: value}} of `merged` entries that `base` lacks or holds differently."""
     out = {}
     for node, params in merged.items():
         changed = {name: value for name, value in params.items()
@@ -227,7 +231,26 @@ def run(args):
     failures = stop_graph(graph)
     if failures:
         raise BringupError('; '.join(failures))
-    return write_metrics(out_dir)
+    metrics = write_metrics(out_dir)
+    skipped = skipped_sentence(metrics)
+    if skipped:
+        print(f'vr_uav_bringup: {skipped}', file=sys.stderr)
+    return metrics
+
+
+def skipped_sentence(metrics):
+    """One sentence naming the messages metrics.json left out (its `skipped_messages`: a
+    foreign writer's, malformed ones, and e.g. realtime mode's hover-hold repeats of the last
+    stamp), or '' when there were none."""
+    skipped = metrics.get('skipped_messages') or {}
+    if not skipped:
+        return ''
+    per_topic = [f'{topic} ' + ', '.join(f'{reasons[reason]} {reason}'
+                                         for reason in sorted(reasons))
+                 for topic, reasons in sorted(skipped.items())]
+    return ('metrics.json leaves out messages of the bag that are not one per tick in stamp '
+            "order (a foreign writer's, malformed ones, repeated or stale stamps): "
+            + '; '.join(per_topic))
 
 
 def _interrupt(signum, frame):

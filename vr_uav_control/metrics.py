@@ -1,7 +1,9 @@
 """Run metrics (metrics.json) computed from a FlightLog, i.e. from any bag of this project.
 
 Errors are odom minus reference at equal stamps, over the whole run; attitude errors are
-wrapped Euler differences in degrees. See README "metrics.json" for every key.
+wrapped Euler differences in degrees. See README "metrics.json" for every key. They are of
+the graph's own messages only: `skipped_messages` counts, per topic and reason, the foreign or
+malformed ones the bag also holds (flight_log).
 """
 import math
 
@@ -65,7 +67,9 @@ def control_rate_hz(log: FlightLog):
 
 
 def compute_metrics(log: FlightLog):
-    """The metrics.json object for one run."""
+    """The metrics.json object for one run. `skipped_messages` is the `skipped` of a log read
+    from a bag (flight_log.RecordedFlight; this core module does not import that reader),
+    {} for a FlightLog built otherwise."""
     stamps, position_error, attitude_error, reference = tracking_errors(log)
     rate = control_rate_hz(log)
     attitude_deg = np.degrees(attitude_error)
@@ -82,6 +86,8 @@ def compute_metrics(log: FlightLog):
         'max_position_error_m': np.max(np.abs(position_error), axis=0).tolist(),
         'max_attitude_error_deg': np.max(np.abs(attitude_deg), axis=0).tolist(),
         'max_horizontal_drift_m': horizontal_drift(stamps, position_error, reference),
+        'skipped_messages': {topic: dict(reasons)
+                             for topic, reasons in getattr(log, 'skipped', {}).items()},
     }
     if log.thrust_cmd is not None and len(log.thrust_cmd) > 1:
         hf_rms, variation = thrust_smoothness(log.thrust_cmd, rate)

@@ -17,6 +17,8 @@
   FLUSH_TIMEOUT_S) until reliable subscribers acknowledged everything.
 - A folder that is not a bag of this layout, a corrupt file or an unknown --topics name: one
   sentence on stderr, exit code 2.
+- SIGINT or SIGTERM stops the playing between two messages (ros_node.STOP: rclpy's own
+  handlers would shut the context down under a publish); exit code 0, no flush.
 """
 import argparse
 from pathlib import Path
@@ -25,7 +27,6 @@ import time
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -34,6 +35,7 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 import yaml
@@ -42,9 +44,11 @@ from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import METADATA_FILE, BagReader, message_class
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.ros_node import STOP
 
 NODE_NAME = 'bag_player'
 POLL_S = 0.01           # s, how often the subscriber wait looks at the match counts
+STOP_POLL_S = 0.05      # s, longest sleep between two looks at the stop request
 FLUSH_TIMEOUT_S = 5.0   # s, longest wait for acknowledgements after the last message
 _POLICIES = {'history': HistoryPolicy, 'reliability': ReliabilityPolicy,
              'durability': DurabilityPolicy, 'liveliness': LivelinessPolicy}
@@ -118,13 +122,14 @@ class BagPlayer(Node):
         clock = [self._clock_publisher] if self._clock_publisher is not None else []
         return [*self._topic_publishers.values(), *clock]
 
-    def wait_for_subscribers(self, timeout_s):
-        """Wait until every publisher is matched, at most timeout_s; the unmatched topics."""
+    def wait_for_subscribers(self, timeout_s, stopped=lambda: False):
+        """Wait until every publisher is matched, at most timeout_s or until stopped() is
+        true; the unmatched topics."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and self._unmatched():
+        while time.monotonic() < deadline and self._unmatched() and not stopped():
             time.sleep(POLL_S)
         unmatched = self._unmatched()
-        if unmatched:
+        if unmatched and not stopped():
             self.get_logger().warning(f'starting without a subscriber on {", ".join(unmatched)}')
         return unmatched
 
@@ -132,18 +137,19 @@ class BagPlayer(Node):
         return [pub.topic_name for pub in self._all_publishers()
                 if pub.get_subscription_count() == 0]
 
-    def play(self):
-        """Publish every selected message at its recorded time / rate.
+    def play(self, stopped=lambda: False):
+        """Publish every selected message at its recorded time / rate, until stopped() is
+        true (looked at before each message and every STOP_POLL_S of a wait).
 
         Returns (message count, wall seconds from the first to the last publication)."""
         start_s, first_ns, last_clock_ns, count = time.monotonic(), None, None, 0
         for topic, log_time_ns, data in self._bag.raw_messages(self._replayed):
-            if not self.context.ok():
-                break
             first_ns = log_time_ns if first_ns is None else first_ns
-            delay_s = start_s + (log_time_ns - first_ns) * 1e-9 / self._speed - time.monotonic()
-            if delay_s > 0:
-                time.sleep(delay_s)
+            due_s = start_s + (log_time_ns - first_ns) * 1e-9 / self._speed
+            while not stopped() and (delay_s := due_s - time.monotonic()) > 0:
+                time.sleep(min(delay_s, STOP_POLL_S))
+            if stopped() or not self.context.ok():
+                break
             if self._clock_publisher is not None and log_time_ns != last_clock_ns:
                 self._clock_publisher.publish(conv.clock_to_msg(log_time_ns))
                 last_clock_ns = log_time_ns
@@ -199,24 +205,22 @@ def open_bag(options):
 
 
 def main(args=None):
+    """Play the bag; 0 when played or stopped by SIGINT/SIGTERM, 2 with one sentence for bad
+    input. Everything runs in this thread: a stop ends the playing between two messages,
+    then the node is destroyed and the context shut down, in that order."""
     options = parse_arguments(remove_ros_args(args if args is not None else sys.argv)[1:])
     try:
         reader, selected = open_bag(options)
     except MsgsError as error:
         print(f'{NODE_NAME}: {error}', file=sys.stderr)
         return 2
-    rclpy.init(args=args)
+    STOP.install()  # from here on, for the rest of the process
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = BagPlayer(reader, Path(options.bag), selected, rate=options.rate,
                          clock=options.clock)
-        node.wait_for_subscribers(options.wait_subscribers)
-        count, elapsed_s = node.play()
-        node.flush()
-        node.get_logger().info(
-            f'played {count} messages of {len(selected)} topics in {elapsed_s:.3f} s')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        _play(node, options, len(selected))
     except MsgsError as error:  # a chunk found corrupt while playing
         print(f'{NODE_NAME}: {error}', file=sys.stderr)
         return 2
@@ -224,7 +228,24 @@ def main(args=None):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        STOP.ignore()
     return 0
+
+
+def _play(node, options, topic_count):
+    """Wait for subscribers, play, flush (not after a stop signal) and say what was done."""
+    def stopped():
+        return STOP.requested
+
+    node.wait_for_subscribers(options.wait_subscribers, stopped)
+    count, elapsed_s = node.play(stopped)
+    if stopped():
+        node.get_logger().info(f'stopped on {STOP.first.name} after {count} messages of '
+                               f'{topic_count} topics in {elapsed_s:.3f} s')
+        return
+    node.flush()
+    node.get_logger().info(f'played {count} messages of {topic_count} topics in '
+                           f'{elapsed_s:.3f} s')
 
 
 if __name__ == '__main__':

@@ -202,9 +202,34 @@ def extract(raw_messages: Sequence[bytes], msg_class,
     if not raw_messages:
         return {spec.name: _empty(spec) for spec in specs}
     groups, slow_rows = _groups(raw_messages, msg_class, specs)
-    slow_msgs = [_deserialize(raw_messages[i], msg_class, i) for i in slow_rows]
-    return {spec.name: _column(spec, len(raw_messages), groups, slow_rows, slow_msgs)
-            for spec in specs}
+    slow = _slow_values(raw_messages, msg_class, specs, slow_rows)
+    return {spec.name: _column(spec, len(raw_messages), groups, slow) for spec in specs}
+
+
+def extract_valid(raw_messages: Sequence[bytes], msg_class, fields: Mapping[str, str]):
+    """extract() of the messages that fit, and why the others do not.
+
+    Returns (columns, kept, skipped): `columns` as extract() gives them, for the kept messages
+    only; `kept` their indices in raw_messages (int64, ascending); `skipped` {index: reason}
+    of the others: a message rclpy cannot deserialize, one lacking an indexed element, or one
+    whose sequence has another length than most messages' (counted per message, a layout's
+    messages by its template). For a batch mixing one writer's messages with foreign or
+    malformed ones. ValueError only for a path that does not name a numeric field.
+    """
+    specs = [_parse(name, path, msg_class) for name, path in fields.items()]
+    everything = np.arange(len(raw_messages), dtype=np.int64)
+    if not specs or not raw_messages:
+        return extract(raw_messages, msg_class, fields), everything, {}
+    skipped = {}
+    groups, slow_rows = _groups(raw_messages, msg_class, specs, skipped)
+    slow = _slow_values(raw_messages, msg_class, specs, slow_rows, skipped)
+    groups = _fitting(specs, groups, slow, skipped)
+    kept = np.setdiff1d(everything, np.fromiter(skipped, np.int64, len(skipped)))
+    if kept.size == 0:
+        return ({spec.name: np.empty((0, spec.size or 0) if spec.is_array else 0, spec.out)
+                 for spec in specs}, kept, skipped)
+    return ({spec.name: _column(spec, len(raw_messages), groups, slow)[kept]
+             for spec in specs}, kept, skipped)
 
 
 def _parse(name, path, msg_class):
@@ -268,16 +293,25 @@ def _empty(spec):
     return np.empty((0, spec.size), spec.out)
 
 
-def _groups(raw_messages, msg_class, specs):
+def _groups(raw_messages, msg_class, specs, skipped=None):
     """Messages grouped by checked layout (at most _MAX_LAYOUTS), and the indices of the rest.
 
     Each group's template is the first remaining message of the most common remaining length.
+    With `skipped` (a dict), a template that does not deserialize or lacks an indexed element
+    goes there with the reason (at most _MAX_LAYOUTS of them) instead of raising.
     """
     lengths = np.fromiter(map(len, raw_messages), np.int64, len(raw_messages))
-    remaining, groups = np.arange(lengths.size), []
-    while remaining.size and len(groups) < _MAX_LAYOUTS:
+    remaining, groups, failures = np.arange(lengths.size), [], 0
+    while remaining.size and len(groups) < _MAX_LAYOUTS and failures < _MAX_LAYOUTS:
         index = int(remaining[_template_position(lengths[remaining])])
-        layout = _layout(raw_messages[index], index, msg_class, specs)
+        try:
+            layout = _layout(raw_messages[index], index, msg_class, specs)
+        except ValueError as exc:
+            if skipped is None:
+                raise
+            skipped[index] = str(exc)
+            remaining, failures = remaining[remaining != index], failures + 1
+            continue
         if layout is None:
             break
         groups.append(_group(raw_messages, lengths, remaining, layout))
@@ -462,20 +496,64 @@ def _group(raw_messages, lengths, candidates, layout):
     return _Group(layout, rows[same], block[same])
 
 
-def _column(spec, size, groups, slow_rows, slow_msgs):
-    """The output array of one field: groups read from their bytes, the rest from rclpy."""
-    slow = [np.atleast_1d(np.asarray(_field_value(spec, msg, i), spec.wire))
-            for msg, i in zip(slow_msgs, slow_rows, strict=True)]
+def _slow_values(raw_messages, msg_class, specs, rows, skipped=None):
+    """{index: {field name: values (k,)}} of messages read through rclpy. With `skipped` (a
+    dict), one that does not deserialize or lacks an indexed element goes there instead."""
+    values = {}
+    for row in map(int, rows):
+        try:
+            msg = _deserialize(raw_messages[row], msg_class, row)
+            values[row] = {spec.name: np.atleast_1d(np.asarray(
+                _field_value(spec, msg, row), spec.wire)) for spec in specs}
+        except ValueError as exc:
+            if skipped is None:
+                raise
+            skipped[row] = str(exc)
+    return values
+
+
+def _fitting(specs, groups, slow, skipped):
+    """The groups (and, in place, the slow messages) whose element counts are those of most
+    messages, field by field; the others go to `skipped` with the reason."""
+    for spec in specs:
+        counts = {}
+        for group in groups:
+            count = group.layout.places[spec.name][1]
+            counts[count] = counts.get(count, 0) + group.rows.size
+        for values in slow.values():
+            counts[values[spec.name].size] = counts.get(values[spec.name].size, 0) + 1
+        if len(counts) < 2:
+            continue
+        usual = max(counts, key=counts.get)
+        reason = f'{spec.where()} has {{}} elements where most messages have {usual}'
+        fitting = []
+        for group in groups:
+            count = group.layout.places[spec.name][1]
+            if count == usual:
+                fitting.append(group)
+            else:
+                skipped.update(dict.fromkeys(group.rows.tolist(), reason.format(count)))
+        groups = fitting
+        for row in [row for row, values in slow.items() if values[spec.name].size != usual]:
+            skipped[row] = reason.format(slow.pop(row)[spec.name].size)
+    return groups
+
+
+def _column(spec, size, groups, slow):
+    """The output array of one field: groups read from their bytes, the rest (slow: as
+    _slow_values gives them) from rclpy."""
     known = [(group.layout.places[spec.name][1], group.layout.index) for group in groups]
-    count = _count(spec, known + [(values.size, int(i)) for values, i in zip(
-        slow, slow_rows, strict=True)])
+    count = _count(spec, known + [(values[spec.name].size, row)
+                                  for row, values in slow.items()])
     out = np.empty((size, count), spec.out)
     for group in groups:
         offset = group.layout.places[spec.name][0]
         stop = offset + count * spec.wire.itemsize
         out[group.rows] = group.block[:, offset:stop].view(spec.wire)
     if slow:
-        out[slow_rows] = np.asarray(slow, spec.wire).reshape(len(slow), count)
+        rows = np.fromiter(slow, np.int64, len(slow))
+        out[rows] = np.asarray([values[spec.name] for values in slow.values()],
+                               spec.wire).reshape(len(slow), count)
     return out if spec.is_array else out[:, 0]
 
 

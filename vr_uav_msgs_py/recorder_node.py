@@ -13,11 +13,15 @@ under CPU load from other processes it was starved long enough to end its drain 
 messages still in flight (test_recorder's SIGINT/SIGTERM test lost the tail in 3 of 4 runs
 beside two busy loops, 0 of 3 at nice 0). So it is off by default.
 
-Loss is never silent: on a lockstep topic (one writer), a gap in the publication sequence
-numbers of the messages taken means the writer published messages this reader never got
-(its 1000-deep writer history overran a recorder stopped or starved for that long). The
-first gap of a topic is one ERROR sentence (log and /diagnostics 'recorder: messages'); the
-closing line gives the totals.
+Loss is never silent: on a lockstep topic, a gap in the publication sequence numbers of one
+writer's messages means that writer published messages this reader never got (its 1000-deep
+writer history overran a recorder stopped or starved for that long). The first gap of a topic
+is one ERROR sentence (log and /diagnostics 'recorder: messages'); the closing line gives the
+totals. rclpy gives no writer GID with a message, only its publication sequence number (each
+writer counts from 1), so the numbers are attributed to writer streams (WriterStreams): a
+second writer on a lockstep topic (a foreign node, or a restarted one) is said (WARN, with the
+topic's publishers at that moment) instead of counting the distance between two writers'
+numbers as lost messages, and losses are given per stream.
 
 Log time = sim time. A message that opens with a std_msgs/Header or is a rosgraph_msgs/Clock
 is logged at the stamp read straight from its CDR bytes. A header-less message (Float64,
@@ -28,7 +32,9 @@ same thread, so no race; /clock instead while no wrench_cmd has come); for any o
 (0 before the first). "Before" is judged by the publishers' source timestamps (the system
 clock of the one host the graph runs on), so neither DDS retransmissions nor the order of
 serving the topics can shift it by a tick: it waits until a later clock has been taken
-(HeaderlessClock).
+(HeaderlessClock). The clock follows one writer stream: a foreign node's messages on the
+clock's topic time nothing; a restarted node's new writer is followed once it has been alone
+for TAKEOVER_NS.
 
 Shutdown: SIGINT and SIGTERM only flag a stop (rclpy's own handlers would shut the context
 down, leaving nothing to drain with). The recorder then keeps taking until nothing has come
@@ -66,6 +72,7 @@ from vr_uav_msgs_py.bag import NS_PER_S, BagWriter
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.parameters import RECORDER_PARAMETERS
 from vr_uav_msgs_py.ros_node import Diagnostics, lower_thread_priority
+from vr_uav_msgs_py.wire_guard import WriterStreams, writer_name
 
 NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
@@ -82,6 +89,10 @@ BATCH_S = 0.005
 RECORDER_DEPTH = 10_000
 # First field types whose leading builtin_interfaces/Time is the message's sim time.
 STAMPED_FIRST_FIELDS = ('std_msgs/Header', 'builtin_interfaces/Time')
+# Publication time (ns) over which another writer of a clock's topic, and not the followed
+# one, publishes before the header-less timing follows it (a restarted node). The graph's
+# writer publishes every tick (4 ms at 250 Hz), so a foreign one interleaved never gets it.
+TAKEOVER_NS = 100_000_000
 # CDR encapsulation id (its second byte; the first is 0) -> layout of (sec int32, nanosec
 # uint32): plain CDR and XCDR2 in either byte order. The stamp follows the 4-byte header.
 STAMP_LAYOUTS = {0x00: struct.Struct('>iI'), 0x01: struct.Struct('<iI'),
@@ -129,7 +140,7 @@ def companion_topic(topic):
 
 def single_writer(topic):
     """True for a lockstep topic (one publishing node; topics.LOCKSTEP_TOPICS), whose
-    publication sequence numbers then count every message published on it."""
+    publication sequence numbers then count every message its writer published."""
     return any(topics.is_topic(topic, name) for name, _, _ in topics.LOCKSTEP_TOPICS)
 
 
@@ -151,19 +162,42 @@ class HeaderlessClock:
     before it has been seen, whatever order the topics were served in. Items leave in arrival
     order (per topic order kept); beyond `limit` waiting ones (no clock running), the oldest
     leaves at once.
+
+    The clock follows one writer (`writer`: the recorder's WriterStream of the message): a
+    message of another writer on the clock's topic (a foreign node's) times nothing, unless
+    that writer's messages in a row, none of the followed one's in between, span TAKEOVER_NS
+    of publication time (the followed node stopped: a restarted node's new writer); it is
+    followed from then on, with those messages as clocks. So foreign messages between the
+    graph's ticks, a burst of them too, never time an item, whatever their stamps. Limit: a
+    foreign writer that publishes alone for that long while the whole graph stalls (a stopped
+    plant) takes the clock until the followed writer has been back as long.
     """
 
     def __init__(self, limit=RECORDER_DEPTH):
         self._clocks = deque(maxlen=limit)  # (published ns, stamp ns), oldest first
         self._waiting = deque()  # (item, published ns), arrival order
         self._limit = limit
+        self._writer = None     # the writer followed
+        self._other = None      # another writer, and its clocks since the followed one's last
+        self._others = []
 
-    def add_clock(self, published_ns, stamp_ns):
-        """Take a clock; return the (item, log time ns) it settles, in arrival order."""
-        self._clocks.append((published_ns, stamp_ns))
+    def add_clock(self, published_ns, stamp_ns, writer=None):
+        """Take a clock of `writer`; return the (item, log time ns) it settles, in arrival
+        order."""
+        clocks = [(published_ns, stamp_ns)]
+        if self._clocks and writer is not self._writer:
+            if writer is not self._other:
+                self._other, self._others = writer, []
+            self._others.append(clocks[0])
+            if published_ns - self._others[0][0] < TAKEOVER_NS:
+                return []
+            clocks = self._others
+        self._writer, self._other, self._others = writer, None, []
         settled = []
-        while self._waiting and self._waiting[0][1] < published_ns:
-            settled.append(self._settle(*self._waiting.popleft()))
+        for clock in clocks:
+            self._clocks.append(clock)
+            while self._waiting and self._waiting[0][1] < clock[0]:
+                settled.append(self._settle(*self._waiting.popleft()))
         return settled
 
     def add(self, item, published_ns):
@@ -220,27 +254,18 @@ class StopRequest:
 
 
 class _Channel:
-    """One recorded topic: its absolute name, the messages written so far and, for a topic of
-    one writer (the lockstep topics), the messages that writer published but this reader never
-    got (gaps in the publication sequence numbers)."""
+    """One recorded topic: its absolute name, the messages written so far and, for a lockstep
+    topic, its writer streams (messages a writer published but this reader never got are gaps
+    in its publication sequence numbers)."""
 
-    __slots__ = ('topic', 'count', 'warned', 'single_writer', 'sequence', 'lost')
+    __slots__ = ('topic', 'count', 'warned', 'streams', 'lost')
 
     def __init__(self, topic, single_writer):
         self.topic = topic
         self.count = 0
         self.warned = False
-        self.single_writer = single_writer
-        self.sequence = None    # publication sequence number of the last message taken
-        self.lost = 0
-
-    def lost_before(self, sequence):
-        """Messages skipped since the last one taken. A sequence number that does not grow
-        is a new writer (a restarted node): counting starts again from it."""
-        previous, self.sequence = self.sequence, sequence
-        if not self.single_writer or previous is None or sequence <= previous:
-            return 0
-        return sequence - previous - 1
+        self.streams = WriterStreams() if single_writer else None
+        self.lost = 0   # messages lost, all streams (also of streams forgotten since)
 
 
 class TakenByRecordLoop(CallbackGroup):
@@ -341,21 +366,45 @@ class RecorderNode(Node):
                 'parameters': {name: self.get_parameter(name).value for name in names}}
 
     def _take(self, channel, info):
-        """Book-keeping of one taken message; its publication time (source timestamp, ns)."""
+        """Book-keeping of one taken message: (its publication time (source timestamp, ns),
+        its WriterStream or None on a topic without)."""
         self._published_ns = info['source_timestamp']
-        lost = channel.lost_before(info['publication_sequence_number'])
+        if channel.streams is None:
+            return self._published_ns, None
+        sequence = info['publication_sequence_number']
+        newest = channel.streams.newest() if channel.streams.streams else None
+        stream, lost, started = channel.streams.take(sequence)
+        if started and newest is not None:
+            self._report_new_stream(channel, sequence, newest)
         if lost:
-            self._report_loss(channel, lost)
-        return self._published_ns
+            self._report_loss(channel, stream, lost, sequence)
+        return self._published_ns, stream
 
-    def _report_loss(self, channel, lost):
+    def _report_new_stream(self, channel, sequence, newest):
+        """A second (third, ...) writer stream on a lockstep topic: one WARN sentence (log and
+        /diagnostics) naming the topic's publishers now."""
+        count = len(channel.streams.streams)
+        writers = ', '.join(sorted(
+            writer_name(info.node_namespace, info.node_name)
+            for info in self.get_publishers_info_by_topic(channel.topic))) or 'none left'
+        sentence = (f'{channel.topic}: message #{sequence} is not above the newest #{newest} '
+                    f'taken, so another writer publishes this lockstep topic (writer stream '
+                    f'{count}; a second node or a restarted one; publishers now: {writers}); '
+                    'every message is recorded, and losses are counted per stream')
+        self.get_logger().warning(sentence)
+        self._diagnostics.report(Diagnostics.WARN, sentence)
+
+    def _report_loss(self, channel, stream, lost, sequence):
         """One ERROR sentence (log and /diagnostics) at a topic's first loss; the totals are in
         the closing line."""
         channel.lost += lost
         if channel.lost > lost:
             return
+        streams = channel.streams.streams
+        which = (f' of writer stream {streams.index(stream) + 1} of {len(streams)}'
+                 if len(streams) > 1 else '')
         sentence = (f'{channel.topic}: {lost} messages published were never received (a '
-                    f'gap in the publication sequence before #{channel.sequence}); the '
+                    f'gap in the publication sequence{which} before #{sequence}); the '
                     'recorder or the network fell behind the writer history (depth '
                     f'{topics.LOCKSTEP_QOS.depth}) and the bag misses them')
         self.get_logger().error(sentence)
@@ -391,11 +440,12 @@ class RecorderNode(Node):
         Header-less messages whose companion topic has not delivered anything (no controller
         publishing wrench_cmd) are timed by /clock instead.
         """
-        published_ns = self._take(channel, info)
+        published_ns, writer = self._take(channel, info)
         self._latest_clock_ns = self._stamp_ns(channel, cdr)
         self._write(channel, cdr, self._latest_clock_ns)
         self._time_unpaced_by_clock()
-        self._write_settled(self._headerless.add_clock(published_ns, self._latest_clock_ns))
+        self._write_settled(self._headerless.add_clock(published_ns, self._latest_clock_ns,
+                                                       writer))
 
     def _time_unpaced_by_clock(self):
         """Hand what waits for a companion that never delivered anything to /clock's timing."""
@@ -407,14 +457,14 @@ class RecorderNode(Node):
     def _on_companion(self, clock, channel, cdr, info):
         """A stamped companion of header-less topics: logged at its stamp; settles the
         header-less messages its node published before it."""
-        published_ns = self._take(channel, info)
+        published_ns, writer = self._take(channel, info)
         stamp_ns = self._stamp_ns(channel, cdr)
         self._write(channel, cdr, stamp_ns)
-        self._write_settled(clock.add_clock(published_ns, stamp_ns))
+        self._write_settled(clock.add_clock(published_ns, stamp_ns, writer))
 
     def _on_headerless(self, clock, channel, cdr, info):
         """No stamp: waits for the clock (or companion) that fixes its log time."""
-        self._write_settled(clock.add((channel, cdr), self._take(channel, info)))
+        self._write_settled(clock.add((channel, cdr), self._take(channel, info)[0]))
 
     def _message_count(self):
         return sum(channel.count for channel in self._channels)
@@ -488,17 +538,34 @@ class RecorderNode(Node):
             self._write_settled(clock.flush())
         self._writer.close()
         counts = ', '.join(f'{channel.topic} {channel.count}' for channel in self._channels)
+        shared = [channel for channel in self._channels
+                  if channel.streams is not None and len(channel.streams.streams) > 1]
+        streams = ('; more than one writer stream: ' + '; '.join(
+            f'{channel.topic} ' + ', '.join(stream.describe()
+                                            for stream in channel.streams.streams)
+            for channel in shared)) if shared else ''
         self.get_logger().info(
-            f'recorded {self._message_count()} messages into {self._bag_path}: {counts}')
+            f'recorded {self._message_count()} messages into {self._bag_path}: {counts}'
+            + streams)
         lost = [channel for channel in self._channels if channel.lost]
         if lost:
             self.get_logger().error(
                 f'the bag misses {sum(channel.lost for channel in lost)} published messages: '
-                + ', '.join(f'{channel.topic} {channel.lost}' for channel in lost))
+                + ', '.join(f'{channel.topic} {channel.lost}{_per_stream(channel)}'
+                            for channel in lost))
 
     def lower_priority(self):
         """The record loop's thread at nice `nice` (the DDS threads keep theirs)."""
         lower_thread_priority(self._nice)
+
+
+def _per_stream(channel):
+    """' (stream 1 a, stream 2 b)' of a topic's losses when it had more than one stream."""
+    streams = channel.streams.streams
+    if len(streams) < 2:
+        return ''
+    return ' (' + ', '.join(f'stream {index} {stream.lost}'
+                            for index, stream in enumerate(streams, 1)) + ')'
 
 
 def main(args=None):

@@ -3,6 +3,7 @@ guarded raw subscriptions, sliced EventsExecutor spin), Diagnostics, the lockste
 expected endpoints, the description publisher and the Jazzy main(). It knows no physics.
 """
 import os
+import signal
 import sys
 import threading
 
@@ -12,6 +13,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -21,7 +23,7 @@ from vr_uav_msgs_py import cdr, rclpy_private, topics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.ros_params import params_file_problem
 from vr_uav_msgs_py.roster import RECORDER
-from vr_uav_msgs_py.wire_guard import WireGuard
+from vr_uav_msgs_py.wire_guard import WireGuard, WriterWatch
 
 # Lockstep publishers and their subscribers in this graph are transient local: a reader that
 # matches after a writer's first messages (discovery is not symmetric) still gets them, so no
@@ -33,6 +35,7 @@ LOCKSTEP_QOS = QoSProfile(history=topics.LOCKSTEP_QOS.history, depth=topics.LOCK
 SIM_CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
 SPIN_SLICE_S = 0.1     # wall time of one executor slice (shutdown is seen this often), s
+WRITER_CHECK_S = 1.0   # wall time between two looks for foreign writers, s
 
 
 def lower_thread_priority(nice):
@@ -135,21 +138,46 @@ class RoleNode(Node):
         self.exit_code = 0
         self.outputs_matched = False
         self._clock_subscription = None
-        self._wire_diagnostics = None
+        # Created now, not at the first drop: a volatile /diagnostics reader matches a new
+        # writer only after discovery, and would miss a status published at once.
+        self._wire_diagnostics = Diagnostics(self, f'{self.ROLE}: wire')
         self.wire = WireGuard(self._say_dropped)
+        self.writers = WriterWatch(self.count_publishers, self._publishers_info,
+                                   self._say_foreign_writer, self._say_writer_gone)
+        self._writer_timer = None
 
     def _say_dropped(self, sentence):
-        if self._wire_diagnostics is None:
-            self._wire_diagnostics = Diagnostics(self, f'{self.ROLE}: wire')
         self.get_logger().warning(sentence)
         self._wire_diagnostics.report(Diagnostics.WARN, sentence)
+
+    def _say_foreign_writer(self, sentence):
+        self.get_logger().error(sentence)
+        self._wire_diagnostics.report(Diagnostics.ERROR, sentence)
+
+    def _say_writer_gone(self, sentence):
+        self.get_logger().info(sentence)
+        self._wire_diagnostics.report(Diagnostics.OK, sentence)
+
+    def _publishers_info(self, topic):
+        return [(info.endpoint_gid, info.node_namespace, info.node_name)
+                for info in self.get_publishers_info_by_topic(topic)]
 
     def subscribe_raw(self, msg_class, topic, decode, on_message, qos=LOCKSTEP_QOS):
         """Subscribe `topic` raw; on_message(*decode(bytes)) for each message that decodes.
 
-        A message that does not (decode raises ValueError) is dropped, counted and said
-        (WireGuard): any node on the domain can publish anything here.
+        A message that does not (decode raises ValueError, or rclpy's deserializer fails) is
+        dropped, counted and said (WireGuard): any node on the domain can publish anything
+        here. A lockstep topic is also watched for writers other than the graph's node of
+        its role (WriterWatch, every WRITER_CHECK_S of wall time): rclpy gives a node no
+        writer per message, so a foreign message that decodes reaches on_message; the
+        nodes' stamp books drop the stale, ahead-of-tick and duplicate ones.
         """
+        writer = topics.lockstep_writer(topic)
+        if writer is not None:
+            self.writers.watch(topics.full_name(self.get_namespace(), topic),
+                               self.get_namespace(), writer)
+            if self._writer_timer is None:
+                self._writer_timer = self.wall_timer(WRITER_CHECK_S, self.writers.check)
         return self.create_subscription(msg_class, topic,
                                         self.wire.guard(topic, decode, on_message), qos,
                                         raw=True)
@@ -211,53 +239,115 @@ class RoleNode(Node):
         raise NotImplementedError
 
     def spin(self, until=None):
-        """Process callbacks until shutdown, or until the Future `until` is done.
+        """Process callbacks until the Future `until` is done, a stop signal came (STOP) or
+        the context was shut down elsewhere; then cancel the timers and shut the executor
+        down, so that no callback runs any more (run() then destroys the node, then the
+        context: nothing can publish on an invalid context).
 
         rclpy's EventsExecutor (a C++ event queue) costs a third of the CPU per callback of
         the Python SingleThreadedExecutor here (270 vs 840 us per message in a two-process
         ping-pong), which the lockstep graph's speed needs. Its spin() without a timeout
-        busy-waits in rclpy 7.1 and does not see SIGINT, so it is driven in 0.1 s slices.
+        busy-waits in rclpy 7.1, and a signal does not end a slice (STOP's handler runs at the
+        next callback or when the slice ends), so it is driven in SPIN_SLICE_S slices and
+        STOP is looked at between them.
         """
         until = until if until is not None else Future()
         executor = rclpy_private.events_executor(self.context)
         executor.add_node(self)
         try:
-            while self.context.ok() and not until.done():
+            while self.context.ok() and not until.done() and not STOP.requested:
                 executor.spin_until_future_complete(until, timeout_sec=SPIN_SLICE_S)
         except RuntimeError:
-            # SIGINT shuts the context down under a running slice, and the EventsExecutor
-            # may then fail to hand a callback its argument; that is the end, not an error.
+            # A context shut down elsewhere (not by a signal: run() keeps it valid to the
+            # end) under a running slice; the EventsExecutor may then fail to hand a callback
+            # its argument. That is the end, not an error.
             if self.context.ok():
                 raise
         finally:
-            executor.shutdown()
+            for timer in self.timers:
+                timer.cancel()
+            executor.shutdown()     # waits for a running callback; unhooks every entity
+        if STOP.requested:
+            self.get_logger().info(f'stopping on {STOP.first.name}')
+
+
+class StopSignals:
+    """SIGINT and SIGTERM as a stop request that the main thread carries out in order.
+
+    rclpy's own handlers shut the context down from their signal thread while callbacks
+    still run (a publish then fails: "publisher's context is invalid", a FATAL callback
+    exception), and raise KeyboardInterrupt in the main thread wherever it is, also inside
+    the EventsExecutor's or destroy_node's teardown (a second SIGINT there aborted the
+    process: "terminate called ... Attempt to remove nonexistent callback"). This handler
+    only records: the first signal requests the stop (RoleNode.spin ends, run() tears down);
+    later ones are ignored (`ros2 run` under `timeout -s INT` delivers two: the process
+    group's and the forwarded one), during the teardown too, and after it (`ignore`) up to
+    the end of the interpreter's exit.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.first = None   # signal.Signals of the first stop signal; None before
+
+    def install(self):
+        """Take SIGINT and SIGTERM (main thread only, before rclpy.init); returns self."""
+        for signum in self.SIGNALS:
+            signal.signal(signum, self._on_signal)
+        return self
+
+    def ignore(self):
+        """Ignore SIGINT and SIGTERM from now on: for a process that is ending. Python's
+        finalization resets a handler function to the default action (a late signal would
+        then kill the process: exit -2), but leaves SIG_IGN in place."""
+        for signum in self.SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
+
+    @property
+    def requested(self):
+        return self.first is not None
+
+    def _on_signal(self, signum, frame):
+        if self.first is None:
+            self.first = signal.Signals(signum)
+
+
+# The process's stop request (signal handlers are per process); run() installs it.
+STOP = StopSignals()
 
 
 def run(node_class, args=None):
-    """The Jazzy main(): 0 when done, node.exit_code if it set one, 2 for a bad config.
+    """The Jazzy main(): 0 when done or stopped by SIGINT/SIGTERM, node.exit_code if it set
+    one, 2 for a bad config.
 
     `node_class()` only creates the rclpy node; `configure()` declares parameters and builds
     the cores, so a ValueError there (every package's error type is one) is a bad config: one
-    sentence on the log, no traceback. `spin()` returns when the node is done.
+    sentence on the log, no traceback. `spin()` returns when the node is done or a stop
+    signal came (STOP; rclpy installs no handler of its own); then, in this thread and in
+    this order, the node is destroyed and the context shut down.
     """
     problem = params_file_problem(sys.argv if args is None else args)
     if problem is not None:
         print(problem, file=sys.stderr)
         return 2
-    rclpy.init(args=args)
-    node = node_class()
+    STOP.install()  # from here on, for the rest of the process
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
     exit_code = 2
     try:
+        node = node_class()
         if _configure(node):
             node.follow_sim_clock()
             lower_thread_priority(node.params['nice'])  # after the DDS threads start
             node.spin()
             exit_code = node.exit_code
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         exit_code = 0
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
+        STOP.ignore()
     return exit_code
 
 

@@ -1,0 +1,325 @@
+"""Clean stops, on real processes over real DDS: every node and tool of the graph stopped by
+SIGINT (once, twice or three times, 0 to 500 ms apart) or SIGTERM exits 0 and prints no
+'FATAL', no Python traceback and no C++ 'terminate called' (issue 10: rclpy's own handlers
+shut the context down under running callbacks, and a second SIGINT landing in the
+EventsExecutor's teardown aborted the process); so does a node under a `ros2 run`-like parent
+that forwards the SIGINT its process group also got, and the whole graph of `vr_uav_bringup`
+interrupted mid-run, whose bag is closed. A node whose configuration fails exits 2 with one
+sentence.
+
+Signals go out only once a process is up: a RoleNode has published its `description`
+(configured; it spins next), the recorder has answered a parameter request (its record loop
+serves them), the bag player has delivered a message. The stops of a batch run at once, which
+also moves where a second signal lands in the teardown.
+"""
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from rcl_interfaces.srv import GetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import String
+
+from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.bag import METADATA_FILE, BagReader, BagWriter
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = ROOT / 'config' / 'vr_uav.yaml'
+START_TIMEOUT_S = 120.0   # a batch of processes importing scipy at once on two cores
+EXIT_TIMEOUT_S = 60.0     # generous: the recorder drains; a stop normally takes < 1 s
+BAD = ('FATAL', 'Traceback', 'terminate called')
+INT, TERM = signal.SIGINT, signal.SIGTERM
+ROLE_MODULES = {'arcfc_node': 'vr_uav_control.arcfc_node', 'plant_node': 'vr_uav_sim.plant_node',
+                'wind_node': 'vr_uav_sim.wind_node',
+                'setpoint_node': 'vr_uav_control.setpoint_node',
+                'allocator_node': 'vr_uav_control.allocator_node'}
+KINDS = (*ROLE_MODULES, 'recorder_node', 'bag_player')
+# Alone, the plant's start gate never completes; 0: it waits for ever instead of failing.
+EXTRA = {'plant_node': ['-p', 'start_timeout_s:=0.0']}
+GAPS_S = (0.0, 0.001, 0.02, 0.05, 0.2, 0.5)
+# (signals, gap between two of them in s): 16 stops per kind, started and stopped as a batch.
+PATTERNS = ([((INT,), 0.0), ((TERM,), 0.0), ((INT, TERM), 0.02), ((TERM, INT), 0.001)]
+            + [((INT, INT), gap) for gap in GAPS_S]
+            + [((INT, INT, INT), gap) for gap in GAPS_S])
+FORWARDED_PER_KIND = 2
+PLAYED_S = 120.0          # s of bag per player topic: longer than any test waits
+PLAYED_PERIOD_NS = 100_000_000
+# A parent like `ros2 run`: runs the command, forwards SIGINT and SIGTERM to it, and exits
+# with its code (a negative one as 256 + code, as sys.exit gives it).
+FORWARDER = """
+import signal, subprocess, sys
+child = subprocess.Popen(sys.argv[1:])
+for signum in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(signum, lambda signum, frame: child.send_signal(signum))
+sys.exit(child.wait())
+"""
+
+
+class Run:
+    """One process of a test: its kind, namespace, Popen and log file."""
+
+    def __init__(self, kind, namespace, process, log, label):
+        self.kind = kind
+        self.namespace = namespace
+        self.process = process
+        self.log = log
+        self.label = label
+
+    def output(self):
+        return self.log.read_text(encoding='utf-8', errors='replace')
+
+
+@pytest.fixture
+def launcher(child_env, tmp_path):
+    """start(kind, label, forwarded=False) -> Run, in the test's domain, each in namespace
+    /stop<n> and its own process group; every group still alive at the end is killed."""
+    runs = []
+
+    def start(kind, label, forwarded=False):
+        index = len(runs)
+        namespace = f'/stop{index}'
+        if kind == 'bag_player':
+            bag = _write_player_bag(tmp_path / f'played{index}', f'{namespace}/chatter')
+            command = ['vr_uav_msgs_py.bag_player', str(bag), '--wait-subscribers', '0',
+                       '--ros-args', '-r', f'__ns:={namespace}']
+        else:
+            module = ROLE_MODULES.get(kind, 'vr_uav_msgs_py.recorder_node')
+            command = [module, '--ros-args', '--params-file', str(BASE), '-r',
+                       f'__ns:={namespace}', *EXTRA.get(kind, [])]
+            if kind == 'recorder_node':
+                command += ['-p', f'bag_path:={tmp_path / f"bag{index}"}']
+        command = [sys.executable, '-m', *command]
+        if forwarded:
+            command = [sys.executable, '-c', FORWARDER, *command]
+        log = tmp_path / f'{index:02d}_{kind}.log'
+        with open(log, 'w', encoding='utf-8') as out:
+            process = subprocess.Popen(command, env=child_env, stdin=subprocess.DEVNULL,
+                                       stdout=out, stderr=subprocess.STDOUT,
+                                       start_new_session=True)
+        runs.append(Run(kind, namespace, process, log, label))
+        return runs[-1]
+
+    yield start
+    for run in runs:
+        if run.process.poll() is None:
+            os.killpg(run.process.pid, signal.SIGKILL)
+            run.process.wait(timeout=EXIT_TIMEOUT_S)
+
+
+def _write_player_bag(path, topic):
+    """A bag of one String topic, a message every PLAYED_PERIOD_NS for PLAYED_S; its path."""
+    with BagWriter(path) as bag:
+        for k in range(int(PLAYED_S * 1e9) // PLAYED_PERIOD_NS):
+            bag.write_msg(topic, String(data=f'{topic} {k}'), k * PLAYED_PERIOD_NS)
+    return path
+
+
+class Probe:
+    """The test's node in a private context: tells when processes are up."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('stop_probe', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+    def wait_up(self, runs):
+        """Until every run is up (see the module docstring); fails if one exits first."""
+        checks = [self._up_check(run) for run in runs]
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not all([check() for check in checks]):   # every check pokes, each time
+            for run in runs:
+                assert run.process.poll() is None, f'{run.label} exited:\n{run.output()}'
+            assert time.monotonic() < deadline, 'not up: ' + ', '.join(
+                run.label for run, check in zip(runs, checks, strict=True) if not check())
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _up_check(self, run):
+        if run.kind == 'recorder_node':
+            return self._answers(f'{run.namespace}/recorder/get_parameters')
+        received = []
+        if run.kind == 'bag_player':
+            self.node.create_subscription(String, f'{run.namespace}/chatter', received.append,
+                                          topics.qos_for('chatter'))
+        else:
+            self.node.create_subscription(String, f'{run.namespace}/{topics.DESCRIPTION}',
+                                          received.append, topics.DESCRIPTION_QOS)
+        return lambda: bool(received)
+
+    def _answers(self, service):
+        """A check that asks `service` for a parameter until an answer comes; a request sent
+        before the client's response reader matched is lost, so it is repeated."""
+        client = self.node.create_client(GetParameters, service)
+        sent = {'future': None, 'at_s': 0.0}
+
+        def check():
+            future = sent['future']
+            if future is not None and future.done():
+                return True
+            if client.service_is_ready() and time.monotonic() - sent['at_s'] > 2.0:
+                if future is not None:
+                    client.remove_pending_request(future)
+                sent['future'] = client.call_async(GetParameters.Request(names=['bag_path']))
+                sent['at_s'] = time.monotonic()
+            return False
+
+        return check
+
+
+@pytest.fixture
+def probe(context):
+    probe = Probe(context)
+    yield probe
+    probe.close()
+
+
+def send(process, signals, gap_s):
+    """Send `signals`, gap_s apart, while the process lives."""
+    for k, signum in enumerate(signals):
+        if k:
+            time.sleep(gap_s)
+        process.send_signal(signum)     # a no-op once it has exited
+
+
+def stop_all(runs, plans):
+    """Carry out plans [(process, signals, gap_s)] at once, one thread each; then wait."""
+    threads = [threading.Thread(target=send, args=plan) for plan in plans]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for run in runs:
+        try:
+            run.process.wait(timeout=EXIT_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            os.killpg(run.process.pid, signal.SIGKILL)
+            run.process.wait()
+
+
+def stop_sentence(kind, signum):
+    """What `kind` says when stop signal `signum` (the first handled) ends it."""
+    if kind == 'recorder_node':
+        return 'messages into'      # its closing line: recorded N messages into BAG: counts
+    if kind == 'bag_player':
+        return f'stopped on {signum.name} after '
+    return f'stopping on {signum.name}'
+
+
+def problems(run, signals):
+    """Sentences naming what is wrong with a run stopped by `signals`: exit code, bad lines,
+    no stop line. Signals pending at once are handled in signal-number order (SIGINT before
+    SIGTERM), so the stop may name any of them."""
+    output = run.output()
+    found = [f'exit code {run.process.returncode}'] if run.process.returncode != 0 else []
+    found += [line for line in output.splitlines() if any(word in line for word in BAD)]
+    said = {stop_sentence(run.kind, signum) for signum in signals}
+    if not any(sentence in output for sentence in said):
+        found.append(f'none of the lines {sorted(said)}')
+    return [f'{run.label}: {"; ".join(found)}\n{output[-1500:]}'] if found else []
+
+
+def label(kind, signals, gap_s):
+    return f'{kind} {"+".join(signum.name for signum in signals)} {gap_s * 1e3:g} ms'
+
+
+@pytest.mark.parametrize('kind', KINDS)
+def test_every_signal_pattern_stops_the_node_cleanly(launcher, probe, kind):
+    """16 processes of `kind` at once, each stopped by its PATTERNS entry."""
+    runs = [launcher(kind, label(kind, signals, gap_s)) for signals, gap_s in PATTERNS]
+    probe.wait_up(runs)
+    stop_all(runs, [(run.process, signals, gap_s)
+                    for run, (signals, gap_s) in zip(runs, PATTERNS, strict=True)])
+    found = [line for run, (signals, _) in zip(runs, PATTERNS, strict=True)
+             for line in problems(run, signals)]
+    assert not found, '\n'.join(found)
+
+
+def test_a_sigint_to_the_group_of_a_forwarding_parent_stops_the_node_cleanly(launcher, probe):
+    """`timeout -s INT ros2 run ...`: the node gets the group's SIGINT and, a moment later,
+    the one its parent forwards; the parent exits with the node's code."""
+    runs = [launcher(kind, f'forwarded {kind} #{n}', forwarded=True)
+            for kind in KINDS for n in range(FORWARDED_PER_KIND)]
+    probe.wait_up(runs)
+    for run in runs:
+        os.killpg(run.process.pid, signal.SIGINT)
+    stop_all(runs, [])
+    found = [line for run in runs for line in problems(run, (INT,))]
+    assert not found, '\n'.join(found)
+
+
+# The bring-up itself, its stop_graph observed: the exit code of every node it stopped (its
+# interrupt path says only that the graph was stopped).
+BRINGUP = """
+import json, sys
+from vr_uav_control import bringup
+stop_graph = bringup.stop_graph
+def observed_stop_graph(graph):
+    failures = stop_graph(graph)
+    print(json.dumps({'codes': {role: node.process.returncode for role, node in graph.items()},
+                      'failures': failures}), flush=True)
+    return failures
+bringup.stop_graph = observed_stop_graph
+sys.exit(bringup.main(sys.argv[1:]))
+"""
+GRAPH_ROLES = ('recorder', 'plant', 'wind', 'setpoint', 'controller', 'allocator')
+
+
+def test_the_whole_graph_interrupted_mid_run_stops_cleanly_and_closes_the_bag(
+        child_env, tmp_path):
+    out = tmp_path / 'run'
+    long = tmp_path / 'long.yaml'
+    long.write_text('/**:\n  ros__parameters:\n    duration_s: 300.0\n', encoding='utf-8')
+    process = subprocess.Popen(
+        [sys.executable, '-c', BRINGUP, '--scenario', 'paper_6_3', '--out', str(out),
+         '--params-file', str(long)], env=child_env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        plant_log = out / 'logs' / 'plant.log'
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not (plant_log.exists() and 'progress: t = 1.0 s' in plant_log.read_text()):
+            assert process.poll() is None, process.communicate()
+            assert time.monotonic() < deadline, 'no tick flowed'
+            time.sleep(0.1)
+        process.send_signal(signal.SIGINT)
+        output, errors = process.communicate(timeout=4 * EXIT_TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 130, errors
+    assert 'vr_uav_bringup: interrupted; the graph was stopped' in errors
+    assert 'did not stop within' not in errors
+    stopped = json.loads(output.splitlines()[-1])
+    assert stopped == {'codes': dict.fromkeys(GRAPH_ROLES, 0), 'failures': []}, errors
+    for role in GRAPH_ROLES:
+        log = (out / 'logs' / f'{role}.log').read_text(encoding='utf-8')
+        assert not [line for line in log.splitlines() if any(word in line for word in BAD)], log
+        assert ('messages into' if role == 'recorder' else 'stopping on SIGINT') in log, log
+    assert (out / 'bag' / METADATA_FILE).exists()
+    bag = BagReader(out / 'bag')
+    odom = topics.full_name(topics.DEFAULT_NAMESPACE, topics.ODOM)
+    assert bag.message_counts[odom] >= 250      # >= 1 s of 250 Hz ticks was flown
+    assert sum(1 for _ in bag.raw_messages()) == sum(bag.message_counts.values())
+
+
+def test_a_node_whose_configuration_fails_exits_2_with_one_sentence(child_env):
+    result = subprocess.run(
+        [sys.executable, '-m', 'vr_uav_control.arcfc_node', '--ros-args', '-p',
+         'controller:=nope'], env=child_env, capture_output=True, text=True,
+        timeout=START_TIMEOUT_S, check=False)
+    output = result.stdout + result.stderr
+    assert result.returncode == 2, output
+    assert not [word for word in ('Traceback', 'terminate called') if word in output], output
+    assert output.strip().splitlines() == [output.strip()]
+    assert output.startswith('[FATAL]') and output.strip().endswith(
+        "controller must be one of arcfc, cfc, smc (got 'nope')"), output
