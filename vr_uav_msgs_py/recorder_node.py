@@ -590,6 +590,10 @@ def main(args=None):
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown()
+        # Python's shutdown resets handler functions to the default action, so a signal still
+        # on its way (a forwarded copy, a third Ctrl-C) would end a clean exit with -2.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
     return 0
 
 
