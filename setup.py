@@ -13,12 +13,12 @@ import sys
 
 from setuptools import setup
 
-PACKAGE = 'vr_uav_control'
-
-# Executables that `ros2 run vr_uav_control <name>` must find, and their modules: the roster
-# (vr_uav_msgs_py/roster.py, pure data, read without importing the package).
+# The package name, and the executables that `ros2 run vr_uav_control <name>` must find and
+# their modules: the roster (vr_uav_msgs_py/roster.py, pure data, read without importing the
+# package).
 _ROSTER = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
                                       'vr_uav_msgs_py', 'roster.py'))
+PACKAGE = _ROSTER['PACKAGE']
 ROS_EXECUTABLES = {
     **{role.executable: f'{role.module}:main' for role in _ROSTER['ROLES']},
     **{name: f'{module}:main' for name, module in _ROSTER['OTHER_EXECUTABLES'].items()},

@@ -32,15 +32,15 @@ minutes give a shorter `--warmup-s` (the CI test takes 20 s of a 60 s run).
 Everything measured, every RSS sample included, goes to OUT/soak.json; exit code 0 only if
 every target is met.
 
-Bag. Read with vr_uav_msgs_py.bag.BagReader. ticks = round(duration_s * control_rate_hz) of
-the plant's resolved parameters (scenario.timing, as the bring-up and the graph tests compute
-it). Each lockstep topic must hold exactly `ticks` messages (target: count = ticks, dropped
-= 0). A stamped topic (Header or Time first) is logged at its own stamp, so it is matched
-tick by tick: dropped = tick times k * period (k = 0 .. ticks - 1) without a message, extra =
-messages beyond one per tick time. A header-less one (controller/eta_hat, constraint_error)
-carries no tick, so dropped = ticks - count (extra = count - ticks); its i-th message (write
-order) belongs to tick i, and `late` counts those the recorder logged at a later tick (a log
-time error, not a drop; printed, not judged here).
+Bag. Read with vr_uav_msgs_py.bag.BagReader. ticks = round(duration_s * control_rate_hz) of the
+plant's resolved parameters (vr_uav_sim.builders.timing, as the bring-up and the graph tests
+compute it). Each lockstep topic must hold exactly `ticks` messages (target: count = ticks,
+dropped = 0). A stamped topic (Header or Time first) is logged at its own stamp, so it is
+matched tick by tick: dropped = tick times k * period (k = 0 .. ticks - 1) without a message,
+extra = messages beyond one per tick time. A header-less one (controller/eta_hat,
+constraint_error) carries no tick, so dropped = ticks - count (extra = count - ticks); its i-th
+message (write order) belongs to tick i, and `late` counts those the recorder logged at a later
+tick (a log time error, not a drop; printed, not judged here).
 """
 import argparse
 from contextlib import contextmanager

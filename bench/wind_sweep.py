@@ -15,18 +15,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from vr_uav_control.offline import run  # noqa: E402
-from vr_uav_msgs_py.params_file import read_params_files, scenario_files  # noqa: E402
+from vr_uav_control.offline import resolve_parameters, run, run_arguments  # noqa: E402
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS  # noqa: E402
 
 
 def one_run(job):
     controller, scale, rate, folder = job
-    merged = read_params_files(scenario_files('paper_6_3'))
-    merged['/**']['control_rate_hz'] = float(rate)
-    merged.setdefault('/**/controller', {})['controller'] = controller
-    merged.setdefault('/**/wind', {})['wind_scale'] = float(scale)
-    metrics = run(merged, Path(folder) / f'{controller}_{scale}_{rate}')
+    out = Path(folder) / f'{controller}_{scale}_{rate}'
+    merged = resolve_parameters(run_arguments('paper_6_3', out, controller=controller,
+                                              wind_scale=float(scale), control_rate=float(rate)))
+    metrics = run(merged, out)
     return (controller, scale, rate), metrics
 
 

@@ -23,9 +23,8 @@ from launch.launch_description import LaunchDescription
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from vr_uav_msgs_py.roster import ROLES
+from vr_uav_msgs_py.roster import PACKAGE, ROLES
 
-PACKAGE = 'vr_uav_control'
 NAMESPACE = 'vr_uav'
 ARGUMENTS = (
     ('scenario', 'paper_6_3', 'scenario name in config/scenarios/ or a path to a YAML file'),

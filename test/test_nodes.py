@@ -22,11 +22,10 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from vr_uav_control import arcfc_node
 from vr_uav_control.kinematics import generalized_state, quaternion_from_euler
 from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.scenario import build_controller
-from vr_uav_msgs_py import cdr, topics
+from vr_uav_msgs_py import cdr, parameters, topics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.conversions import description
 from vr_uav_msgs_py.params_file import node_parameters, read_params_files
@@ -145,7 +144,7 @@ def test_controller_runs_as_ros2_run_does_and_describes_itself(probe, controller
     spin_until(executor, lambda: received and (
         'controller', '/') in node.get_node_names_and_namespaces())
     base = node_parameters(read_params_files([BASE]), 'controller', '/')
-    resolved = {spec.name: base.get(spec.name, spec.default) for spec in arcfc_node.SPECS}
+    resolved = {spec.name: base.get(spec.name, spec.default) for spec in parameters.CONTROLLER}
     assert conv.description_from_msg(received[0]) == description(
         'controller', {**resolved, 'use_sim_time': base['use_sim_time']})
     assert set(resolved) - set(base) == {'wait_for_recorder'}

@@ -25,13 +25,11 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.safety import Watchdog
 from vr_uav_control.scenario import build_allocator
 from vr_uav_msgs_py import cdr, topics
-from vr_uav_msgs_py.parameters import ALLOCATOR
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
 from vr_uav_msgs_py.ros_params import declare_parameters
 from vr_uav_sim.builders import timing, vehicle
 from vr_uav_sim.stepping import hover_hold_command, rotor_speed_radps
 
-SPECS = ALLOCATOR
 STATUS = 'allocator: wrench_cmd'
 STALE_STATUS = 'allocator: wrench_cmd stale'
 
@@ -42,7 +40,7 @@ class AllocatorNode(RoleNode):
     ROLE = 'allocator'
 
     def configure(self):
-        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.params = declare_parameters(self, self.ROLE)
         self.allocator = build_allocator(self.params)
         config = vehicle(self.params)
         self._thrust_coeff = config.thrust_coeff

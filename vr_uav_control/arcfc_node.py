@@ -43,14 +43,12 @@ from vr_uav_control.safety import Watchdog
 from vr_uav_control.scenario import build_supervised_controller
 from vr_uav_control.stamp_match import StampMatcher
 from vr_uav_msgs_py import cdr, topics
-from vr_uav_msgs_py.parameters import CONTROLLER
 from vr_uav_msgs_py.params_file import nest
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
 from vr_uav_msgs_py.ros_params import declare_parameters, plain
 from vr_uav_sim.builders import timing
 
 GAINS = 'gains.'
-SPECS = CONTROLLER
 
 
 class ControllerNode(RoleNode):
@@ -59,7 +57,7 @@ class ControllerNode(RoleNode):
     ROLE = 'controller'
 
     def configure(self):
-        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.params = declare_parameters(self, self.ROLE)
         self.supervisor = build_supervised_controller(self.params)
         self.controller = self.supervisor.controller
         self._faults = {}        # diagnostics status -> sentence while the fault lasts

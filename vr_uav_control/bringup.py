@@ -39,9 +39,8 @@ from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, w
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.params_file import read_params_files, scenario_files
-from vr_uav_msgs_py.roster import PRODUCERS, ROLES
+from vr_uav_msgs_py.roster import PACKAGE, PRODUCERS, ROLES
 
-PACKAGE = 'vr_uav_control'
 # (role, executable) in start order (roster.ROLES); the producers stop before the recorder.
 NODES = tuple((role.name, role.executable) for role in ROLES)
 STOP_GRACE_S = {'recorder': 10.0}   # SIGINT -> exit, s; others STOP_GRACE_DEFAULT_S
@@ -52,7 +51,7 @@ SUMMARY_KEYS = ('scenario', 'controller', 'vehicle', 'rms_position_error_m',
                 'rms_attitude_error_deg', 'max_horizontal_drift_m')
 
 
-class BringupError(RuntimeError):
+class BringupError(ControlError):
     """The graph failed: one sentence naming the node and what it last said."""
 
 
@@ -266,12 +265,12 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         metrics = run(args)
+    except BringupError as error:   # before its base class: a failed graph is exit 1
+        print(f'vr_uav_bringup: {error}', file=sys.stderr)
+        return 1
     except (ControlError, MsgsError, ValueError) as error:
         print(f'vr_uav_bringup: {error}', file=sys.stderr)
         return 2
-    except BringupError as error:
-        print(f'vr_uav_bringup: {error}', file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         print('vr_uav_bringup: interrupted; the graph was stopped', file=sys.stderr)
         return 130

@@ -49,7 +49,7 @@ class Job:
 def offline_arguments(options, job, out_dir):
     """The vr_uav_offline arguments of one job."""
     return run_arguments(options.scenario, out_dir, controller=job.controller,
-                         vehicle=options.vehicle or None, wind_scale=float(job.wind_scale),
+                         vehicle=options.vehicle, wind_scale=float(job.wind_scale),
                          seed=int(job.seed), control_rate=options.control_rate,
                          params_files=options.params_file)
 

@@ -5,4 +5,6 @@ class ControlError(ValueError):
     """Bad controller, allocator, reference or scenario input.
 
     The message is one sentence naming the parameter (or field) and the limit it broke.
+    Subclasses (bringup.BringupError, figures.MissingDataError) only name a case a caller
+    answers differently; `except ControlError` catches them all.
     """

@@ -34,6 +34,8 @@ class FlightLog:
     unallocated: Series | None = None  # allocator/unallocated: force (3), torque (3)
     wind_wrench: Series | None = None  # wind/wrench: force (3) N, torque (3) N m, world
     counts: dict = field(default_factory=dict)  # topic -> message count
+    # absolute topic name -> {reason: messages left out} (a bag's foreign or malformed ones)
+    skipped: dict = field(default_factory=dict)
 
     def parameter(self, name, default=None, node=None):
         """A resolved parameter from the description of `node` (or any node)."""

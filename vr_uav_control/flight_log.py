@@ -8,7 +8,7 @@ domain may publish on the graph's topics). Only the graph's own stream of each t
 by what a lockstep topic is: one message per tick from one writer, stamps strictly growing.
 Per topic, in the bag's write order (the order the recorder took them, each writer's in its
 publication order), a message is skipped, with a count per topic and reason
-(RecordedFlight.skipped, reported in metrics.json):
+(FlightLog.skipped, reported in metrics.json):
   - 'malformed': it does not deserialize, a field the analysis reads is missing, a sequence
     has another length than most messages' (columnar.extract_valid), an actuator_cmd does
     not carry the graph's twelve joints (cdr.decode_actuators, as the plant reads it), or an
@@ -24,7 +24,6 @@ two of the graph's consecutive ticks, or at a tick and written before the graph'
 message of it, cannot be told from the graph's in a bag and is read.
 """
 import bisect
-from dataclasses import dataclass, field
 import json
 
 import numpy as np
@@ -60,13 +59,6 @@ _FIELDS[topics.WIND_WRENCH] = _FIELDS[topics.UNALLOCATED]
 _READ = (*_FIELDS, topics.ACTUATOR_CMD)
 # Topics whose reader (the plant) refuses a non-finite message (wire_guard.finite).
 _FINITE = (topics.ACTUATOR_CMD, topics.WIND_WRENCH)
-
-
-@dataclass(frozen=True)
-class RecordedFlight(FlightLog):
-    """A FlightLog read from a bag, with the messages that were not the graph's own."""
-
-    skipped: dict = field(default_factory=dict)  # topic -> {reason: messages skipped}
 
 
 def _stamps(columns):
@@ -183,7 +175,7 @@ def _topic_series(topic, msg_type, raw, log_times):
 
 
 def load_flight(bag_dir):
-    """Read a bag of this project's layout into a RecordedFlight (MsgsError if it is not one);
+    """Read a bag of this project's layout into a FlightLog (MsgsError if it is not one);
     only each topic's graph stream (module docstring)."""
     reader = BagReader(bag_dir)
     namespace = _namespace(reader.topics)
@@ -202,10 +194,10 @@ def load_flight(bag_dir):
             skipped[name] = dropped
     thrust, tilt = series.get(topics.ACTUATOR_CMD, (None, None))
     one = {topic: found[0] for topic, found in series.items()}
-    return RecordedFlight(str(bag_dir), namespace, _descriptions(reader, namespace),
-                          one.get(topics.ODOM), one.get(topics.REFERENCE), thrust, tilt,
-                          one.get(topics.ETA_HAT), one.get(topics.UNALLOCATED),
-                          one.get(topics.WIND_WRENCH), dict(reader.message_counts), skipped)
+    return FlightLog(str(bag_dir), namespace, _descriptions(reader, namespace),
+                     one.get(topics.ODOM), one.get(topics.REFERENCE), thrust, tilt,
+                     one.get(topics.ETA_HAT), one.get(topics.UNALLOCATED),
+                     one.get(topics.WIND_WRENCH), dict(reader.message_counts), skipped)
 
 
 def _descriptions(reader, namespace):

@@ -67,9 +67,7 @@ def control_rate_hz(log: FlightLog):
 
 
 def compute_metrics(log: FlightLog):
-    """The metrics.json object for one run. `skipped_messages` is the `skipped` of a log read
-    from a bag (flight_log.RecordedFlight; this core module does not import that reader),
-    {} for a FlightLog built otherwise."""
+    """The metrics.json object for one run; `skipped_messages` is the log's `skipped`."""
     stamps, position_error, attitude_error, reference = tracking_errors(log)
     rate = control_rate_hz(log)
     attitude_deg = np.degrees(attitude_error)
@@ -87,7 +85,7 @@ def compute_metrics(log: FlightLog):
         'max_attitude_error_deg': np.max(np.abs(attitude_deg), axis=0).tolist(),
         'max_horizontal_drift_m': horizontal_drift(stamps, position_error, reference),
         'skipped_messages': {topic: dict(reasons)
-                             for topic, reasons in getattr(log, 'skipped', {}).items()},
+                             for topic, reasons in log.skipped.items()},
     }
     if log.thrust_cmd is not None and len(log.thrust_cmd) > 1:
         hf_rms, variation = thrust_smoothness(log.thrust_cmd, rate)

@@ -15,17 +15,21 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.model import NominalModel
 from vr_uav_control.reference import Trajectory, check_pose
 from vr_uav_control.safety import DivergenceLimits, ReferenceGuard, SupervisedController
-from vr_uav_msgs_py.parameters import MISSION_COLUMNS
+from vr_uav_msgs_py.parameters import (
+    CONTROLLER,
+    MISSION_COLUMNS,
+    MISSION_FEASIBILITY,
+    section_keys,
+)
 from vr_uav_msgs_py.params_file import finite_or_inf, nest
 from vr_uav_sim.builders import actuator_params, timing, vehicle
-from vr_uav_sim.vehicle import require_finite
+from vr_uav_sim.vehicle import not_set, refuse_unknown, require_finite
 
 
 def _required(params, name):
     """params[name]; its default is the base config's (config/vr_uav.yaml), nowhere else."""
     if name not in params:
-        raise ControlError(f'{name} is not set (the base config vr_uav.yaml sets it; pass that '
-                           'file first)')
+        raise not_set(name, ControlError)
     return params[name]
 
 
@@ -38,7 +42,7 @@ def build_controller(params):
 def build_supervised_controller(params):
     """build_controller behind safety.SupervisedController (divergence.*, reference_max_*)."""
     config = nest(params, 'divergence')
-    _refuse_unknown(config, {'force_n', 'torque_nm'}, 'divergence')
+    refuse_unknown(config, section_keys(CONTROLLER, 'divergence'), 'divergence', ControlError)
     limits = DivergenceLimits(finite_or_inf(_required(params, 'divergence.force_n')),
                               finite_or_inf(_required(params, 'divergence.torque_nm')))
     step_m, step_deg = (require_finite(name, _required(params, name), low=0.0,
@@ -60,7 +64,7 @@ def build_allocator(params):
 def mission_poses(params):
     """[(start_s, end_s, q (6,))] from the `mission.*` columns (angles converted to rad)."""
     config = nest(params, 'mission')
-    _refuse_unknown(config, set(MISSION_COLUMNS), 'mission')
+    refuse_unknown(config, MISSION_COLUMNS, 'mission', ControlError)
     columns = {name: list(config.get(name, [])) for name in MISSION_COLUMNS}
     lengths = {len(values) for values in columns.values()}
     if len(lengths) != 1:
@@ -82,7 +86,7 @@ def build_trajectory(params, allocator=None):
     """
     allocator = allocator or build_allocator(params)
     policy = params.get('mission_feasibility', 'enforce')
-    if policy not in ('enforce', 'warn'):
+    if policy not in MISSION_FEASIBILITY:
         raise ControlError(f'mission_feasibility must be enforce or warn (got {policy!r})')
     config = vehicle(params)
     start = np.concatenate((params.get('initial_position_m', (0.0, 0.0, 0.0)), np.zeros(3)))
@@ -104,10 +108,3 @@ def geofence(params):
     if low is None or high is None:
         return None
     return tuple(low), tuple(high)
-
-
-def _refuse_unknown(config, known, section):
-    unknown = sorted(set(config) - set(known))
-    if unknown:
-        raise ControlError(f'{section}.{unknown[0]} is not a known parameter '
-                           f'(allowed: {", ".join(sorted(known))})')

@@ -32,15 +32,10 @@ from vr_uav_control.safety import RateLimit
 from vr_uav_control.scenario import build_allocator, build_trajectory, geofence
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py.parameters import SETPOINT
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
 from vr_uav_msgs_py.ros_params import declare_parameters
 from vr_uav_sim.builders import timing, vehicle
 
-_MISSION_UNITS = {'start_s': 's', 'end_s': 's', 'x_m': 'm', 'y_m': 'm', 'z_m': 'm',
-                  'roll_deg': 'deg', 'pitch_deg': 'deg', 'yaw_deg': 'deg'}
-
-SPECS = SETPOINT
 FLOOD_REPORT_S = 1.0      # s, at most one refusal line and diagnostic per this, wall
 GOAL_STATUS = 'setpoint: goal'
 
@@ -51,7 +46,7 @@ class SetpointNode(RoleNode):
     ROLE = 'setpoint'
 
     def configure(self):
-        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.params = declare_parameters(self, self.ROLE)
         self.timing = timing(self.params)
         self.vehicle = vehicle(self.params)
         self.allocator = build_allocator(self.params)

@@ -61,7 +61,7 @@ def _msg_file(msg_type):
         share = get_package_share_directory(package, print_warning=False)
     except (PackageNotFoundError, ValueError, OSError):
         raise MsgsError(f"package '{package}' of message type '{msg_type}' is not in the ament "
-                       'index (check AMENT_PREFIX_PATH)') from None
+                        'index (check AMENT_PREFIX_PATH)') from None
     return Path(share, 'msg', f'{name}.msg')
 
 
@@ -232,7 +232,7 @@ class BagWriter:
             self._dir.mkdir(parents=True)
         except FileExistsError:
             raise MsgsError(f'bag folder {self._dir} already exists; refusing to overwrite a '
-                           'recorded bag') from None
+                            'recorded bag') from None
         self._file_name = f'{self._dir.name}_0.mcap'
         self._stream = _WriteThrough(self._dir / self._file_name)
         self._writer = Writer(self._stream, chunk_size=chunk_size,
@@ -263,7 +263,7 @@ class BagWriter:
         if known is not None:
             if known.type_name != type_name:
                 raise MsgsError(f"topic '{name}' is already in {self._dir} as "
-                               f"'{known.type_name}', not '{type_name}'")
+                                f"'{known.type_name}', not '{type_name}'")
             return
         profiles = _profiles(name, qos)
         if definition is None:
@@ -387,7 +387,7 @@ def _read_summary(path):
         raise MsgsError(f'{path} is not an MCAP file (it lacks the MCAP magic bytes)') from None
     except _DAMAGED:
         raise MsgsError(f'{path} is truncated or corrupt: its MCAP footer and summary cannot '
-                       'be read') from None
+                        'be read') from None
     if profile != PROFILE:
         raise MsgsError(f"{path} has MCAP profile '{profile}', not '{PROFILE}'")
     if summary is None or summary.statistics is None:
@@ -395,7 +395,7 @@ def _read_summary(path):
     for channel in summary.channels.values():
         if channel.message_encoding != MESSAGE_ENCODING:
             raise MsgsError(f"{path} stores topic '{channel.topic}' as "
-                           f"'{channel.message_encoding}', not '{MESSAGE_ENCODING}'")
+                            f"'{channel.message_encoding}', not '{MESSAGE_ENCODING}'")
     return summary
 
 
@@ -427,7 +427,7 @@ class BagReader:
         stored = sum(self.message_counts.values())
         if listed != stored:
             raise MsgsError(f'{metadata_path} lists {listed} messages but the MCAP files of '
-                           f'{self._dir} hold {stored}')
+                            f'{self._dir} hold {stored}')
 
     def _add_summary(self, summary):
         for channel_id, channel in summary.channels.items():
@@ -471,7 +471,7 @@ class BagReader:
                 msg = deserialize_message(data, classes[topic])
             except RuntimeError:  # rclpy's RMWError: the CDR does not match the type
                 raise MsgsError(f"message of '{topic}' at {log_time_ns} ns in {self._dir} is not "
-                               f"valid CDR of '{self.topics[topic]}'") from None
+                                f"valid CDR of '{self.topics[topic]}'") from None
             yield topic, log_time_ns, msg
 
     def _file_messages(self, path, topics, log_time_order=True):
@@ -483,4 +483,4 @@ class BagReader:
                     yield channel.topic, message.log_time, message.data
         except (*_DAMAGED, OSError) as err:
             raise MsgsError(f'{path} is corrupt: reading its messages failed with '
-                           f'{type(err).__name__}') from None
+                            f'{type(err).__name__}') from None

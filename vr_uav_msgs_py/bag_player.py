@@ -199,7 +199,7 @@ def open_bag(options):
     for topic in selected:
         if topic not in reader.topics:
             raise MsgsError(f"topic '{topic}' is not in bag {options.bag} (it has "
-                           f"{', '.join(sorted(reader.topics))})")
+                            f"{', '.join(sorted(reader.topics))})")
         message_class(reader.topics[topic])
     return reader, selected
 

@@ -3,13 +3,14 @@
 One `ParamSpec` row per parameter (ROS type, unit, meaning, inclusive range, run-time
 policy); `ROLE_SPECS[role]` is what node `role` declares, so the graph-wide name set
 (`graph_parameter_names`) is read from this table, never by importing the nodes. Default
-values are not here: they are the base config's (config/vr_uav.yaml), which every node
-resolves first (ros_params.declare_parameters). Pure data: no rclpy import.
+values are the base config's (config/vr_uav.yaml), which every node resolves first
+(ros_params.declare_parameters); `ParamSpec.default` holds only node-only settings the base
+config lacks. Pure data: no rclpy import.
 """
 from dataclasses import dataclass
 import math
 
-from vr_uav_msgs_py.roster import CONTROLLER_KINDS, RECORDER, VEHICLE_KINDS
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS, VEHICLE_KINDS
 
 # ROS parameter types by name (ros_params maps them to rclpy's Parameter.Type): the table is
 # plain data, importable without rclpy.
@@ -93,25 +94,31 @@ NICE = ParamSpec('nice', INTEGER, '', "nice value of the thread that runs the no
                  'odom -> actuator_cmd chain lets that chain have the cores first',
                  low=0, high=19, default=0)
 
+SENSORS = _rows('sensors.', (   # the plant's odometry model
+    ('delay_s', DOUBLE, 's', 'odometry delay, whole plant steps', 0.0, None),
+    ('position_noise_m', DOUBLE, 'm', '1-sigma, world axes', 0.0, None),
+    ('velocity_noise_mps', DOUBLE, 'm/s', '1-sigma, body axes', 0.0, None),
+    ('attitude_noise_deg', DOUBLE, 'deg', '1-sigma small rotation', 0.0, None),
+    ('angular_rate_noise_dps', DOUBLE, 'deg/s', '1-sigma, body axes', 0.0, None)))
+DRAG = _rows('drag.', (         # quadratic drag of the air-relative velocity (plant)
+    ('air_density_kgpm3', DOUBLE, 'kg/m^3', 'air density', 0.0, None),
+    ('cd_area_m2', DOUBLES, 'm^2', 'Cd*A per body axis; 0 = no drag', None, None),
+    ('center_of_pressure_m', DOUBLES, 'm', 'centre of pressure, body axes', None, None)))
+# What the plant does with an input missing for lockstep_timeout_s (vr_uav_sim.input_book).
+LOST_INPUT_POLICIES = ('continue', 'abort')
+# What the setpoint does with an infeasible mission pose (vr_uav_control.scenario).
+MISSION_FEASIBILITY = ('enforce', 'warn')
+
 PLANT = (
     SCENARIO, NICE, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING,
     *VEHICLE, *ACTUATORS,
     ParamSpec('uncertainty_profile', STRING, '', 'truth vs nominal: none or paper_6_3'),
-    *_rows('sensors.', (
-        ('delay_s', DOUBLE, 's', 'odometry delay, whole plant steps', 0.0, None),
-        ('position_noise_m', DOUBLE, 'm', '1-sigma, world axes', 0.0, None),
-        ('velocity_noise_mps', DOUBLE, 'm/s', '1-sigma, body axes', 0.0, None),
-        ('attitude_noise_deg', DOUBLE, 'deg', '1-sigma small rotation', 0.0, None),
-        ('angular_rate_noise_dps', DOUBLE, 'deg/s', '1-sigma, body axes', 0.0, None))),
-    *_rows('drag.', (
-        ('air_density_kgpm3', DOUBLE, 'kg/m^3', 'air density', 0.0, None),
-        ('cd_area_m2', DOUBLES, 'm^2', 'Cd*A per body axis; 0 = no drag', None, None),
-        ('center_of_pressure_m', DOUBLES, 'm', 'centre of pressure, body axes', None, None))),
+    *SENSORS, *DRAG,
     MODE,
     ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input of a tick may be missing',
               low=0.001),
     ParamSpec('lost_input_policy', STRING, '', 'after lockstep_timeout_s: continue (substitute '
-              'and pace at real time) or abort (exit 1)', choices=('continue', 'abort')),
+              'and pace at real time) or abort (exit 1)', choices=LOST_INPUT_POLICIES),
     ParamSpec('start_timeout_s', DOUBLE, 's', 'wall time to wait for the graph; 0 = forever',
               low=0.0, default=60.0),
     ParamSpec('latency_log_path', STRING, '',
@@ -207,7 +214,7 @@ SETPOINT = (
       for column, unit in MISSION_UNITS.items()),
     ParamSpec('mission_feasibility', STRING, '',
               'enforce: refuse an infeasible mission pose; warn: fly it',
-              choices=('enforce', 'warn')),
+              choices=MISSION_FEASIBILITY),
     ParamSpec('geofence_min_m', DOUBLES, 'm', 'lower corner x, y, z of allowed goals, world'),
     ParamSpec('geofence_max_m', DOUBLES, 'm', 'upper corner x, y, z of allowed goals, world'),
     ParamSpec('goal_speed_mps', DOUBLE, 'm/s', 'average speed that times a goal transition',
@@ -234,8 +241,8 @@ def graph_parameter_names():
             | set(RECORDER_PARAMETERS) | set(ROS_PARAMETERS))
 
 
-def role_parameter_names(role):
-    """The names node `role` declares (the recorder's too)."""
-    if role == RECORDER:
-        return set(RECORDER_PARAMETERS)
-    return {spec.name for spec in ROLE_SPECS[role]}
+def section_keys(specs, section):
+    """The names under `section.` among `specs`, without the prefix: the keys a builder
+    accepts in that section (e.g. section_keys(ACTUATORS, 'actuators') holds 'thrust_min_n')."""
+    head = section + '.'
+    return {spec.name[len(head):] for spec in specs if spec.name.startswith(head)}

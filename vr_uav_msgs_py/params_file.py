@@ -43,6 +43,7 @@ import re
 import yaml
 
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.roster import PACKAGE
 
 PARAMS_KEY = 'ros__parameters'
 _TOKEN = re.compile(r'[A-Za-z_]\w*|\*\*?', re.ASCII)
@@ -101,11 +102,11 @@ def _check_value(name, value, source):
     kinds = {type(v) for v in values}
     if kinds - {bool, int, float, str}:
         raise MsgsError(f'{source}: parameter {name} must be a bool, number, string or a '
-                           f'list of one of those (got {value!r})')
+                        f'list of one of those (got {value!r})')
     if isinstance(value, list) and len(kinds) > 1:
         names = sorted(kind.__name__ for kind in kinds)
         raise MsgsError(f'{source}: parameter {name} mixes types {names}; write every '
-                           'element the same way (e.g. 1.0, not 1)')
+                        'element the same way (e.g. 1.0, not 1)')
 
 
 def _type_name(value):
@@ -171,10 +172,15 @@ def _documents(path):
     except FileNotFoundError:
         raise MsgsError(f'parameter file {path} does not exist') from None
     except yaml.YAMLError as error:
-        mark = getattr(error, 'problem_mark', None)
-        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
-        raise MsgsError(f'parameter file {path} is not valid YAML{where}: '
-                           f'{getattr(error, "problem", error)}') from None
+        raise MsgsError(f'parameter file {path} is not valid YAML{yaml_where(error)}: '
+                        f'{getattr(error, "problem", error)}') from None
+
+
+def yaml_where(error):
+    """' at line L, column C' (1-based) of a yaml.YAMLError's problem, or '' if it has no
+    position."""
+    mark = getattr(error, 'problem_mark', None)
+    return f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
 
 
 def read_params_files(paths):
@@ -188,7 +194,7 @@ def read_params_files(paths):
                 continue
             if not isinstance(document, _Pairs):
                 raise MsgsError(f'parameter file {path} must map node names to '
-                                   '{ros__parameters: ...}')
+                                '{ros__parameters: ...}')
             source = f'parameter file {path}'
             for name, params in _sections(document, '', source):
                 _flatten(params, '', merged.setdefault(name, {}), source, name)
@@ -240,11 +246,11 @@ def config_dir():
         return source
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     try:
-        return Path(get_package_share_directory('vr_uav_control')) / 'config'
+        return Path(get_package_share_directory(PACKAGE)) / 'config'
     except (PackageNotFoundError, ValueError, KeyError) as error:
-        raise MsgsError('cannot find the vr_uav_control config folder: not in a source '
-                           'checkout and not in the ament index (is AMENT_PREFIX_PATH set to '
-                           f'the install prefix?): {error}') from None
+        raise MsgsError(f'cannot find the {PACKAGE} config folder: not in a source '
+                        'checkout and not in the ament index (is AMENT_PREFIX_PATH set to '
+                        f'the install prefix?): {error}') from None
 
 
 def scenario_files(scenario):
@@ -258,5 +264,5 @@ def scenario_files(scenario):
     if not path.is_file():
         known = sorted(p.stem for p in (base / 'scenarios').glob('*.yaml'))
         raise MsgsError(f'scenario {scenario!r} not found (no {path}); known scenarios: '
-                           f'{", ".join(known)}')
+                        f'{", ".join(known)}')
     return [base / 'vr_uav.yaml', path]

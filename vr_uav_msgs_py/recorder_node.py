@@ -51,7 +51,6 @@ from collections import deque
 from contextlib import ExitStack
 import functools
 from pathlib import Path
-import signal
 import struct
 import sys
 import time
@@ -66,12 +65,16 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import rclpy_private, topics
 from vr_uav_msgs_py.bag import NS_PER_S, BagWriter
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.parameters import RECORDER_PARAMETERS
-from vr_uav_msgs_py.ros_node import Diagnostics, lower_thread_priority
+from vr_uav_msgs_py.ros_node import (
+    Diagnostics,
+    StopSignals,
+    lower_thread_priority,
+    publish_description,
+)
 from vr_uav_msgs_py.wire_guard import WriterStreams, writer_name
 
 NODE_NAME = 'recorder'
@@ -126,7 +129,7 @@ def topic_class(topic):
         if topics.is_topic(topic, name):
             return msg_class
     raise MsgsError(f"parameter 'topics' lists '{topic}', which is not a vr_uav topic "
-                   f"(known: {', '.join(topics.TOPIC_CLASSES)})")
+                    f"(known: {', '.join(topics.TOPIC_CLASSES)})")
 
 
 def companion_topic(topic):
@@ -138,9 +141,9 @@ def companion_topic(topic):
     return None
 
 
-def single_writer(topic):
-    """True for a lockstep topic (one publishing node; topics.LOCKSTEP_TOPICS), whose
-    publication sequence numbers then count every message its writer published."""
+def is_lockstep(topic):
+    """True for a lockstep topic (topics.LOCKSTEP_TOPICS), whose publication sequence numbers
+    then count every message each of its writers published (WriterStreams)."""
     return any(topics.is_topic(topic, name) for name, _, _ in topics.LOCKSTEP_TOPICS)
 
 
@@ -235,19 +238,21 @@ def _descriptor(description, **limits):
     return ParameterDescriptor(description=description, read_only=True, **limits)
 
 
-class StopRequest:
+class StopRequest(StopSignals):
     """Counts SIGINT and SIGTERM: the first stops recording, a second cuts the drain short.
 
-    wall_ns: system time (ns, the clock of DDS source timestamps) of the first signal.
+    Installed when created. wall_ns: system time (ns, the clock of DDS source timestamps) of
+    the first signal.
     """
 
     def __init__(self):
+        super().__init__()
         self.count = 0
         self.wall_ns = None
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, self._on_signal)
+        self.install()
 
     def _on_signal(self, signum, frame):
+        super()._on_signal(signum, frame)
         self.count += 1
         if self.wall_ns is None:
             self.wall_ns = time.time_ns()
@@ -260,11 +265,11 @@ class _Channel:
 
     __slots__ = ('topic', 'count', 'warned', 'streams', 'lost')
 
-    def __init__(self, topic, single_writer):
+    def __init__(self, topic, lockstep):
         self.topic = topic
         self.count = 0
         self.warned = False
-        self.streams = WriterStreams() if single_writer else None
+        self.streams = WriterStreams() if lockstep else None
         self.lost = 0   # messages lost, all streams (also of streams forgotten since)
 
 
@@ -294,10 +299,9 @@ class RecorderNode(Node):
         self._channels = [self._subscribe(topic, msg_class)
                           for topic, msg_class in self._topic_classes.items()]
         self._closed = False
-        self._description = self.create_publisher(
-            topics.TOPIC_CLASSES[topics.DESCRIPTION], topics.DESCRIPTION,
-            topics.DESCRIPTION_QOS)
-        self._description.publish(conv.description_to_msg(self._describe()))
+        self._description = publish_description(self, NODE_NAME, {
+            name: self.get_parameter(name).value
+            for name in (*RECORDER_PARAMETERS, 'use_sim_time')})
 
     def _declare_parameters(self):
         namespace = self.get_namespace()
@@ -319,7 +323,7 @@ class RecorderNode(Node):
             'at most the open one', integer_range=[CHUNK_SIZE_RANGE]))
         if not bag_path:
             raise MsgsError("parameter 'bag_path' is empty; give the bag folder to write, e.g. "
-                           '--ros-args -p bag_path:=runs/flight1')
+                            '--ros-args -p bag_path:=runs/flight1')
         if not listed:
             raise MsgsError("parameter 'topics' is empty; list at least one topic to record")
         self._bag_path = Path(bag_path).expanduser()
@@ -339,11 +343,11 @@ class RecorderNode(Node):
             return BagWriter(self._bag_path, chunk_size=self._chunk_size_bytes)
         except OSError as err:
             raise MsgsError(f'bag folder {self._bag_path} cannot be created '
-                           f'({err.strerror})') from None
+                            f'({err.strerror})') from None
 
     def _subscribe(self, topic, msg_class):
         self._writer.add_topic(topic, topics.type_name(msg_class))
-        channel = _Channel(topic, single_writer(topic))
+        channel = _Channel(topic, is_lockstep(topic))
         if msg_class is Clock:
             callback = self._on_clock
         elif is_stamped(msg_class):
@@ -358,12 +362,6 @@ class RecorderNode(Node):
             msg_class, topic, functools.partial(callback, channel), subscription_qos(topic),
             callback_group=self._record_loop_group, raw=True))
         return channel
-
-    def _describe(self):
-        """The `description` document: this node's resolved parameters."""
-        names = (*RECORDER_PARAMETERS, 'use_sim_time')
-        return {'node': NODE_NAME, 'package': 'vr_uav_control',
-                'parameters': {name: self.get_parameter(name).value for name in names}}
 
     def _take(self, channel, info):
         """Book-keeping of one taken message: (its publication time (source timestamp, ns),
@@ -592,8 +590,7 @@ def main(args=None):
         rclpy.try_shutdown()
         # Python's shutdown resets handler functions to the default action, so a signal still
         # on its way (a forwarded copy, a third Ctrl-C) would end a clean exit with -2.
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
+        stop.ignore()
     return 0
 
 

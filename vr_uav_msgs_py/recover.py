@@ -160,7 +160,7 @@ class _Copy:
             topic = self.topics.get(record.channel_id)
             if topic is None:
                 raise MsgsError(f'{self._path} has a message on channel {record.channel_id}, '
-                               'which no record before it defines')
+                                'which no record before it defines')
             self.writer.write(topic, record.data, record.log_time)
             self.counts[topic] += 1
 
@@ -168,10 +168,10 @@ class _Copy:
         schema = self.schemas.get(channel.schema_id)
         if schema is None:
             raise MsgsError(f"{self._path} has topic '{channel.topic}' without a schema "
-                           'before it, so its type is unknown')
+                            'before it, so its type is unknown')
         if channel.message_encoding != MESSAGE_ENCODING:
             raise MsgsError(f"{self._path} stores topic '{channel.topic}' as "
-                           f"'{channel.message_encoding}', not '{MESSAGE_ENCODING}'")
+                            f"'{channel.message_encoding}', not '{MESSAGE_ENCODING}'")
         if self.writer is None:
             self.writer = BagWriter(self._out_dir)
         self.writer.add_topic(channel.topic, schema.name, _profiles(channel),
@@ -187,7 +187,7 @@ def _source_file(bag_dir):
     files = sorted(bag_dir.glob('*.mcap'))
     if len(files) != 1:
         raise MsgsError(f'bag folder {bag_dir} holds {len(files)} .mcap files; recovery '
-                       'handles a bag of exactly one')
+                        'handles a bag of exactly one')
     return files[0]
 
 
@@ -196,7 +196,7 @@ def _check_header(path, records):
     first = next(records, None)
     if first is None:
         raise MsgsError(f'{path} ends before its first record is whole; there is nothing to '
-                       'recover')
+                        'recover')
     opcode, content = first
     if opcode != Opcode.HEADER:
         raise MsgsError(f'{path} does not start with an MCAP header record')
@@ -219,7 +219,7 @@ def recover_bag(bag_dir, out_dir):
     bag_dir, out_dir = Path(bag_dir), Path(out_dir)
     if out_dir.exists():
         raise MsgsError(f'{out_dir} already exists; recovery writes a new bag folder and '
-                       'refuses to overwrite anything')
+                        'refuses to overwrite anything')
     path = _source_file(bag_dir)
     result = Recovery()
     copy = _Copy(path, out_dir)
@@ -238,7 +238,7 @@ def recover_bag(bag_dir, out_dir):
             copy.writer.close()
     if copy.writer is None:
         raise MsgsError(f'{path} holds no whole chunk ({result.file_bytes} bytes); there is '
-                       'nothing to recover')
+                        'nothing to recover')
     result.counts = copy.counts
     return result
 

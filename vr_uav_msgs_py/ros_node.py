@@ -23,6 +23,7 @@ from vr_uav_msgs_py import cdr, rclpy_private, topics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.ros_params import params_file_problem
 from vr_uav_msgs_py.roster import RECORDER
+from vr_uav_msgs_py.topics import expected_readers
 from vr_uav_msgs_py.wire_guard import WireGuard, WriterWatch
 
 # Lockstep publishers and their subscribers in this graph are transient local: a reader that
@@ -115,17 +116,11 @@ def _subscribes(node, role, namespace, topic):
     return any(name == topic for name, _ in found)
 
 
-def expected_readers(topic, with_recorder):
-    """How many subscriptions a lockstep `topic` (relative name) has in the graph."""
-    subscribers = next(roles for name, _, roles in topics.LOCKSTEP_TOPICS if name == topic)
-    return len(subscribers) + (1 if with_recorder else 0)
-
-
 class RoleNode(Node):
     """A node of the graph named after its role; `configure()` builds it, `spin()` runs it.
 
     Output gate: a producer holds its first lockstep output until each of its publishers has
-    matched the readers the graph expects (`expected_readers`, the recorder too when
+    matched the readers the graph expects (`topics.expected_readers`, the recorder too when
     `wait_for_recorder`). The plant sees only its own matches, and a volatile reader (the
     recorder's) that matches a writer late misses what came before; once matched, a reliable
     writer delivers everything. Held work runs when the gate opens; lockstep waits for it.
@@ -146,6 +141,9 @@ class RoleNode(Node):
                                    self._say_foreign_writer, self._say_writer_gone)
         self._writer_timer = None
 
+    # One method per level, not one shared `_say(log_level, ...)`: rclpy ties each logging
+    # call site (file, line, instruction) to the severity of its first call and raises
+    # ValueError ('Logger severity cannot be changed between calls') at another one.
     def _say_dropped(self, sentence):
         self.get_logger().warning(sentence)
         self._wire_diagnostics.report(Diagnostics.WARN, sentence)

@@ -26,12 +26,13 @@ from vr_uav_msgs_py.parameters import (
     DOUBLE,
     DOUBLES,
     INTEGER,
+    ROLE_SPECS,
     ROS_PARAMETER_PREFIXES,
     STRING,
     STRINGS,
     graph_parameter_names,
 )
-from vr_uav_msgs_py.params_file import config_dir, node_parameters, read_params_files
+from vr_uav_msgs_py.params_file import config_dir, node_parameters, read_params_files, yaml_where
 
 ROS_TYPES = {DOUBLE: Parameter.Type.DOUBLE, INTEGER: Parameter.Type.INTEGER,
              STRING: Parameter.Type.STRING, BOOL: Parameter.Type.BOOL,
@@ -72,12 +73,14 @@ def base_defaults(role, namespace):
     return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), role, namespace)
 
 
-def declare_parameters(node, role, specs):
-    """Declare `specs` on `node`; return the flat dict of every set parameter (+ use_sim_time).
+def declare_parameters(node, role):
+    """Declare role's parameters (parameters.ROLE_SPECS[role]) on `node`; return the flat dict
+    of every set parameter (+ use_sim_time).
 
     Raises MsgsError with one sentence naming the parameter and its limit when an override
     has the wrong type, is out of range or is not one of the allowed strings.
     """
+    specs = ROLE_SPECS[role]
     _refuse_unknown(node, role, specs)
     defaults = base_defaults(role, node.get_namespace())
     params = {'use_sim_time': node.get_parameter('use_sim_time').value}
@@ -149,12 +152,10 @@ def params_file_problem(argv):
         except OSError as problem:
             return f'--params-file {path} cannot be read ({problem.strerror})'
         except yaml.YAMLError as problem:
-            mark = getattr(problem, 'problem_mark', None)
-            where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
             what = getattr(problem, 'problem', None) or str(problem)
             context, start = (getattr(problem, name, None) for name in ('context',
                                                                          'context_mark'))
             if context and start:
                 what += f' ({context} that started at line {start.line + 1})'
-            return f'--params-file {path} is not valid YAML{where}: {what}'
+            return f'--params-file {path} is not valid YAML{yaml_where(problem)}: {what}'
     return None

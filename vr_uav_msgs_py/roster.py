@@ -1,10 +1,14 @@
-"""The graph's roster and the kinds its parameters select: pure data, no imports.
+"""The graph's ROS package, its roster and the kinds its parameters select: pure data,
+importing only the standard library (setup.py runs this file without the package).
 
-setup.py (executables), the bring-up and the launch file (what to start, in which order),
-the offline runner (which roles it plays), the parameter table (choices) and the tools'
-command-line options all read these tables, so a role or a kind is named in one place.
+setup.py (package name, executables), the bring-up and the launch file (what to start, in
+which order), the offline runner (which roles it plays), the parameter table (choices) and the
+tools' command-line options all read these tables, so a role or a kind is named in one place.
 """
 from typing import NamedTuple
+
+# The one ROS package of the three Python packages: `ros2 run PACKAGE ...`, its share dir.
+PACKAGE = 'vr_uav_control'
 
 
 class Role(NamedTuple):

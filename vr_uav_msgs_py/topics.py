@@ -141,3 +141,10 @@ LOCKSTEP_TOPICS = (
 def lockstep_writer(topic):
     """The role that publishes lockstep `topic` (relative name), or None."""
     return next((writer for name, writer, _ in LOCKSTEP_TOPICS if name == topic), None)
+
+
+def expected_readers(topic, with_recorder):
+    """How many subscriptions a lockstep `topic` (relative name) has in the graph: its
+    subscribing roles, plus the recorder when `with_recorder`."""
+    subscribers = next(roles for name, _, roles in LOCKSTEP_TOPICS if name == topic)
+    return len(subscribers) + (1 if with_recorder else 0)

@@ -15,15 +15,13 @@ import time
 
 import numpy as np
 
-from vr_uav_msgs_py.errors import MsgsError
-
 SAY_EVERY_S = 1.0   # wall time between two sentences about one topic's drops, s
 # What rmw reports for an endpoint whose node it has not (yet) learnt the name of.
 UNKNOWN_NAME = '_NODE_NAME_UNKNOWN_'
 UNKNOWN_NAMESPACE = '_NODE_NAMESPACE_UNKNOWN_'
-# Raised by decoders of untrusted bytes: ours (ValueError, MsgsError), and rclpy's
+# Raised by decoders of untrusted bytes: ours (ValueError; MsgsError is one), and rclpy's
 # deserializer (its RMWError is a RuntimeError) for an encapsulation ours hand to it.
-MALFORMED = (MsgsError, ValueError, RuntimeError)
+MALFORMED = (ValueError, RuntimeError)
 UNNAMED = 'an unnamed writer'
 MAX_STREAMS = 8  # writer streams kept per topic; the least recently extended one goes first
 
@@ -70,11 +68,15 @@ class WireGuard:
 
 def finite(decode, topic):
     """`decode` that also refuses a message carrying NaN or inf (ValueError, so the guard
-    drops it): for inputs no graph node ever sends non-finite, such as the plant's."""
+    drops it): for inputs no graph node ever sends non-finite, such as the plant's.
+
+    `decode(data)` returns (stamp_ns (int), values...): the stamp first, then floats or
+    arrays (tuples of them too); every value after the stamp is checked.
+    """
     def checked(data):
         decoded = decode(data)
-        for value in decoded:
-            if not isinstance(value, int) and not np.all(np.isfinite(value)):
+        for value in decoded[1:]:
+            if not np.all(np.isfinite(value)):
                 raise ValueError(f'{topic} carries NaN or inf')
         return decoded
     return checked

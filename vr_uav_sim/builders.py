@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from vr_uav_msgs_py.parameters import ACTUATORS, DRAG, SENSORS, section_keys
 from vr_uav_msgs_py.params_file import finite_or_inf, nest
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.aero import DragParams
@@ -16,7 +17,7 @@ from vr_uav_sim.errors import SimError
 from vr_uav_sim.plant import Plant, initial_state
 from vr_uav_sim.sensors import SensorModel, SensorParams
 from vr_uav_sim.uncertainty import make_profile
-from vr_uav_sim.vehicle import VehicleParams, require_finite
+from vr_uav_sim.vehicle import VehicleParams, refuse_unknown, require_finite
 from vr_uav_sim.wind_spec import make_wind
 
 
@@ -73,9 +74,7 @@ def vehicle(params):
 def actuator_params(params):
     """ActuatorParams from `actuators.*` (degrees in YAML, 0 = none for rates and limits)."""
     config = nest(params, 'actuators')
-    known = {'thrust_min_n', 'thrust_max_n', 'tilt_max_deg', 'rotor_time_constant_s',
-             'tilt_bandwidth_hz', 'tilt_rate_limit_dps'}
-    refuse_unknown(config, known, 'actuators')
+    refuse_unknown(config, section_keys(ACTUATORS, 'actuators'), 'actuators')
     return ActuatorParams(
         rotor_time_constant_s=float(config.get('rotor_time_constant_s', 0.0)),
         tilt_bandwidth_hz=finite_or_inf(config.get('tilt_bandwidth_hz', 0.0)),
@@ -87,8 +86,7 @@ def actuator_params(params):
 
 def sensor_params(params):
     config = nest(params, 'sensors')
-    refuse_unknown(config, {'delay_s', 'position_noise_m', 'velocity_noise_mps',
-                             'attitude_noise_deg', 'angular_rate_noise_dps'}, 'sensors')
+    refuse_unknown(config, section_keys(SENSORS, 'sensors'), 'sensors')
     return SensorParams(
         delay_s=float(config.get('delay_s', 0.0)),
         position_noise_m=float(config.get('position_noise_m', 0.0)),
@@ -99,7 +97,7 @@ def sensor_params(params):
 
 def drag_params(params):
     config = nest(params, 'drag')
-    refuse_unknown(config, {'air_density_kgpm3', 'cd_area_m2', 'center_of_pressure_m'}, 'drag')
+    refuse_unknown(config, section_keys(DRAG, 'drag'), 'drag')
     return DragParams(air_density_kgpm3=float(config.get('air_density_kgpm3', 1.225)),
                       drag_area_body_m2=tuple(config.get('cd_area_m2', (0.0, 0.0, 0.0))),
                       center_of_pressure_body_m=tuple(config.get('center_of_pressure_m',
@@ -128,7 +126,7 @@ def build_plant(params):
     return plant, sensors
 
 
-def wind_spec(params):
+def _wind_spec(params):
     """Nested wind spec for `make_wind` from flat `wind.*` parameters.
 
     `wind.model` names the model; a model's parameters sit under `wind.<model>.*`; a
@@ -147,12 +145,5 @@ def wind_spec(params):
 
 def build_wind(params):
     time = timing(params)
-    return make_wind(wind_spec(params), time.control_dt_s, seeds(params)[0],
+    return make_wind(_wind_spec(params), time.control_dt_s, seeds(params)[0],
                      float(params.get('wind_scale', 1.0)))
-
-
-def refuse_unknown(config, known, section):
-    unknown = sorted(set(config) - set(known))
-    if unknown:
-        raise SimError(f'{section}.{unknown[0]} is not a known parameter '
-                           f'(allowed: {", ".join(sorted(known))})')

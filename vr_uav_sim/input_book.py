@@ -25,11 +25,11 @@ import math
 
 import numpy as np
 
+from vr_uav_msgs_py.parameters import LOST_INPUT_POLICIES
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.stepping import hover_hold_command
 from vr_uav_sim.vehicle import ROTOR_COUNT
 
-POLICIES = ('continue', 'abort')
 # Wall time a paced run that fell behind its schedule makes up by stepping as soon as the
 # inputs are here, s: jitter and a slow tick are caught up, a long stall is not.
 PACE_MAKE_UP_S = 0.1
@@ -110,8 +110,8 @@ class InputBook:
 
     def __init__(self, inputs, period_ns, *, lockstep=True, lockstep_timeout_s=math.inf,
                  start_timeout_s=0.0, lost_input_policy='abort'):
-        if lost_input_policy not in POLICIES:
-            raise SimError(f'lost_input_policy must be one of {", ".join(POLICIES)} '
+        if lost_input_policy not in LOST_INPUT_POLICIES:
+            raise SimError(f'lost_input_policy must be one of {", ".join(LOST_INPUT_POLICIES)} '
                            f'(got {lost_input_policy!r})')
         if not period_ns > 0:
             raise SimError(f'the control period must be positive (got {period_ns} ns)')

@@ -5,7 +5,7 @@ Lockstep (default, `mode: lockstep`), tick k at t_k = k * period:
      `base_link`) and actuator_state(t_k) (the actuators as realized, before stepping);
   2. wait for actuator_cmd, wind/wrench and wind/velocity stamped t_k (kept by stamp, never
      "latest");
-  3. step the plant `substeps` RK4 steps to t_{k+1} holding them (lockstep.advance,
+  3. step the plant `substeps` RK4 steps to t_{k+1} holding them (stepping.advance,
      the pattern of LockstepLoop.ticks), then tick k+1.
 It exits by itself after `duration_s` (code 0). The per-stamp bookkeeping is
 vr_uav_sim.input_book.InputBook (pure, tested in-process); this node wires timers, publishing,
@@ -58,7 +58,6 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from vr_uav_msgs_py import cdr, topics
-from vr_uav_msgs_py.parameters import PLANT
 from vr_uav_msgs_py.ros_node import (
     LOCKSTEP_QOS,
     Diagnostics,
@@ -75,7 +74,6 @@ from vr_uav_sim.input_book import InputBook, Level, plant_inputs
 from vr_uav_sim.stepping import advance, rotor_speed_radps
 from vr_uav_sim.wind import WindSample
 
-SPECS = PLANT
 GATE_PERIOD_S = 0.02        # start-gate poll
 # The graph must look complete this long before tick 0: the plant sees its own matches only,
 # and the other participants' matches (e.g. setpoint -> recorder) settle within this.
@@ -108,7 +106,7 @@ class PlantNode(RoleNode):
     ROLE = 'plant'
 
     def configure(self):
-        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.params = declare_parameters(self, self.ROLE)
         self.timing = timing(self.params)
         self.plant, self.sensors = build_plant(self.params)
         self.done = Future()

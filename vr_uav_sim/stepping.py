@@ -1,5 +1,6 @@
-"""Stepping the truth through one control period, and the hover-hold command a lost or
-non-finite actuator command is replaced by. The offline loop (vr_uav_control.lockstep) and
+"""Stepping the truth through one control period, and the hover-hold command: what the plant
+flies in place of a lost actuator_cmd (lost_input_policy continue) and the allocator sends for
+a non-finite wrench_cmd. The offline loop (vr_uav_control.lockstep) and
 plant_node both step through `advance`, so they stay identical.
 """
 import numpy as np
@@ -30,5 +31,6 @@ def hover_hold_command(vehicle):
 
 
 def rotor_speed_radps(thrust_n, thrust_coeff):
-    """sqrt(F_i): rotor speed (rad/s) of a thrust (N) through the nominal s_f."""
+    """Rotor speed omega_i = sqrt(F_i) (rad/s), F_i = T_i / s_f the squared speed of thrust T_i
+    (N) through the nominal s_f (N/(rad/s)^2): thrust = s_f F_i (Eqs. 8-13)."""
     return np.sqrt(np.maximum(thrust_n, 0.0) / thrust_coeff)

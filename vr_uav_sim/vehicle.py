@@ -111,20 +111,29 @@ def clip(values, low, high):
     return np.minimum(np.maximum(values, low), high)
 
 
+def refuse_unknown(config, known, section, error=SimError):
+    """`error` naming the first key of `config` (a section's {name: value}) not in `known`."""
+    unknown = sorted(set(config) - set(known))
+    if unknown:
+        raise error(f'{section}.{unknown[0]} is not a known parameter '
+                    f'(allowed: {", ".join(sorted(known))})')
+
+
+def not_set(name, error=SimError):
+    """The `error` for a parameter no file set: its default is the base config's alone."""
+    return error(f'{name} is not set (the base config vr_uav.yaml sets it; pass that file '
+                 'first)')
+
+
 def build_dataclass(cls, mapping, section, error=SimError):
     """Instantiate frozen dataclass `cls` from `mapping`; unknown keys raise `error` by name."""
     mapping = dict(mapping or {})
-    allowed = set(cls.__dataclass_fields__)
-    unknown = sorted(set(mapping) - allowed)
-    if unknown:
-        raise error(f'{section}.{unknown[0]} is not a known parameter '
-                    f'(allowed: {", ".join(sorted(allowed))})')
+    refuse_unknown(mapping, cls.__dataclass_fields__, section, error)
     missing = sorted(name for name, field in cls.__dataclass_fields__.items()
                      if name not in mapping and field.default is MISSING
                      and field.default_factory is MISSING)
     if missing:
-        raise error(f'{section}.{missing[0]} is not set (the base config vr_uav.yaml sets it; '
-                    'pass that file first)')
+        raise not_set(f'{section}.{missing[0]}', error)
     converted = {key: tuple(value) if isinstance(value, list) else value
                  for key, value in mapping.items()}
     return cls(**converted)

@@ -49,7 +49,7 @@ class WindModel(Protocol):
         """The wind at time t_s = k dt (s)."""
 
 
-def _number(name, value, low=None, strict=False, high=None, low_name=None) -> float:
+def checked_number(name, value, low=None, strict=False, high=None, low_name=None) -> float:
     """`value` as a finite float within the limits, else SimError naming `name`."""
     try:
         number = float(value)
@@ -69,7 +69,7 @@ def _set(obj, name, value) -> None:
     object.__setattr__(obj, name, value)
 
 
-def _check_seed(name, seed: Seed) -> Seed:
+def check_seed(name, seed: Seed) -> Seed:
     is_int = isinstance(seed, int | np.integer) and not isinstance(seed, bool)
     if not (isinstance(seed, np.random.SeedSequence) or (is_int and seed >= 0)):
         raise SimError(f'{name} must be an integer >= 0 or a SeedSequence (got {seed!r})')
@@ -77,7 +77,7 @@ def _check_seed(name, seed: Seed) -> Seed:
 
 
 def _rng(name, seed: Seed) -> np.random.Generator:
-    return np.random.default_rng(_check_seed(name, seed))
+    return np.random.default_rng(check_seed(name, seed))
 
 
 class NoWind:
@@ -129,23 +129,23 @@ class PaperWindParams:
         low, low_name = 0.0, None  # each time >= the one before it
         for name in times:
             strict = name in ('ramp_end_s', 'decay_end_s')  # a C1 ramp needs a length
-            low = _number(f'{_PAPER}.{name}', getattr(self, name), low=low, strict=strict,
+            low = checked_number(f'{_PAPER}.{name}', getattr(self, name), low=low, strict=strict,
                           low_name=low_name)
             _set(self, name, low)
             low_name = name
-        fraction = _number(f'{_PAPER}.turbulence_fraction', self.turbulence_fraction, 0.0,
+        fraction = checked_number(f'{_PAPER}.turbulence_fraction', self.turbulence_fraction, 0.0,
                            high=1.0)
         _set(self, 'turbulence_fraction', fraction)
         _set(self, 'turbulence_band_hz', _band(f'{_PAPER}.turbulence_band_hz',
                                                self.turbulence_band_hz))
-        _set(self, 'scale', _number(f'{_PAPER}.scale', self.scale, 0.0))
+        _set(self, 'scale', checked_number(f'{_PAPER}.scale', self.scale, 0.0))
 
 
 def _band(name, value) -> tuple[float, float]:
     if not isinstance(value, Sequence) or len(value) != 2:
         raise SimError(f'{name} must be two frequencies [low, high] in Hz (got {value!r})')
-    low = _number(f'{name}[0]', value[0], 0.0, strict=True)
-    return low, _number(f'{name}[1]', value[1], low, low_name=f'{name}[0]')
+    low = checked_number(f'{name}[0]', value[0], 0.0, strict=True)
+    return low, checked_number(f'{name}[1]', value[1], low, low_name=f'{name}[0]')
 
 
 def _half_cosine(s: float) -> float:
@@ -208,16 +208,16 @@ class DrydenParams:
 
     def __post_init__(self):
         _set(self, 'wind_speed_20ft_mps',
-             _number(f'{_DRYDEN}.wind_speed_20ft_mps', self.wind_speed_20ft_mps, 0.0))
-        _set(self, 'altitude_m', _number(f'{_DRYDEN}.altitude_m', self.altitude_m, 0.0,
+             checked_number(f'{_DRYDEN}.wind_speed_20ft_mps', self.wind_speed_20ft_mps, 0.0))
+        _set(self, 'altitude_m', checked_number(f'{_DRYDEN}.altitude_m', self.altitude_m, 0.0,
                                          strict=True, high=LOW_ALTITUDE_MAX_M))
         _set(self, 'mean_wind_world_mps',
              require_vector3(f'{_DRYDEN}.mean_wind_world_mps', self.mean_wind_world_mps))
         for name in ('sigma_u_mps', 'sigma_v_mps', 'sigma_w_mps'):
             if getattr(self, name) is not None:
-                _set(self, name, _number(f'{_DRYDEN}.{name}', getattr(self, name), 0.0))
-        _set(self, 'min_airspeed_mps',
-             _number(f'{_DRYDEN}.min_airspeed_mps', self.min_airspeed_mps, 0.0, strict=True))
+                _set(self, name, checked_number(f'{_DRYDEN}.{name}', getattr(self, name), 0.0))
+        _set(self, 'min_airspeed_mps', checked_number(
+            f'{_DRYDEN}.min_airspeed_mps', self.min_airspeed_mps, 0.0, strict=True))
 
 
 def dryden_scales(params: DrydenParams) -> tuple[np.ndarray, np.ndarray]:
@@ -274,14 +274,14 @@ class DrydenTurbulence:
 
     Turbulence axes (MIL-F-8785C low altitude): u along the horizontal direction of the mean
     wind (world x if it has none), w up, v = w x u. V = max(|mean wind|, min_airspeed).
-    The mean itself is NOT in the output (`make_wind` adds it as a ConstantWind). u, v are
-    first order, w second order; all are discretized exactly and start stationary, so sigma
-    is exact at any dt.
+    The mean itself is NOT in the output (`wind_spec.make_wind` adds it as a ConstantWind).
+    u, v are first order, w second order; all are discretized exactly and start stationary, so
+    sigma is exact at any dt.
     """
 
     def __init__(self, params: DrydenParams, dt_s: float, seed: Seed):
         self.params = params
-        self.dt_s = _number(f'{_DRYDEN}.dt_s', dt_s, 0.0, strict=True)
+        self.dt_s = checked_number(f'{_DRYDEN}.dt_s', dt_s, 0.0, strict=True)
         self.sigma_uvw_mps, self.length_uvw_m = dryden_scales(params)
         mean = np.array(params.mean_wind_world_mps)
         self.airspeed_mps = max(float(np.linalg.norm(mean)), params.min_airspeed_mps)
@@ -371,8 +371,8 @@ class GustParams:
     def __post_init__(self):
         _set(self, 'amplitude_world_mps',
              require_vector3(f'{_GUST}.amplitude_world_mps', self.amplitude_world_mps))
-        _set(self, 'start_s', _number(f'{_GUST}.start_s', self.start_s, 0.0))
-        _set(self, 'duration_s', _number(f'{_GUST}.duration_s', self.duration_s, 0.0, True))
+        _set(self, 'start_s', checked_number(f'{_GUST}.start_s', self.start_s, 0.0))
+        _set(self, 'duration_s', checked_number(f'{_GUST}.duration_s', self.duration_s, 0.0, True))
 
 
 class OneMinusCosineGust:

@@ -12,12 +12,9 @@ import sys
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 
 from vr_uav_msgs_py import cdr, topics
-from vr_uav_msgs_py.parameters import WIND
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, RoleNode, publish_description, run
 from vr_uav_msgs_py.ros_params import declare_parameters
 from vr_uav_sim.builders import build_wind
-
-SPECS = WIND
 
 
 class WindNode(RoleNode):
@@ -26,7 +23,7 @@ class WindNode(RoleNode):
     ROLE = 'wind'
 
     def configure(self):
-        self.params = declare_parameters(self, self.ROLE, SPECS)
+        self.params = declare_parameters(self, self.ROLE)
         self.wind = build_wind(self.params)
         self._received_ns = -1
         self._pending_ns = []       # stamps held until the output gate opens

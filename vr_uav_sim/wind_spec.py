@@ -10,7 +10,6 @@ import numpy as np
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.vehicle import require_vector3
 from vr_uav_sim.wind import (
-    _ZERO3,
     CompositeWind,
     ConstantWind,
     DrydenParams,
@@ -22,8 +21,8 @@ from vr_uav_sim.wind import (
     PaperWindProfile,
     Seed,
     WindModel,
-    _check_seed,
-    _number,
+    check_seed,
+    checked_number,
 )
 
 _VELOCITY_KEYS = ('amplitude_world_mps', 'wind_speed_20ft_mps', 'mean_wind_world_mps',
@@ -81,7 +80,8 @@ def _build_gust(spec, dt_s, seed, scale, path):
 
 
 def _build_constant(spec, dt_s, seed, scale, path):
-    velocity = _keys(spec, path, ('velocity_world_mps',)).get('velocity_world_mps', _ZERO3)
+    velocity = _keys(spec, path, ('velocity_world_mps',)).get('velocity_world_mps',
+                                                               (0.0, 0.0, 0.0))
     return ConstantWind(scale * np.array(require_vector3(f'{path}.velocity_world_mps', velocity)))
 
 
@@ -112,6 +112,6 @@ def make_wind(spec: Mapping, dt_s: float, seed: int, scale: float = 1.0) -> Wind
     (key 'parts'). `scale` multiplies the paper wrench and every velocity of the physical
     models (Dryden's V and so its time constants L/V follow the scaled mean wind).
     """
-    dt_s = _number('wind.dt_s', dt_s, 0.0, strict=True)
-    scale = _number('wind.scale', scale, 0.0)
-    return _build(spec, dt_s, _check_seed('wind.seed', seed), scale, 'wind')
+    dt_s = checked_number('wind.dt_s', dt_s, 0.0, strict=True)
+    scale = checked_number('wind.scale', scale, 0.0)
+    return _build(spec, dt_s, check_seed('wind.seed', seed), scale, 'wind')
