@@ -11,11 +11,16 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from vr_uav_msgs_py.params_file import config_dir, node_parameters, read_params_files
+
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
 
 _DOMAINS = itertools.count(1)
+# What a process that ended badly prints: a FATAL log line, a Python traceback, a C++
+# std::terminate.
+BAD_MARKS = ('FATAL', 'Traceback', 'terminate called')
 # The source tree: node processes started by the recorder tests import from it.
 SOURCE_ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,6 +69,17 @@ def context(child_env):
                signal_handler_options=SignalHandlerOptions.NO)
     yield context
     rclpy.try_shutdown(context=context)
+
+
+def base_parameters(role, namespace='/vr_uav'):
+    """{dotted name: value} that node `role` in `namespace` reads from the base config
+    (config/vr_uav.yaml) alone."""
+    return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), role, namespace)
+
+
+def bad_lines(text, marks=BAD_MARKS):
+    """The lines of `text` (a process's output) holding any of `marks`."""
+    return [line for line in text.splitlines() if any(mark in line for mark in marks)]
 
 
 def thread_nice_values(pid):

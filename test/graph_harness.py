@@ -122,10 +122,14 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
-    def record(self, topic, msg_class, qos):
-        """A list that receives every message on `topic` (absolute name)."""
+    def record(self, topic, msg_class, qos, with_info=False):
+        """A list that receives every message on `topic` (absolute name); with_info: each as
+        (message, rclpy's message info dict: 'source_timestamp' = the publisher's system
+        clock at publishing, ns, ...)."""
         received = []
-        self.node.create_subscription(msg_class, topic, received.append, qos)
+        callback = ((lambda msg, info: received.append((msg, info))) if with_info
+                    else received.append)
+        self.node.create_subscription(msg_class, topic, callback, qos)
         return received
 
     def spin_until(self, condition, what, graph=None, running=(), timeout_s=DEADLINE_S):

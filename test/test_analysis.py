@@ -94,8 +94,12 @@ def _tick_messages(data, k, stamp, included):
 
 
 def write_known_bag(bag_dir, controller='arcfc', vehicle='vr_uav', scale=1.0,
-                    included=ALL_TOPICS):
-    """A bag of TICKS ticks holding known_arrays(scale); returns those arrays."""
+                    included=ALL_TOPICS, extra=lambda k: ()):
+    """A bag of TICKS ticks holding known_arrays(scale); returns those arrays.
+
+    extra(k): (relative topic, rclpy message or CDR bytes, log time ns) written after tick
+    k's messages.
+    """
     data = known_arrays(scale)
     with BagWriter(bag_dir) as bag:
         for document in _descriptions(controller, vehicle):
@@ -105,6 +109,11 @@ def write_known_bag(bag_dir, controller='arcfc', vehicle='vr_uav', scale=1.0,
             bag.write_msg('/clock', conv.clock_to_msg(stamp), stamp)
             for topic, msg in _tick_messages(data, k, stamp, included):
                 bag.write_msg(f'{NS}/{topic}', msg, stamp)
+            for topic, msg, log_time_ns in extra(k):
+                if isinstance(msg, bytes):
+                    bag.write(f'{NS}/{topic}', msg, log_time_ns)
+                else:
+                    bag.write_msg(f'{NS}/{topic}', msg, log_time_ns)
     return data
 
 
@@ -156,7 +165,7 @@ def test_metrics_of_the_known_bag_are_exact(bags):
     assert metrics['saturated_fraction'] == 30 / TICKS
 
 
-def _foreign_messages(data, k):
+def _foreign_messages(k):
     """(relative topic, rclpy message or CDR bytes, log time ns) a foreign node adds after tick
     k's messages; each comment names why the analysis skips it."""
     stamp = k * TICK_NS
@@ -196,21 +205,8 @@ def test_foreign_and_malformed_messages_are_skipped_with_counts_and_the_metrics_
     """The known ARCFC bag with a foreign node's messages in it: every one is skipped and
     counted by reason, except the one stamped between two ticks (a limit of the rule), and
     the metrics are the clean bag's."""
-    data = known_arrays(1.0)
     bag_dir = tmp_path / 'bag'
-    with BagWriter(bag_dir) as bag:
-        for document in _descriptions('arcfc', 'vr_uav'):
-            bag.write_msg(f'{NS}/description', conv.description_to_msg(document), 0)
-        for k in range(TICKS):
-            stamp = k * TICK_NS
-            bag.write_msg('/clock', conv.clock_to_msg(stamp), stamp)
-            for topic, msg in _tick_messages(data, k, stamp, ALL_TOPICS):
-                bag.write_msg(f'{NS}/{topic}', msg, stamp)
-            for topic, msg, log_time_ns in _foreign_messages(data, k):
-                if isinstance(msg, bytes):
-                    bag.write(f'{NS}/{topic}', msg, log_time_ns)
-                else:
-                    bag.write_msg(f'{NS}/{topic}', msg, log_time_ns)
+    data = write_known_bag(bag_dir, 'arcfc', 'vr_uav', 1.0, extra=_foreign_messages)
     log = load_flight(bag_dir)
     assert log.skipped == {
         f'{NS}/odom': {'duplicate stamp': 3, 'malformed': 1},

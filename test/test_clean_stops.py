@@ -14,13 +14,13 @@ also moves where a second signal lands in the teardown.
 """
 import json
 import os
-from pathlib import Path
 import signal
 import subprocess
 import sys
 import threading
 import time
 
+from conftest import SOURCE_ROOT, bad_lines
 import pytest
 from rcl_interfaces.srv import GetParameters
 import rclpy
@@ -30,11 +30,9 @@ from std_msgs.msg import String
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import METADATA_FILE, BagReader, BagWriter
 
-ROOT = Path(__file__).resolve().parent.parent
-BASE = ROOT / 'config' / 'vr_uav.yaml'
+BASE = SOURCE_ROOT / 'config' / 'vr_uav.yaml'
 START_TIMEOUT_S = 120.0   # a batch of processes importing scipy at once on two cores
 EXIT_TIMEOUT_S = 60.0     # generous: the recorder drains; a stop normally takes < 1 s
-BAD = ('FATAL', 'Traceback', 'terminate called')
 INT, TERM = signal.SIGINT, signal.SIGTERM
 ROLE_MODULES = {'arcfc_node': 'vr_uav_control.arcfc_node', 'plant_node': 'vr_uav_sim.plant_node',
                 'wind_node': 'vr_uav_sim.wind_node',
@@ -177,7 +175,8 @@ class Probe:
 
 
 @pytest.fixture
-def probe(context):
+def up_probe(context):
+    """A Probe (this module's: it tells when processes are up) in the test's context."""
     probe = Probe(context)
     yield probe
     probe.close()
@@ -221,7 +220,7 @@ def problems(run, signals):
     SIGTERM), so the stop may name any of them."""
     output = run.output()
     found = [f'exit code {run.process.returncode}'] if run.process.returncode != 0 else []
-    found += [line for line in output.splitlines() if any(word in line for word in BAD)]
+    found += bad_lines(output)
     said = {stop_sentence(run.kind, signum) for signum in signals}
     if not any(sentence in output for sentence in said):
         found.append(f'none of the lines {sorted(said)}')
@@ -233,10 +232,10 @@ def label(kind, signals, gap_s):
 
 
 @pytest.mark.parametrize('kind', KINDS)
-def test_every_signal_pattern_stops_the_node_cleanly(launcher, probe, kind):
+def test_every_signal_pattern_stops_the_node_cleanly(launcher, up_probe, kind):
     """16 processes of `kind` at once, each stopped by its PATTERNS entry."""
     runs = [launcher(kind, label(kind, signals, gap_s)) for signals, gap_s in PATTERNS]
-    probe.wait_up(runs)
+    up_probe.wait_up(runs)
     stop_all(runs, [(run.process, signals, gap_s)
                     for run, (signals, gap_s) in zip(runs, PATTERNS, strict=True)])
     found = [line for run, (signals, _) in zip(runs, PATTERNS, strict=True)
@@ -244,12 +243,13 @@ def test_every_signal_pattern_stops_the_node_cleanly(launcher, probe, kind):
     assert not found, '\n'.join(found)
 
 
-def test_a_sigint_to_the_group_of_a_forwarding_parent_stops_the_node_cleanly(launcher, probe):
+def test_a_sigint_to_the_group_of_a_forwarding_parent_stops_the_node_cleanly(launcher,
+                                                                           up_probe):
     """`timeout -s INT ros2 run ...`: the node gets the group's SIGINT and, a moment later,
     the one its parent forwards; the parent exits with the node's code."""
     runs = [launcher(kind, f'forwarded {kind} #{n}', forwarded=True)
             for kind in KINDS for n in range(FORWARDED_PER_KIND)]
-    probe.wait_up(runs)
+    up_probe.wait_up(runs)
     for run in runs:
         os.killpg(run.process.pid, signal.SIGINT)
     stop_all(runs, [])
@@ -303,7 +303,7 @@ def test_the_whole_graph_interrupted_mid_run_stops_cleanly_and_closes_the_bag(
     assert stopped == {'codes': dict.fromkeys(GRAPH_ROLES, 0), 'failures': []}, errors
     for role in GRAPH_ROLES:
         log = (out / 'logs' / f'{role}.log').read_text(encoding='utf-8')
-        assert not [line for line in log.splitlines() if any(word in line for word in BAD)], log
+        assert not bad_lines(log), log
         assert ('messages into' if role == 'recorder' else 'stopping on SIGINT') in log, log
     assert (out / 'bag' / METADATA_FILE).exists()
     bag = BagReader(out / 'bag')
@@ -319,7 +319,8 @@ def test_a_node_whose_configuration_fails_exits_2_with_one_sentence(child_env):
         timeout=START_TIMEOUT_S, check=False)
     output = result.stdout + result.stderr
     assert result.returncode == 2, output
-    assert not [word for word in ('Traceback', 'terminate called') if word in output], output
+    # Its one sentence is a FATAL line: only a traceback or a terminate is bad here.
+    assert not bad_lines(output, ('Traceback', 'terminate called')), output
     assert output.strip().splitlines() == [output.strip()]
     assert output.startswith('[FATAL]') and output.strip().endswith(
         "controller must be one of arcfc, cfc, smc (got 'nope')"), output

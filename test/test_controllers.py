@@ -2,6 +2,7 @@
 from dataclasses import replace
 import math
 
+from conftest import base_parameters
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -17,13 +18,12 @@ from vr_uav_control.controllers import (
 )
 from vr_uav_control.errors import ControlError
 from vr_uav_control.model import NominalModel, body_wrench, generalized_input
-from vr_uav_msgs_py.params_file import config_dir, nest, node_parameters, read_params_files
+from vr_uav_msgs_py.params_file import nest
 from vr_uav_sim.vehicle import VehicleParams
 
 VEHICLE = VehicleParams()
 # The gains of the base config (config/vr_uav.yaml), their one table.
-BASE_GAINS = ControllerGains.from_mapping(nest(node_parameters(read_params_files(
-    [config_dir() / 'vr_uav.yaml']), 'controller', '/vr_uav'), 'gains'))
+BASE_GAINS = ControllerGains.from_mapping(nest(base_parameters('controller'), 'gains'))
 MODEL = NominalModel(VEHICLE)
 HOLD = Reference(np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0]), np.zeros(6), np.zeros(6))
 

@@ -21,6 +21,9 @@ NOT_CORE = ('_node', 'bringup', 'recorder', 'player', 'offline', 'tick_messages'
 # vr_uav_msgs_py modules that are plain data or plain YAML: cores may read them.
 PURE_MSGS = ('vr_uav_msgs_py.errors', 'vr_uav_msgs_py.params_file', 'vr_uav_msgs_py.parameters',
              'vr_uav_msgs_py.roster')
+# The core blocker: ROS, the message packages and vr_uav_msgs_py except its pure data modules.
+CORE_BLOCKED = ('rclpy', 'rosidl_runtime_py', 'vr_uav_msgs_py', '_msgs')
+CORE_ALLOWED = ('vr_uav_msgs_py', *PURE_MSGS)
 
 BLOCKER = """
 import importlib.abc, sys
@@ -60,9 +63,7 @@ def core_modules():
 def test_core_modules_do_not_import_ros():
     modules = core_modules()
     assert 'vr_uav_sim.plant' in modules and 'vr_uav_control.controllers' in modules
-    result = _import_blocked(('rclpy', 'rosidl_runtime_py', 'vr_uav_msgs_py', '_msgs'),
-                             modules + list(PURE_MSGS),
-                             allowed=('vr_uav_msgs_py', *PURE_MSGS))
+    result = _import_blocked(CORE_BLOCKED, modules + list(PURE_MSGS), allowed=CORE_ALLOWED)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == f'imported {len(modules) + len(PURE_MSGS)}'
 
@@ -83,20 +84,21 @@ def test_vr_uav_msgs_py_imports_with_both_higher_layers_blocked():
     assert result.stdout.strip() == f'imported {len(modules)}'
 
 
-@pytest.mark.parametrize('blocked, module', [
-    (('rclpy',), 'vr_uav_msgs_py.conversions'),
-    (('vr_uav_control',), 'vr_uav_control.lockstep'),
-    (('vr_uav_sim',), 'vr_uav_msgs_py.recorder_node'),
+@pytest.mark.parametrize('blocked, allowed, module, refused', [
+    # conversions builds ROS messages and topics' QoS profiles: it imports rclpy.
+    (('rclpy',), (), 'vr_uav_msgs_py.conversions', 'rclpy'),
+    # lockstep runs the truth cores (vr_uav_sim.builders; the allocator it imports first
+    # already needs vr_uav_sim.actuators).
+    (('vr_uav_sim',), (), 'vr_uav_control.lockstep', 'vr_uav_sim'),
+    # offline is in an allowed package but reads and writes bags: a non-pure vr_uav_msgs_py
+    # submodule (flight_log's vr_uav_msgs_py.cdr today).
+    (CORE_BLOCKED, CORE_ALLOWED, 'vr_uav_control.offline', 'vr_uav_msgs_py.'),
 ])
-def test_the_blocker_does_block(blocked, module):
-    """A module that does import the blocked layer fails (recorder_node: only when the layer
-    is imported; so this case must pass, and proves the others are not vacuous)."""
-    result = _import_blocked(blocked, [module])
-    if module == 'vr_uav_msgs_py.recorder_node':
-        assert result.returncode == 0, result.stderr
-    else:
-        assert result.returncode != 0
-        assert 'blocked import of' in result.stderr
+def test_the_blocker_does_block(blocked, allowed, module, refused):
+    """A module that imports a blocked layer fails to import: the blocker is not vacuous."""
+    result = _import_blocked(blocked, [module], allowed)
+    assert result.returncode != 0, result.stdout
+    assert f'blocked import of {refused}' in result.stderr, result.stderr
 
 
 HEAVY = ('mcap', 'scipy.optimize', 'matplotlib', 'vr_uav_control.offline', 'vr_uav_msgs_py.bag')
@@ -118,5 +120,6 @@ print(' '.join(name for name in sys.argv[2:] if name in sys.modules))
 ])
 def test_node_modules_load_only_the_stacks_they_use(module, allowed):
     result = subprocess.run([sys.executable, '-c', LOADED, module, *HEAVY], capture_output=True,
-                            text=True, check=True)
+                            text=True, check=False)
+    assert result.returncode == 0, result.stderr
     assert set(result.stdout.split()) == set(allowed)

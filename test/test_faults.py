@@ -10,7 +10,6 @@ stopped with SIGTERM mid-run leaves a bag holding a prefix of what was published
 """
 import re
 import signal
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
@@ -145,12 +144,9 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
                                topics.qos_for(topics.DIAGNOSTICS))
     start(graph, probe)
     clocks = probe.record(topics.CLOCK, Clock, LOCKSTEP_QOS)
-    # (wall s on arrival, /clock ns): volatile, so that only live ticks come, with their time
-    timed_clocks = []
-    probe.node.create_subscription(
-        Clock, topics.CLOCK,
-        lambda msg: timed_clocks.append((time.monotonic(), conv.clock_from_msg(msg))),
-        topics.LOCKSTEP_QOS)
+    # (Clock, info): its source timestamp is when the plant published it, whatever the lag of
+    # this probe under load
+    timed_clocks = probe.record(topics.CLOCK, Clock, topics.LOCKSTEP_QOS, with_info=True)
     odoms = probe.record(absolute(topics.ODOM), Odometry, LOCKSTEP_QOS)
     winds, before = kill_wind_mid_run(graph, probe, diagnostics)
     others = [role for role in ROLES if role != 'wind']
@@ -175,13 +171,14 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
     assert len(moved) == 2 and np.linalg.norm(moved[1] - moved[0]) > 0.01
     assert max(stamp(msg) for msg in winds) <= stall_ns
     # Paced at real time: one tick per control period of wall time, a rate ratio from the
-    # /clock arrivals here over the first second of paced ticks (pacing from the end of each
-    # step once ran at about half of it).
+    # /clock publication times (source timestamps) over the first second of paced ticks
+    # (pacing from the end of each step once ran at about half of it).
     paced_ns = stall_ns + 250 * PERIOD_NS
-    probe.spin_until(lambda: timed_clocks and timed_clocks[-1][1] >= paced_ns,
-                     '/clock 1 s past the stall', graph, others)
-    paced = [(wall_s, clock_ns) for wall_s, clock_ns in timed_clocks
-             if stall_ns < clock_ns <= paced_ns]
+    probe.spin_until(lambda: timed_clocks and conv.clock_from_msg(timed_clocks[-1][0])
+                     >= paced_ns, '/clock 1 s past the stall', graph, others)
+    paced = [(info['source_timestamp'] * 1e-9, conv.clock_from_msg(msg))
+             for msg, info in timed_clocks if stall_ns < conv.clock_from_msg(msg) <= paced_ns]
+    assert paced, f'no /clock stamped in ({stall_ns}, {paced_ns}] ns reached the probe'
     (first_s, first_ns), (last_s, last_ns) = paced[0], paced[-1]
     rate = (last_ns - first_ns) * 1e-9 / (last_s - first_s)
     assert last_ns - first_ns >= 200 * PERIOD_NS and 0.7 <= rate <= 1.3, rate

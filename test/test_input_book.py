@@ -65,15 +65,14 @@ def assert_values(values, tick, lost=()):
         np.testing.assert_array_equal(got, expected)
 
 
-def stall(tick, missing, policy='continue', period_s=PERIOD_S):
-    sentence = (f'lockstep stalled at tick {tick} (t = {tick * period_s:.3f} s): no '
-                f'{", ".join(missing)} stamped t within lockstep_timeout_s = {TIMEOUT_S} s')
-    if policy == 'continue':
-        names = ['hover-hold (m g / 4 per rotor, tilts 0)' if topic == ACTUATOR_CMD else 'zero'
-                 for topic in missing]
-        sentence += (f'; flying on with {", ".join(names)} in its place, paced at real time, '
-                     'until it returns (lost_input_policy continue)')
-    return sentence
+def stall(tick, missing, period_s=PERIOD_S):
+    """The lost-input sentence under lost_input_policy continue."""
+    names = ['hover-hold (m g / 4 per rotor, tilts 0)' if topic == ACTUATOR_CMD else 'zero'
+             for topic in missing]
+    return (f'lockstep stalled at tick {tick} (t = {tick * period_s:.3f} s): no '
+            f'{", ".join(missing)} stamped t within lockstep_timeout_s = {TIMEOUT_S} s'
+            f'; flying on with {", ".join(names)} in its place, paced at real time, '
+            'until it returns (lost_input_policy continue)')
 
 
 def run_to(the_book, ticks, now_s=0.0):
@@ -140,8 +139,10 @@ def test_abort_fails_with_one_sentence_naming_the_missing_inputs():
     run_to(the_book, 5, now_s=1.0)
     feed(the_book, 5, 1.0, (ACTUATOR_CMD,))
     assert the_book.check(1.0 + TIMEOUT_S - 0.001) == Verdict()
+    # The one sentence written out (the other tests build theirs with stall()).
     assert the_book.check(1.0 + TIMEOUT_S + 0.25) == Verdict(
-        fail=stall(5, [WIND_WRENCH, WIND_VELOCITY], 'abort'))
+        fail='lockstep stalled at tick 5 (t = 0.020 s): no wind/wrench, wind/velocity stamped '
+             't within lockstep_timeout_s = 4.0 s')
     assert not the_book.lost and the_book.take(9.0) is None
 
 
@@ -153,15 +154,13 @@ def test_continue_substitutes_hover_hold_and_zero_wind_paced_one_tick_per_period
     assert_values(the_book.take(lost_s), 3, lost=TOPICS)
     # A timer firing every control period, each firing a little late and the step taking
     # part of a period: one tick per firing, the due times on their fixed schedule.
-    ticks = 0
     for firing in range(1, 251):
         now_s = lost_s + firing * PERIOD_S
         assert the_book.take(now_s - 1e-6) is None            # not due yet
         values = the_book.take(now_s + 0.3 * PERIOD_S)
         assert_values(values, 3 + firing, lost=TOPICS)
-        ticks += 1
         assert the_book.take(now_s + 0.9 * PERIOD_S) is None  # one tick per period
-    assert ticks == 250 and the_book.tick == 254              # 1 s of sim in 1 s of now_s
+    assert the_book.tick == 254  # 1 s of sim in 1 s of now_s
 
 
 def test_pacing_keeps_its_schedule_through_late_ticks_and_restarts_after_a_stall():
@@ -202,6 +201,7 @@ def taken_on_grid(the_book, from_s):
 
 def test_a_paced_run_stalled_longer_than_pace_make_up_s_makes_up_only_that():
     # 3 ms ticks: PACE_MAKE_UP_S (0.1 s) is 33.3 of them, so no due time falls on the grid.
+    assert PACE_MAKE_UP_S == 0.1
     the_book = book(period_ns=3_000_000)
     run_to(the_book, 1)
     lost_s = lose(the_book, [WIND_WRENCH, WIND_VELOCITY], 0.0)
@@ -209,7 +209,6 @@ def test_a_paced_run_stalled_longer_than_pace_make_up_s_makes_up_only_that():
     # A 1 s stall: the tick that was due, 33 + 1 made-up ticks at once, then one per period
     # on the schedule restarted 0.1 s back (the next due 0.667 periods on).
     assert taken_on_grid(the_book, lost_s + 1.0005) == [0.0] * 35 + [0.7, 1.68, 2.73]
-    assert PACE_MAKE_UP_S == 0.1
 
 
 def test_lost_inputs_rejoin_at_the_current_stamp_and_lockstep_resumes():

@@ -1,6 +1,7 @@
 """Property tests: finite in, finite out; limits always hold (hypothesis)."""
 import math
 
+from conftest import base_parameters
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -8,14 +9,13 @@ import numpy as np
 from vr_uav_control.allocator import Allocator
 from vr_uav_control.controllers import Controller, ControllerGains, Reference
 from vr_uav_control.model import NominalModel
-from vr_uav_msgs_py.params_file import config_dir, nest, node_parameters, read_params_files
+from vr_uav_msgs_py.params_file import nest
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.vehicle import VehicleParams
 
 VEHICLE = VehicleParams()
 # The gains of the base config (config/vr_uav.yaml), their one table.
-BASE_GAINS = ControllerGains.from_mapping(nest(node_parameters(read_params_files(
-    [config_dir() / 'vr_uav.yaml']), 'controller', '/vr_uav'), 'gains'))
+BASE_GAINS = ControllerGains.from_mapping(nest(base_parameters('controller'), 'gains'))
 LIMITS = ActuatorParams(thrust_min_n=0.5, thrust_max_n=40.0, tilt_max_rad=math.radians(60.0))
 finite = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e6, max_value=1e6)
 pitch = st.floats(-math.radians(79.9), math.radians(79.9))

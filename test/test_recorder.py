@@ -106,10 +106,12 @@ class Source:
         for publisher, name in zip(self.described, OTHER_NODES, strict=True):
             publisher.publish(conv.description_to_msg({'node': name, 'parameters': {}}))
 
-    def wait_matched(self, processes):
-        """Until every recorder subscribes to every topic (and to /clock for use_sim_time)."""
+    def wait_matched(self, processes, extra=()):
+        """Until every recorder subscribes to every topic (and to /clock for use_sim_time), and
+        to the `extra` publishers of the test (created on the test's node or another one)."""
         per_recorder = [(self.clock, 2), (self.odom, 1), (self.joints, 1), (self.eta, 1),
-                        (self.strings, 1)] + [(publisher, 1) for publisher in self.described]
+                        (self.strings, 1)] + [(publisher, 1) for publisher in
+                                              (*self.described, *extra)]
         deadline = time.monotonic() + MATCH_TIMEOUT_S
         while any(publisher.get_subscription_count() < count * len(processes)
                   for publisher, count in per_recorder):
@@ -302,11 +304,7 @@ def test_eta_hat_is_logged_at_the_wrench_cmd_published_before_it(context, start_
     wrench = source.node.create_publisher(WrenchStamped, WRENCH, topics.LOCKSTEP_QOS)
     try:
         process = start_recorder(bag_dir)
-        source.wait_matched([process])
-        deadline = time.monotonic() + MATCH_TIMEOUT_S
-        while wrench.get_subscription_count() < 1:
-            assert time.monotonic() < deadline, 'the recorder did not subscribe wrench_cmd'
-            time.sleep(0.02)
+        source.wait_matched([process], extra=[wrench])
         source.handshake()
         wrench.publish(conv.wrench_to_msg(0, [-1, 0, 0], [0, 0, 0], 'base_link'))
         assert wrench.wait_for_all_acked(ACK_TIMEOUT)
@@ -335,11 +333,7 @@ def test_a_second_writer_is_said_and_counts_no_false_loss(context, start_recorde
     foreign = foreign_node.create_publisher(Odometry, ODOM, topics.LOCKSTEP_QOS)
     try:
         process = start_recorder(bag_dir)
-        source.wait_matched([process])
-        deadline = time.monotonic() + MATCH_TIMEOUT_S
-        while foreign.get_subscription_count() < 1:
-            assert time.monotonic() < deadline, 'the recorder did not match the second writer'
-            time.sleep(0.02)
+        source.wait_matched([process], extra=[foreign])
         source.handshake()
         foreign.publish(conv.odom_to_msg(0, [-2, 0, 0], [1, 0, 0, 0], [0, 0, 0], [0, 0, 0]))
         assert foreign.wait_for_all_acked(ACK_TIMEOUT)
@@ -362,6 +356,10 @@ def test_a_second_writer_is_said_and_counts_no_false_loss(context, start_recorde
     assert positions.count(-3) == TICKS // 100
     assert [x for x in positions if x >= 0] == list(range(TICKS))
     assert 'never received' not in stderr and 'the bag misses' not in stderr, stderr
+    # The handshake probes (source -1, then the foreign -2 once -1 was acknowledged): each its
+    # stream's #1, taken and so recorded (the per-stream figures below count them), first in
+    # the bag: log time 0, ties in arrival order.
+    assert positions[:2] == [-1, -2], positions
     said = [line for line in stderr.splitlines() if 'so another writer publishes' in line]
     assert len(said) == 1 and f'{ODOM}: message #1 is not above the newest #' in said[0]
     assert 'publishers now: /elsewhere/intruder, /vr_uav/recorder_test_source)' in said[0]

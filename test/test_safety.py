@@ -1,6 +1,7 @@
 """The failsafe cores (vr_uav_control.safety) without ROS: supervisor, guard, limits."""
 import math
 
+from conftest import base_parameters
 import numpy as np
 import pytest
 
@@ -15,7 +16,6 @@ from vr_uav_control.safety import (
     hover_hold_wrench,
 )
 from vr_uav_control.scenario import build_supervised_controller
-from vr_uav_msgs_py.params_file import config_dir, node_parameters, read_params_files
 from vr_uav_sim.builders import vehicle
 from vr_uav_sim.stepping import hover_hold_command
 
@@ -24,8 +24,7 @@ WEIGHT_N = 6.73 * 9.8          # Table 1 m g
 
 @pytest.fixture
 def params():
-    return node_parameters(read_params_files([config_dir() / 'vr_uav.yaml']), 'controller',
-                           '/vr_uav')
+    return base_parameters('controller')
 
 
 def hover_state(z=5.0):

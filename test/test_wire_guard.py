@@ -12,9 +12,10 @@ import subprocess
 import sys
 import time
 
-from conftest import SOURCE_ROOT
+from conftest import SOURCE_ROOT, bad_lines
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
+from graph_harness import absolute
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
@@ -32,6 +33,7 @@ from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS
+from vr_uav_msgs_py.roster import ROLE_NAMES
 from vr_uav_msgs_py.wire_guard import (
     UNKNOWN_NAME,
     UNKNOWN_NAMESPACE,
@@ -217,7 +219,6 @@ def test_a_restarted_writer_starts_a_stream_and_old_streams_are_forgotten_beyond
 
 # --- a foreign node on a lockstep run -----------------------------------------------------
 
-NAMESPACE = topics.DEFAULT_NAMESPACE
 DURATION_S = 2.0
 PERIOD_NS = 4_000_000           # 250 Hz (paper_6_3)
 RUN_TIMEOUT_S = 300.0
@@ -233,10 +234,6 @@ CLASSES = {topics.ACTUATOR_CMD: JointState, topics.WIND_WRENCH: WrenchStamped,
            topics.WRENCH_CMD: WrenchStamped}
 NAN3 = [math.nan] * 3
 _DOMAINS = itertools.count(1)
-
-
-def absolute(topic):
-    return topics.full_name(NAMESPACE, topic)
 
 
 def domain_id():
@@ -283,8 +280,13 @@ def malformed_messages(now_ns):
 
 
 class Intruder:
-    """A foreign node on the graph's domain: publishes on five lockstep topics with the
-    graph's QoS, listens to /clock and /diagnostics."""
+    """A foreign node on the graph's domain: listens to /clock and /diagnostics; publishes on
+    five lockstep topics with the graph's QoS once add_publishers() made its writers.
+
+    Each reader of the graph says a foreign writer once, on a VOLATILE /diagnostics writer:
+    the writers are made only once this node's /diagnostics reader has matched the graph's
+    (hears_the_graph()), or that status could go out before and be lost.
+    """
 
     def __init__(self, domain):
         self.context = rclpy.Context()
@@ -294,13 +296,12 @@ class Intruder:
                                       context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.publishers = {topic: self.node.create_publisher(cls, absolute(topic), LOCKSTEP_QOS)
-                           for topic, cls in CLASSES.items()}
+        self.publishers = {}
         self.clock_ns = None
         self.statuses = []
         self.published = {}
         self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, LOCKSTEP_QOS)
-        self.node.create_subscription(
+        self.diagnostics = self.node.create_subscription(
             DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
             QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
 
@@ -310,10 +311,25 @@ class Intruder:
     def _on_diagnostics(self, msg):
         self.statuses += [(s.name, s.level, s.message) for s in msg.status]
 
+    def hears_the_graph(self):
+        """The graph ticks (a /clock came: every node is configured, its /diagnostics writers
+        made) and this node's /diagnostics reader has matched every one of those writers
+        that discovery lists for the graph's nodes, each node having at least one."""
+        if self.clock_ns is None:
+            return False
+        writers = [info for info in self.node.get_publishers_info_by_topic(topics.DIAGNOSTICS)
+                   if info.node_name in ROLE_NAMES]
+        return ({info.node_name for info in writers} == set(ROLE_NAMES)
+                and self.diagnostics.get_publisher_count() >= len(writers))
+
+    def add_publishers(self):
+        self.publishers = {topic: self.node.create_publisher(cls, absolute(topic), LOCKSTEP_QOS)
+                           for topic, cls in CLASSES.items()}
+
     def matched(self):
         """Each publisher has the graph's reader and the recorder."""
-        return all(publisher.get_subscription_count() >= 2
-                   for publisher in self.publishers.values())
+        return bool(self.publishers) and all(publisher.get_subscription_count() >= 2
+                                             for publisher in self.publishers.values())
 
     def publish_all(self):
         """Every variant on its topic, acknowledged by every reader."""
@@ -360,6 +376,8 @@ def intruded_run(out_dir):
     try:
         while process.poll() is None and time.monotonic() < deadline:
             intruder.executor.spin_once(timeout_sec=0.01)
+            if not intruder.publishers and intruder.hears_the_graph():
+                intruder.add_publishers()
             ticking = intruder.clock_ns is not None and intruder.clock_ns >= (
                 FIRST_TICKS * PERIOD_NS)
             if not intruder.published and ticking and intruder.matched():
@@ -421,8 +439,7 @@ def test_no_node_crashed(runs):
     for run in ('clean', 'intruded'):
         for log in sorted((root / run / 'logs').glob('*.log')):
             text = log.read_text(encoding='utf-8')
-            for mark in ('Traceback', 'FATAL', 'terminate called'):
-                assert mark not in text, f'{run}/{log.name}: {mark}\n{text[-3000:]}'
+            assert not bad_lines(text), f'{run}/{log.name}: {bad_lines(text)}\n{text[-3000:]}'
 
 
 def test_every_reader_said_its_drops_and_the_foreign_writer(runs):
