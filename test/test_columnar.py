@@ -14,7 +14,7 @@ from sensor_msgs.msg import JointState, RegionOfInterest
 from std_msgs import msg as std
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from vr_uav_msgs_py import columnar
+from vr_uav_msgs_py import cdr_layout, columnar
 from vr_uav_msgs_py.columnar import extract
 
 BATCH = 200
@@ -213,7 +213,7 @@ def test_dtypes_and_shapes():
     (std.Int64, np.int64), (std.UInt64, np.uint64), (std.Float32, np.float64),
 ])
 def test_every_numeric_type(msg_class, dtype, deserializations):
-    wire = np.dtype(columnar._NUMERIC[msg_class.SLOT_TYPES[0].typename][0])
+    wire = np.dtype(cdr_layout.NUMERIC[msg_class.SLOT_TYPES[0].typename][0])
     rng = np.random.default_rng(wire.itemsize)
     values = np.frombuffer(rng.bytes(BATCH * wire.itemsize), wire)
     if wire.kind == 'f':

@@ -31,7 +31,7 @@ from std_msgs.msg import Float64, String
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader
-from vr_uav_msgs_py.recorder_node import (
+from vr_uav_msgs_py.recording import (
     TAKEOVER_NS,
     HeaderlessClock,
     header_stamp_ns,

@@ -23,18 +23,9 @@ second writer on a lockstep topic (a foreign node, or a restarted one) is said (
 topic's publishers at that moment) instead of counting the distance between two writers'
 numbers as lost messages, and losses are given per stream.
 
-Log time = sim time. A message that opens with a std_msgs/Header or is a rosgraph_msgs/Clock
-is logged at the stamp read straight from its CDR bytes. A header-less message (Float64,
-Float64MultiArray, String) is logged at the newest stamped message of its "clock" PUBLISHED
-before it: for controller/eta_hat and controller/constraint_error that is wrench_cmd, which
-the controller publishes just before them in the same tick (topics.HEADERLESS_COMPANIONS;
-same thread, so no race; /clock instead while no wrench_cmd has come); for any other, /clock
-(0 before the first). "Before" is judged by the publishers' source timestamps (the system
-clock of the one host the graph runs on), so neither DDS retransmissions nor the order of
-serving the topics can shift it by a tick: it waits until a later clock has been taken
-(HeaderlessClock). The clock follows one writer stream: a foreign node's messages on the
-clock's topic time nothing; a restarted node's new writer is followed once it has been alone
-for TAKEOVER_NS.
+Log time = sim time, and each topic's message class and subscription QoS: the rules are in
+vr_uav_msgs_py.recording (a stamped message at its own stamp, a header-less one at the newest
+clock published before it).
 
 Shutdown: SIGINT and SIGTERM only flag a stop (rclpy's own handlers would shut the context
 down, leaving nothing to drain with). The recorder then keeps taking until nothing has come
@@ -47,11 +38,9 @@ A SIGKILL cannot be caught: the .mcap then holds every chunk completed so far (e
 written through to the file as it fills, `chunk_size_bytes`), but no summary, footer or
 metadata.yaml. `vr_uav_bag_recover BAG_DIR OUT_DIR` rebuilds a bag from those chunks.
 """
-from collections import deque
 from contextlib import ExitStack
 import functools
 from pathlib import Path
-import struct
 import sys
 import time
 
@@ -61,7 +50,6 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
@@ -69,6 +57,15 @@ from vr_uav_msgs_py import rclpy_private, topics
 from vr_uav_msgs_py.bag import NS_PER_S, BagWriter
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.parameters import RECORDER_PARAMETERS
+from vr_uav_msgs_py.recording import (
+    HeaderlessClock,
+    companion_topic,
+    header_stamp_ns,
+    is_lockstep,
+    is_stamped,
+    subscription_qos,
+    topic_class,
+)
 from vr_uav_msgs_py.ros_node import (
     Diagnostics,
     StopSignals,
@@ -88,152 +85,6 @@ POLL_S = 0.1  # s, how often the record loop looks at the stop request and serve
 # came meanwhile at once, instead of waking (and taking a core from the lockstep chain) for
 # each of the graph's 11 messages per tick. Reader history holds what waits meanwhile.
 BATCH_S = 0.005
-# Reader history per topic: 40 s of 250 Hz ticks; memory is taken only by an actual backlog.
-RECORDER_DEPTH = 10_000
-# First field types whose leading builtin_interfaces/Time is the message's sim time.
-STAMPED_FIRST_FIELDS = ('std_msgs/Header', 'builtin_interfaces/Time')
-# Publication time (ns) over which another writer of a clock's topic, and not the followed
-# one, publishes before the header-less timing follows it (a restarted node). The graph's
-# writer publishes every tick (4 ms at 250 Hz), so a foreign one interleaved never gets it.
-TAKEOVER_NS = 100_000_000
-# CDR encapsulation id (its second byte; the first is 0) -> layout of (sec int32, nanosec
-# uint32): plain CDR and XCDR2 in either byte order. The stamp follows the 4-byte header.
-STAMP_LAYOUTS = {0x00: struct.Struct('>iI'), 0x01: struct.Struct('<iI'),
-                 0x06: struct.Struct('>iI'), 0x07: struct.Struct('<iI')}
-STAMP_OFFSET = 4
-STAMP_END = STAMP_OFFSET + 8
-
-
-def header_stamp_ns(cdr):
-    """Sim time (int ns) of the builtin_interfaces/Time that opens a CDR message.
-
-    None for an encapsulation other than plain CDR or XCDR2; a stamp before 0 gives 0 (a
-    bag's log time is unsigned).
-    """
-    layout = STAMP_LAYOUTS.get(cdr[1]) if cdr[0] == 0 and len(cdr) >= STAMP_END else None
-    if layout is None:
-        return None
-    sec, nanosec = layout.unpack_from(cdr, STAMP_OFFSET)
-    return max(sec * NS_PER_S + nanosec, 0)
-
-
-def is_stamped(msg_class):
-    """True if messages of msg_class open with a Header or a Time (e.g. rosgraph_msgs/Clock)."""
-    first_type = next(iter(msg_class.get_fields_and_field_types().values()), '')
-    return first_type in STAMPED_FIRST_FIELDS
-
-
-def topic_class(topic):
-    """Message class of absolute `topic`, matched on a vr_uav name in any namespace."""
-    for name, msg_class in topics.TOPIC_CLASSES.items():
-        if topics.is_topic(topic, name):
-            return msg_class
-    raise MsgsError(f"parameter 'topics' lists '{topic}', which is not a vr_uav topic "
-                    f"(known: {', '.join(topics.TOPIC_CLASSES)})")
-
-
-def companion_topic(topic):
-    """Absolute name of the stamped topic whose node publishes it right before header-less
-    `topic` in every tick (topics.HEADERLESS_COMPANIONS), or None."""
-    for name, companion in topics.HEADERLESS_COMPANIONS.items():
-        if topic.endswith('/' + name):
-            return topic[:-len(name)] + companion
-    return None
-
-
-def is_lockstep(topic):
-    """True for a lockstep topic (topics.LOCKSTEP_TOPICS), whose publication sequence numbers
-    then count every message each of its writers published (WriterStreams)."""
-    return any(topics.is_topic(topic, name) for name, _, _ in topics.LOCKSTEP_TOPICS)
-
-
-def subscription_qos(topic):
-    """The publishers' profile of `topic` with a RECORDER_DEPTH history: room for a latched
-    `description` from every node, or for seconds of lockstep ticks, arriving at once."""
-    offered = topics.qos_for(topic)
-    return QoSProfile(history=offered.history, reliability=offered.reliability,
-                      durability=offered.durability, depth=max(offered.depth, RECORDER_DEPTH))
-
-
-class HeaderlessClock:
-    """Log times of header-less messages: the stamp of the newest "clock" published before each.
-
-    The clock is a stamped stream of one publisher: /clock, or the stamped companion a node
-    publishes right before its header-less messages (topics.HEADERLESS_COMPANIONS). Times are
-    publication times (source timestamps, ns). An item waits until a clock published after it
-    has been taken: clocks come in order from one publisher, so by then every clock published
-    before it has been seen, whatever order the topics were served in. Items leave in arrival
-    order (per topic order kept); beyond `limit` waiting ones (no clock running), the oldest
-    leaves at once.
-
-    The clock follows one writer (`writer`: the recorder's WriterStream of the message): a
-    message of another writer on the clock's topic (a foreign node's) times nothing, unless
-    that writer's messages in a row, none of the followed one's in between, span TAKEOVER_NS
-    of publication time (the followed node stopped: a restarted node's new writer); it is
-    followed from then on, with those messages as clocks. So foreign messages between the
-    graph's ticks, a burst of them too, never time an item, whatever their stamps. Limit: a
-    foreign writer that publishes alone for that long while the whole graph stalls (a stopped
-    plant) takes the clock until the followed writer has been back as long.
-    """
-
-    def __init__(self, limit=RECORDER_DEPTH):
-        self._clocks = deque(maxlen=limit)  # (published ns, stamp ns), oldest first
-        self._waiting = deque()  # (item, published ns), arrival order
-        self._limit = limit
-        self._writer = None     # the writer followed
-        self._other = None      # another writer, and its clocks since the followed one's last
-        self._others = []
-
-    def add_clock(self, published_ns, stamp_ns, writer=None):
-        """Take a clock of `writer`; return the (item, log time ns) it settles, in arrival
-        order."""
-        clocks = [(published_ns, stamp_ns)]
-        if self._clocks and writer is not self._writer:
-            if writer is not self._other:
-                self._other, self._others = writer, []
-            self._others.append(clocks[0])
-            if published_ns - self._others[0][0] < TAKEOVER_NS:
-                return []
-            clocks = self._others
-        self._writer, self._other, self._others = writer, None, []
-        settled = []
-        for clock in clocks:
-            self._clocks.append(clock)
-            while self._waiting and self._waiting[0][1] < clock[0]:
-                settled.append(self._settle(*self._waiting.popleft()))
-        return settled
-
-    def add(self, item, published_ns):
-        """Queue a header-less item; return what must leave now (only past the limit)."""
-        self._waiting.append((item, published_ns))
-        if len(self._waiting) > self._limit:
-            return [self._settle(*self._waiting.popleft())]
-        return ()
-
-    @property
-    def paced(self):
-        """True once a clock has been taken."""
-        return bool(self._clocks)
-
-    def take_waiting(self):
-        """The waiting (item, published ns), removed (to be timed by another clock)."""
-        waiting = list(self._waiting)
-        self._waiting.clear()
-        return waiting
-
-    def flush(self):
-        """Every waiting item with the newest clock published before it (at shutdown)."""
-        settled = [self._settle(*entry) for entry in self._waiting]
-        self._waiting.clear()
-        return settled
-
-    def _settle(self, item, published_ns):
-        for clock_published_ns, stamp_ns in reversed(self._clocks):
-            if clock_published_ns <= published_ns:
-                return item, stamp_ns
-        return item, 0
-
-
 def _descriptor(description, **limits):
     return ParameterDescriptor(description=description, read_only=True, **limits)
 
