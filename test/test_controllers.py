@@ -19,6 +19,7 @@ from vr_uav_control.controllers import (
 from vr_uav_control.errors import ControlError
 from vr_uav_control.model import NominalModel, body_wrench, generalized_input
 from vr_uav_msgs_py.params_file import nest
+from vr_uav_sim.rotations import rotation_from_quaternion
 from vr_uav_sim.vehicle import VehicleParams
 
 VEHICLE = VehicleParams()
@@ -54,7 +55,7 @@ def test_scalar_model_terms_equal_the_matrix_forms(euler, rate):
 def test_quaternion_euler_round_trip(euler):
     rotation = kinematics.rotation_from_euler(euler)
     quaternion = kinematics.quaternion_from_euler(euler)
-    np.testing.assert_allclose(kinematics.rotation_from_quaternion(quaternion), rotation,
+    np.testing.assert_allclose(rotation_from_quaternion(quaternion), rotation,
                                atol=1e-14)
     np.testing.assert_allclose(kinematics.euler_from_quaternion(quaternion), euler, atol=1e-9)
 

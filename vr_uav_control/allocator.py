@@ -24,6 +24,7 @@ from scipy.optimize import minimize
 from vr_uav_control.errors import ControlError
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.actuators import ActuatorParams
+from vr_uav_sim.lanes import SCALAR, clamp, dot
 from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip, thrust_directions
 
 # Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:
@@ -81,6 +82,8 @@ class Allocator:
         # QUAV: u_i = T_i e_z, so the reachable rows are F_z, tau_x, tau_y, tau_z.
         self._quav_map = self.W[:, 2::3]
         self._quav_inverse = np.linalg.inv(self._quav_map[2:])
+        self.rows = AllocationRows(self.W_pinv.tolist(), self.W.tolist(),
+                                   self._quav_inverse.tolist(), self._quav_map.tolist())
         self._tan_alpha = math.tan(min(limits.tilt_max_rad, 0.5 * math.pi - 1e-6))
         self._sin_beta = math.sin(min(limits.tilt_max_rad, 0.5 * math.pi))
 
@@ -94,13 +97,22 @@ class Allocator:
         wrench = np.concatenate((force_body_n, torque_body_nm))
         if not all(map(math.isfinite, wrench.tolist())):   # 6 floats: cheaper than np.isfinite
             raise ControlError('wrench_cmd must be finite (got NaN or inf)')
+        values = wrench.tolist()
+        lim = self.limits
         if self.vehicle_kind == 'quav':
-            return self._allocate_quav(wrench)
-        u = self.W_pinv.dot(wrench)   # ndarray.dot: the BLAS call of `@`, less overhead
-        thrust, alpha, beta = _actuator_lists(u.reshape(ROTOR_COUNT, 3))
+            thrust, unallocated = quav_allocation_lanes(SCALAR, self.rows, values,
+                                                        lim.thrust_min_n, lim.thrust_max_n)
+            zeros = np.zeros(ROTOR_COUNT)
+            return Allocation(np.array(thrust), zeros, zeros.copy(), np.array(unallocated))
+        u, (thrust, alpha, beta), unallocated = pinv_allocation_lanes(SCALAR, self.rows, values)
         if self._within_limits(thrust, alpha, beta):
             return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
-                              wrench - self.W.dot(u))
+                              np.array(unallocated))
+        return self.allocate_limited(wrench, np.array(u))
+
+    def allocate_limited(self, wrench, u):
+        """The Allocation of `wrench` (6,) when the pseudo-inverse answer u (12,) breaks a
+        limit: the weighted problem of the module docstring, solved for this run alone."""
         thrust, alpha, beta = _actuator_values(self._solve_limited(wrench, u))
         lim = self.limits
         thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
@@ -163,29 +175,50 @@ class Allocator:
                               min(self.limits.thrust_max_n, 1e9))
         return hover.reshape(-1)
 
-    def _allocate_quav(self, wrench):
-        thrust = clip(self._quav_inverse @ wrench[2:], self.limits.thrust_min_n,
-                      self.limits.thrust_max_n)
-        zeros = np.zeros(ROTOR_COUNT)
-        return Allocation(thrust, zeros, zeros.copy(), wrench - self._quav_map @ thrust)
+
+@dataclass(frozen=True)
+class AllocationRows:
+    """The allocator's matrices as nested lists of numbers (floats, or lanes in the batched
+    engine), read row by row by the shared allocation functions."""
+
+    pinv: list         # W^+ (12 x 6)
+    effectiveness: list  # W (6 x 12)
+    quav_inverse: list   # inverse of W's F_z, tau rows at zero tilt (4 x 4)
+    quav_map: list       # W's columns of u_i = T_i e_z (6 x 4)
+
+
+def pinv_allocation_lanes(ops, rows: AllocationRows, wrench):
+    """u = W^+ w (12 numbers), its (thrust, alpha, beta) (4 numbers each; the inverse of
+    Eq. 6) and unallocated = w - W u (6), on numbers (floats or lanes)."""
+    u = [dot(row, wrench) for row in rows.pinv]
+    unallocated = [w - dot(row, u) for w, row in zip(wrench, rows.effectiveness, strict=True)]
+    return u, actuator_lanes(ops, u), unallocated
+
+
+def quav_allocation_lanes(ops, rows: AllocationRows, wrench, thrust_min_n, thrust_max_n):
+    """QUAV (tilts locked at 0): thrusts (4) solving the F_z and torque rows, clipped to the
+    limits, and the unallocated wrench (6)."""
+    thrust = [ops.minimum(ops.maximum(dot(row, wrench[2:]), thrust_min_n), thrust_max_n)
+              for row in rows.quav_inverse]
+    unallocated = [w - dot(row, thrust) for w, row in zip(wrench, rows.quav_map, strict=True)]
+    return thrust, unallocated
+
+
+def actuator_lanes(ops, u):
+    """(thrust N, alpha rad, beta rad), 4 numbers each, of the stacked rotor thrust vectors u
+    (12 numbers): the inverse of Eq. 6. A vector pointing down (u_z <= 0) gives
+    |alpha| > 90 deg, which every limit refuses."""
+    thrust, alpha, beta = [], [], []
+    for rotor in range(ROTOR_COUNT):
+        ux, uy, uz = u[3 * rotor:3 * rotor + 3]
+        magnitude = ops.sqrt(ux * ux + uy * uy + uz * uz)
+        thrust.append(magnitude)
+        alpha.append(ops.atan2(ux, uz))
+        beta.append(ops.asin(clamp(ops, -uy / ops.maximum(magnitude, 1e-12), -1.0, 1.0)))
+    return thrust, alpha, beta
 
 
 def _actuator_values(vectors):
     """(thrust N, alpha rad, beta rad) arrays (4,) of (4, 3) rotor thrust vectors."""
-    thrust, alpha, beta = _actuator_lists(vectors)
+    thrust, alpha, beta = actuator_lanes(SCALAR, vectors.reshape(-1).tolist())
     return np.array(thrust), np.array(alpha), np.array(beta)
-
-
-def _actuator_lists(vectors):
-    """`_actuator_values` as lists of 4 floats (the inverse of Eq. 6).
-
-    A vector pointing down (u_z <= 0) gives |alpha| > 90 deg, which every limit refuses.
-    Scalar math: four rotors are too few for numpy's per-call cost to pay off.
-    """
-    thrust, alpha, beta = [], [], []
-    for ux, uy, uz in vectors.tolist():
-        magnitude = math.sqrt(ux * ux + uy * uy + uz * uz)
-        thrust.append(magnitude)
-        alpha.append(math.atan2(ux, uz))
-        beta.append(math.asin(max(-1.0, min(1.0, -uy / max(magnitude, 1e-12)))))
-    return thrust, alpha, beta

@@ -14,12 +14,13 @@ import numpy as np
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import wrap_angle, wrap_angle_value
 from vr_uav_control.model import (
-    ModelTerms,
     NominalModel,
-    body_wrench,
-    inverse_dynamics,
+    body_wrench_values,
+    inverse_dynamics_values,
+    term_lanes,
 )
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS
+from vr_uav_sim.lanes import SCALAR, norm
 from vr_uav_sim.vehicle import build_dataclass
 
 SIX = 6
@@ -130,9 +131,7 @@ class Controller:
     def set_gains(self, gains: ControllerGains):
         """Swap gains at run time (eta_hat is kept)."""
         self.gains = gains
-        self._K = gains.K
-        self._p_inv = tuple(1.0 / p for p in gains.P)
-        self._leak = math.exp(-gains.sigma2 * self.control_dt_s)
+        self.law = LawConstants.from_gains(gains, self.control_dt_s)
 
     def reset_adaptation(self):
         self.eta_hat = self.gains.eta_hat0
@@ -141,74 +140,103 @@ class Controller:
         """Control input for state q (6,) [m, rad], q_dot (6,) [m/s, rad/s]; `saturated`
         freezes eta_hat growth.
 
-        Entry-wise arithmetic runs in one pass over the six axes on Python floats (numpy's
-        per-call cost exceeds the work on 6-vectors); matrix products and norms stay numpy
-        calls, so every number is the one the vector form gives, bit for bit.
+        The law runs on Python floats through the shared functions below (the batched engine
+        runs the same ones on lanes), so every number is the one a batch lane gives.
         """
+        law = self.law
         q_values, q_dot_values = q.tolist(), q_dot.tolist()
-        error, error_rate, constraint_error, c = self._servo_terms(q_values, q_dot_values,
-                                                                   reference)
-        lambda_vector = np.array(constraint_error)
+        error, error_rate, constraint_error, c = servo_terms(
+            q_values, q_dot_values, _floats(reference.q), _floats(reference.q_dot),
+            _floats(reference.q_ddot), law.K)
+        mass, inertia, bias, rotation, torque_map = term_lanes(
+            SCALAR, *self.model.constants(), q_values[3:], q_dot_values[3:])
         if self.kind == 'smc':
-            terms = self.model.terms(q, q_dot)
-            command = self._smc(terms, reference, np.array(error), np.array(error_rate))
+            acceleration = smc_acceleration(SCALAR, law, _floats(reference.q_ddot), error,
+                                            error_rate)
         else:
-            terms = self.model.term_values(q_values[3:], q_dot_values[3:])
-            acceleration = self._constraint_following_acceleration(c, constraint_error)
-            command = inverse_dynamics(terms, acceleration)                  # P1, Eq. 20
+            acceleration = constraint_following_acceleration(
+                SCALAR, law, self.kind == 'arcfc', c, constraint_error, self.eta_hat)
+        command = inverse_dynamics_values(mass, inertia, bias, acceleration)   # P1, Eq. 20
         eta_used = self.eta_hat
         if self.kind == 'arcfc':
-            self._adapt(lambda_vector, saturated)
-        force_body, torque_body = body_wrench(command, terms)
-        return ControlOutput(force_body, torque_body, command, lambda_vector, eta_used)
+            self.eta_hat = adapted_eta(SCALAR, law, constraint_error, self.eta_hat, saturated)
+        force_body, torque_body = body_wrench_values(command, rotation, torque_map)
+        return ControlOutput(np.array(force_body), np.array(torque_body), np.array(command),
+                             np.array(constraint_error), eta_used)
 
-    def _servo_terms(self, q_values, q_dot_values, reference):
-        """(E, E_dot, lambda = E_dot + K E (Eq. 17), c = qd_ddot - K E_dot (Eq. 16)), each a
-        list of 6 floats, from q and q_dot (6 floats each); E as in `tracking_error`."""
-        error, error_rate, constraint_error, c = [], [], [], []
-        for value, rate, desired, desired_rate, desired_acceleration, k, wraps in zip(
-                q_values, q_dot_values, _floats(reference.q), _floats(reference.q_dot),
-                _floats(reference.q_ddot), self._K, _IS_ANGLE, strict=True):
-            e = wrap_angle_value(value - desired) if wraps else value - desired
-            e_dot = rate - desired_rate
-            error.append(e)
-            error_rate.append(e_dot)
-            constraint_error.append(e_dot + k * e)
-            c.append(desired_acceleration - k * e_dot)
-        return error, error_rate, constraint_error, c
 
-    def _constraint_following_acceleration(self, c, constraint_error):
-        """c - P^-1 (nu lambda + gamma mu Pi) (6 floats): P1's acceleration with P2 (Eq. 23)
-        and, for ARCFC, P3 (Eq. 29); c and lambda are lists of 6 floats."""
-        nu = self.gains.nu
-        if self.kind != 'arcfc':
-            return [a - p * (nu * value)
-                    for a, p, value in zip(c, self._p_inv, constraint_error, strict=True)]
-        bound = self.eta_hat                                                   # Pi, Eq. 60
-        mu = [value * bound for value in constraint_error]                     # Eq. 30
-        mu_vector = np.array(mu)
-        mu_norm = math.sqrt(mu_vector.dot(mu_vector))
-        gamma = 1.0 / mu_norm if mu_norm > self.gains.xi else 1.0 / self.gains.xi  # Eq. 31
-        scale = gamma * bound                                    # gamma mu Pi = scale mu
-        return [a - p * (nu * value + scale * m)
-                for a, p, value, m in zip(c, self._p_inv, constraint_error, mu, strict=True)]
+@dataclass(frozen=True)
+class LawConstants:
+    """The numbers one control law reads every tick, from ControllerGains and the control
+    period: floats for one run, or lanes (one entry per run) in the batched engine."""
 
-    def _adapt(self, constraint_error, saturated):
-        """eta_hat_dot = sigma1 ||A|| ||lambda|| - sigma2 eta_hat (Eq. 61), exact over dt.
+    K: tuple            # 6, 1/s (Eq. 15)
+    p_inv: tuple        # 6, diag of P^-1 (Eq. 21)
+    nu: float           # 1/s (Eq. 23)
+    xi: float           # boundary layer of gamma (Eq. 31)
+    sigma1: float       # adaptation gain (Eq. 61)
+    sigma2: float       # leakage, 1/s (Eq. 61)
+    leak: float         # exp(-sigma2 dt), 1
+    eta_hat_max: float  # anti-windup clamp
+    smc_gamma: tuple    # 6, 1/s (Sec. 6.3)
+    smc_xi: tuple       # 6
+    smc_phi: tuple      # 6, 1/s
 
-        While the allocator reports saturation the growth term is dropped (anti-windup).
-        """
-        growth = 0.0 if saturated else self.gains.sigma1 * math.sqrt(
-            constraint_error.dot(constraint_error))
-        settled = growth / self.gains.sigma2
-        self.eta_hat = min(settled + (self.eta_hat - settled) * self._leak,
-                           self.gains.eta_hat_max)
+    @classmethod
+    def from_gains(cls, gains: ControllerGains, control_dt_s):
+        return cls(gains.K, tuple(1.0 / p for p in gains.P), gains.nu, gains.xi, gains.sigma1,
+                   gains.sigma2, math.exp(-gains.sigma2 * control_dt_s), gains.eta_hat_max,
+                   gains.smc_gamma, gains.smc_xi, gains.smc_phi)
 
-    def _smc(self, terms: ModelTerms, reference, error, error_rate):
-        """H = M [qd_ddot - Gamma E_dot - Xi sign(S) - Phi S] + C q_dot + G (Sec. 6.3)."""
-        g = self.gains
-        surface = np.asarray(g.smc_gamma) * error + error_rate                # S
-        acceleration = (reference.q_ddot - np.asarray(g.smc_gamma) * error_rate
-                        - np.asarray(g.smc_xi) * np.sign(surface)
-                        - np.asarray(g.smc_phi) * surface)
-        return terms.apply_mass(acceleration) + terms.bias
+
+def servo_terms(q, q_dot, reference_q, reference_q_dot, reference_q_ddot, K):
+    """(E, E_dot, lambda = E_dot + K E (Eq. 17), c = qd_ddot - K E_dot (Eq. 16)), each 6
+    numbers, from q, q_dot and the reference (6 numbers each); E as in `tracking_error`."""
+    error, error_rate, constraint_error, c = [], [], [], []
+    for value, rate, desired, desired_rate, desired_acceleration, k, wraps in zip(
+            q, q_dot, reference_q, reference_q_dot, reference_q_ddot, K, _IS_ANGLE,
+            strict=True):
+        e = wrap_angle_value(value - desired) if wraps else value - desired
+        e_dot = rate - desired_rate
+        error.append(e)
+        error_rate.append(e_dot)
+        constraint_error.append(e_dot + k * e)
+        c.append(desired_acceleration - k * e_dot)
+    return error, error_rate, constraint_error, c
+
+
+def constraint_following_acceleration(ops, law: LawConstants, adaptive, c, constraint_error,
+                                      eta_hat):
+    """c - P^-1 (nu lambda + gamma mu Pi) (6 numbers): P1's acceleration with P2 (Eq. 23)
+    and, when `adaptive` (ARCFC), P3 (Eq. 29) with the bound Pi = eta_hat (Eq. 60)."""
+    nu = law.nu
+    if not adaptive:
+        return [a - p * (nu * value)
+                for a, p, value in zip(c, law.p_inv, constraint_error, strict=True)]
+    bound = eta_hat                                                            # Pi, Eq. 60
+    mu = [value * bound for value in constraint_error]                         # Eq. 30
+    gamma = 1.0 / ops.maximum(norm(mu, ops), law.xi)     # Eq. 31: 1/||mu|| or 1/xi inside xi
+    scale = gamma * bound                                    # gamma mu Pi = scale mu
+    return [a - p * (nu * value + scale * m)
+            for a, p, value, m in zip(c, law.p_inv, constraint_error, mu, strict=True)]
+
+
+def adapted_eta(ops, law: LawConstants, constraint_error, eta_hat, saturated):
+    """eta_hat after one tick of eta_hat_dot = sigma1 ||A|| ||lambda|| - sigma2 eta_hat
+    (Eq. 61), exact over dt, clamped to eta_hat_max; the growth term is dropped while the
+    allocator reports saturation (anti-windup)."""
+    growth = ops.select(saturated, 0.0, law.sigma1 * norm(constraint_error, ops))
+    settled = growth / law.sigma2
+    return ops.minimum(settled + (eta_hat - settled) * law.leak, law.eta_hat_max)
+
+
+def smc_acceleration(ops, law: LawConstants, reference_q_ddot, error, error_rate):
+    """qd_ddot - Gamma E_dot - Xi sign(S) - Phi S with S = Gamma E + E_dot (Sec. 6.3), the
+    acceleration of H = M [...] + C q_dot + G; 6 numbers."""
+    acceleration = []
+    for desired, e, e_dot, gamma, xi, phi in zip(reference_q_ddot, error, error_rate,
+                                                 law.smc_gamma, law.smc_xi, law.smc_phi,
+                                                 strict=True):
+        surface = gamma * e + e_dot                                            # S
+        acceleration.append(desired - gamma * e_dot - xi * ops.sign(surface) - phi * surface)
+    return acceleration

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from vr_uav_sim.rotations import rotation_from_quaternion
+from vr_uav_sim.lanes import SCALAR, clamp, matvec3, rotation_values
 
 
 def rotation_from_euler(euler_rad):
@@ -83,11 +83,16 @@ def euler_from_quaternion(quaternion_wxyz):
 def euler_values(quaternion_wxyz):
     """`euler_from_quaternion` as 3 floats (rad), from 4 floats [w, x, y, z] (see
     `quaternion_values` for why floats)."""
+    return euler_lanes(SCALAR, quaternion_wxyz)
+
+
+def euler_lanes(ops, quaternion_wxyz):
+    """[phi, theta, psi] (rad) of a unit quaternion [w, x, y, z], on numbers (floats or
+    lanes, vr_uav_sim.lanes)."""
     qw, qx, qy, qz = quaternion_wxyz
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    sin_pitch = max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx)))
-    pitch = math.asin(sin_pitch)
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    roll = ops.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    pitch = ops.asin(clamp(ops, 2.0 * (qw * qy - qz * qx), -1.0, 1.0))
+    yaw = ops.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     return roll, pitch, yaw
 
 
@@ -106,16 +111,22 @@ def generalized_state(position_m, quaternion_wxyz, velocity_body_mps, omega_body
 
     Inputs (3,) m, (4,) [w, x, y, z], (3,) m/s base_link, (3,) rad/s base_link; returns two
     (6,) arrays (m, rad) and (m/s, rad/s). Velocity arrives in base_link (REP 105) and is
-    rotated into the world frame. Scalar floats between numpy calls: on 3-vectors numpy's
-    per-call cost exceeds the arithmetic.
+    rotated into the world frame.
     """
-    quaternion = np.asarray(quaternion_wxyz, dtype=float).tolist()
-    euler = euler_values(quaternion)
+    q, q_dot = generalized_state_lanes(SCALAR, *(np.asarray(v, dtype=float).tolist() for v in (
+        position_m, quaternion_wxyz, velocity_body_mps, omega_body_radps)))
+    return np.array(q), np.array(q_dot)
+
+
+def generalized_state_lanes(ops, position_m, quaternion_wxyz, velocity_body_mps,
+                            omega_body_radps):
+    """`generalized_state` on numbers (floats or lanes): (q, q_dot), 6 numbers each."""
+    euler = euler_lanes(ops, quaternion_wxyz)
     phi, theta, _ = euler
-    sf, cf = math.sin(phi), math.cos(phi)
-    sec, tt = 1.0 / math.cos(theta), math.tan(theta)
-    wx, wy, wz = np.asarray(omega_body_radps, dtype=float).tolist()
-    velocity_world = rotation_from_quaternion(quaternion).dot(velocity_body_mps)  # `@`, cheaper
-    q_dot = np.array((*velocity_world.tolist(), wx + (sf * wy + cf * wz) * tt,  # T^-1 omega
-                      cf * wy - sf * wz, (sf * wy + cf * wz) * sec))
-    return np.array((*np.asarray(position_m, dtype=float).tolist(), *euler)), q_dot
+    sf, cf = ops.sin(phi), ops.cos(phi)
+    sec, tt = 1.0 / ops.cos(theta), ops.tan(theta)
+    wx, wy, wz = omega_body_radps
+    velocity_world = matvec3(rotation_values(quaternion_wxyz), velocity_body_mps)   # R v_B
+    q_dot = (*velocity_world, wx + (sf * wy + cf * wz) * tt,                       # T^-1 omega
+             cf * wy - sf * wz, (sf * wy + cf * wz) * sec)
+    return (*position_m, *euler), q_dot

@@ -8,12 +8,12 @@ premultiplied by T^T (virtual work):
     H_L = [F_E; T^T tau_B]   (F_E world force, tau_B body torque)
 """
 from dataclasses import dataclass
-import math
 from typing import NamedTuple
 
 import numpy as np
 
 from vr_uav_control.kinematics import euler_rate_matrix
+from vr_uav_sim.lanes import SCALAR, matvec3, matvec3_transposed
 from vr_uav_sim.vehicle import VehicleParams
 
 
@@ -44,7 +44,8 @@ class ModelTerms:
     def apply_mass(self, acceleration):
         """M @ acceleration without forming M."""
         return np.concatenate((self.mass_kg * acceleration[:3],
-                               self.rotational_inertia.dot(acceleration[3:])))
+                               matvec3(self.rotational_inertia.ravel().tolist(),
+                                       np.asarray(acceleration[3:]).tolist())))
 
 
 class TermValues(NamedTuple):
@@ -59,11 +60,8 @@ class TermValues(NamedTuple):
 
 def inverse_dynamics(terms: TermValues, acceleration):
     """H_L = M acceleration + C q_dot + G (Eq. 14), (6,), from 6 floats (m/s^2, rad/s^2)."""
-    mass = terms.mass_kg
-    ax, ay, az, _, _, _ = acceleration
-    tx, ty, tz = terms.rotational_inertia.dot(np.array(acceleration)[3:]).tolist()
-    bx, by, bz, bp, bq, br = terms.bias
-    return np.array((mass * ax + bx, mass * ay + by, mass * az + bz, tx + bp, ty + bq, tz + br))
+    return np.array(inverse_dynamics_values(
+        terms.mass_kg, terms.rotational_inertia.ravel().tolist(), terms.bias, acceleration))
 
 
 class NominalModel:
@@ -74,6 +72,12 @@ class NominalModel:
         self.inertia = tuple(vehicle.inertia_kg_m2)
         self.gravity = np.array([0.0, 0.0, vehicle.mass_kg * vehicle.gravity_mps2])  # g_P
         self.nominal_disturbance = np.asarray(nominal_disturbance, dtype=float)     # W_bar
+        self._gravity_force = float(self.gravity[2])
+        self._nominal_disturbance = tuple(self.nominal_disturbance.tolist())
+
+    def constants(self):
+        """(m kg, (Jxx, Jyy, Jzz) kg m^2, m g N, W_bar (6)): what `term_lanes` reads."""
+        return self.mass_kg, self.inertia, self._gravity_force, self._nominal_disturbance
 
     def terms(self, q, q_dot):
         """M, C q_dot + G at q (6,) [m, rad], q_dot (6,) [m/s, rad/s] as ModelTerms."""
@@ -82,56 +86,83 @@ class NominalModel:
                           values.rotation, q[3:], values.torque_map)
 
     def term_values(self, euler_rad, euler_rate_radps):
-        """The Eq. 14 terms at w, w_dot (3 floats each, rad and rad/s), written out in scalars.
-
-        The products T^T J T and T^T (J T_dot w_dot + omega x J omega) are expanded by hand
-        from T and dT/dt of Eq. 4 (kinematics.euler_rate_matrix[_dot]); a test checks them
-        against the matrix forms. This runs every control tick.
-        """
-        phi, theta, psi = euler_rad
-        phi_dot, theta_dot, psi_dot = euler_rate_radps
-        sf, cf = math.sin(phi), math.cos(phi)
-        st, ct = math.sin(theta), math.cos(theta)
-        sp, cp = math.sin(psi), math.cos(psi)
-        jx, jy, jz = self.inertia
-        # omega = T w_dot (Eq. 4) and T_dot w_dot.
-        wx = phi_dot - st * psi_dot
-        wy = cf * theta_dot + sf * ct * psi_dot
-        wz = -sf * theta_dot + cf * ct * psi_dot
-        dx = -ct * theta_dot * psi_dot
-        dy = -sf * phi_dot * theta_dot + (cf * ct * phi_dot - sf * st * theta_dot) * psi_dot
-        dz = -cf * phi_dot * theta_dot + (-sf * ct * phi_dot - cf * st * theta_dot) * psi_dot
-        # v = J T_dot w_dot + omega x J omega, then T^T v.
-        vx = jx * dx + (jz - jy) * wy * wz
-        vy = jy * dy + (jx - jz) * wz * wx
-        vz = jz * dz + (jy - jx) * wx * wy
-        # C q_dot + G, plus the nominal W_bar entry by entry (as the vector sum did).
-        w0, w1, w2, w3, w4, w5 = self.nominal_disturbance.tolist()
-        bias = [0.0 + w0, 0.0 + w1, float(self.gravity[2]) + w2, vx + w3,
-                (cf * vy - sf * vz) + w4, (-st * vx + sf * ct * vy + cf * ct * vz) + w5]
-        m13 = -jx * st
-        m23 = (jy - jz) * sf * cf * ct
-        m22 = jy * cf * cf + jz * sf * sf
-        m33 = jx * st * st + (jy * sf * sf + jz * cf * cf) * ct * ct
-        sec, tt = 1.0 / ct, st / ct
+        """The Eq. 14 terms at w, w_dot (3 floats each, rad and rad/s) as TermValues."""
+        _, inertia, bias, rotation, torque_map = term_lanes(
+            SCALAR, self.mass_kg, self.inertia, self._gravity_force,
+            self._nominal_disturbance, euler_rad, euler_rate_radps)
         # The three 3 x 3 matrices from one flat array: numpy's cost is per call, not per entry.
-        block = np.fromiter((
-            jx, 0.0, m13, 0.0, m22, m23, m13, m23, m33,                           # T^T J T
-            ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp,              # Eq. 3
-            ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp,
-            -st, sf * ct, cf * ct,
-            1.0, 0.0, 0.0, sf * tt, cf, sf * sec, cf * tt, -sf, cf * sec,         # T^-T
-        ), float, 27).reshape(3, 3, 3)
+        block = np.fromiter((*inertia, *rotation, *torque_map), float, 27).reshape(3, 3, 3)
         return TermValues(self.mass_kg, block[0], bias, block[1], block[2])
+
+
+def term_lanes(ops, mass_kg, inertia, gravity_force_n, nominal_disturbance, euler_rad,
+               euler_rate_radps):
+    """The Eq. 14 terms on numbers (floats, or lanes of vr_uav_sim.lanes): (m, T^T J T as 9
+    numbers row-major, C q_dot + G + W_bar as 6, R_B^E as 9, T^-T as 9).
+
+    inertia (Jxx, Jyy, Jzz) kg m^2, gravity_force_n = m g, nominal_disturbance W_bar (6),
+    euler_rad w and euler_rate_radps w_dot (3 each). The products T^T J T and
+    T^T (J T_dot w_dot + omega x J omega) are expanded by hand from T and dT/dt of Eq. 4
+    (kinematics.euler_rate_matrix[_dot]); a test checks them against the matrix forms.
+    """
+    phi, theta, psi = euler_rad
+    phi_dot, theta_dot, psi_dot = euler_rate_radps
+    sf, cf = ops.sin(phi), ops.cos(phi)
+    st, ct = ops.sin(theta), ops.cos(theta)
+    sp, cp = ops.sin(psi), ops.cos(psi)
+    jx, jy, jz = inertia
+    # omega = T w_dot (Eq. 4) and T_dot w_dot.
+    wx = phi_dot - st * psi_dot
+    wy = cf * theta_dot + sf * ct * psi_dot
+    wz = -sf * theta_dot + cf * ct * psi_dot
+    dx = -ct * theta_dot * psi_dot
+    dy = -sf * phi_dot * theta_dot + (cf * ct * phi_dot - sf * st * theta_dot) * psi_dot
+    dz = -cf * phi_dot * theta_dot + (-sf * ct * phi_dot - cf * st * theta_dot) * psi_dot
+    # v = J T_dot w_dot + omega x J omega, then T^T v.
+    vx = jx * dx + (jz - jy) * wy * wz
+    vy = jy * dy + (jx - jz) * wz * wx
+    vz = jz * dz + (jy - jx) * wx * wy
+    # C q_dot + G, plus the nominal W_bar entry by entry.
+    w0, w1, w2, w3, w4, w5 = nominal_disturbance
+    bias = [0.0 + w0, 0.0 + w1, gravity_force_n + w2, vx + w3,
+            (cf * vy - sf * vz) + w4, (-st * vx + sf * ct * vy + cf * ct * vz) + w5]
+    m13 = -jx * st
+    m23 = (jy - jz) * sf * cf * ct
+    m22 = jy * cf * cf + jz * sf * sf
+    m33 = jx * st * st + (jy * sf * sf + jz * cf * cf) * ct * ct
+    sec, tt = 1.0 / ct, st / ct
+    inertia_block = (jx, 0.0, m13, 0.0, m22, m23, m13, m23, m33)                # T^T J T
+    rotation = (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp,        # Eq. 3
+                ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp,
+                -st, sf * ct, cf * ct)
+    torque_map = (1.0, 0.0, 0.0, sf * tt, cf, sf * sec, cf * tt, -sf, cf * sec)  # T^-T
+    return mass_kg, inertia_block, bias, rotation, torque_map
+
+
+def inverse_dynamics_values(mass_kg, inertia_block, bias, acceleration):
+    """H_L = M acceleration + C q_dot + G (Eq. 14) as 6 numbers; inertia_block is T^T J T as
+    9 numbers, bias and acceleration 6 each (m/s^2, rad/s^2)."""
+    ax, ay, az, p, q, r = acceleration
+    tx, ty, tz = matvec3(inertia_block, (p, q, r))
+    bx, by, bz, bp, bq, br = bias
+    return (mass_kg * ax + bx, mass_kg * ay + by, mass_kg * az + bz, tx + bp, ty + bq, tz + br)
+
+
+def body_wrench_values(generalized_input, rotation, torque_map):
+    """(F_B, tau_B), 3 numbers each, from H_L (6): F_B = R^T H_L[:3], tau_B = T^-T H_L[3:]."""
+    return (matvec3_transposed(rotation, generalized_input[:3]),
+            matvec3(torque_map, generalized_input[3:]))
 
 
 def body_wrench(generalized_input, terms: ModelTerms | TermValues):
     """(F_B, tau_B) in base_link from H_L = [F_E; T^T tau_B] (tau_B = T^-T H_L[3:]).
 
-    ndarray.dot is the BLAS call `@` makes (same bits) at about half the call overhead.
+    The products are written out (`body_wrench_values`), as the batched engine computes them.
     """
-    return (terms.rotation.T.dot(generalized_input[:3]),
-            terms.torque_map.dot(generalized_input[3:]))
+    force, torque = body_wrench_values(np.asarray(generalized_input, dtype=float).tolist(),
+                                       terms.rotation.ravel().tolist(),
+                                       terms.torque_map.ravel().tolist())
+    return np.array(force), np.array(torque)
 
 
 def generalized_input(force_body, torque_body, terms: ModelTerms):

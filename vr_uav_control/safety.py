@@ -15,6 +15,7 @@ import numpy as np
 from vr_uav_control.controllers import ControlOutput, Reference
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import wrap_angle, wrap_angle_value
+from vr_uav_sim.lanes import norm
 
 
 def hover_hold_wrench(vehicle):
@@ -75,8 +76,8 @@ def _finite(values):
 
 
 def _norm(vector):
-    """Euclidean norm of a small float array (math.hypot: a fifth of np.linalg.norm's cost)."""
-    return math.hypot(*vector.tolist())
+    """Euclidean norm of a small float array, summed as the batched engine sums it."""
+    return norm(vector.tolist())
 
 
 class ReferenceGuard:

@@ -97,7 +97,7 @@ class ActuatorModel:
                 self.alpha_rad = _limit(alpha_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
                 self.beta_rad = _limit(beta_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
             return self.thrust_n, self.alpha_rad, self.beta_rad
-        self.thrust_n = self.thrust_n + self._rotor_blend * (thrust_target - self.thrust_n)
+        self.thrust_n = rotor_lag(self.thrust_n, thrust_target, self._rotor_blend)
         if not self.locked_tilts:
             self.alpha_rad, rate_alpha = self._servo(self.alpha_rad, alpha_cmd_rad)
             self.beta_rad, rate_beta = self._servo(self.beta_rad, beta_cmd_rad)
@@ -105,7 +105,19 @@ class ActuatorModel:
         return self.thrust_n, self.alpha_rad, self.beta_rad
 
     def _servo(self, angle, command):
-        target = clip(command, -self.params.tilt_max_rad, self.params.tilt_max_rad)
-        change = clip(self._tilt_blend * (target - angle),
-                         -self._tilt_step_max, self._tilt_step_max)
-        return angle + change, change / self._dt_s
+        return servo(angle, command, self.params.tilt_max_rad, self._tilt_blend,
+                     self._tilt_step_max, self._dt_s)
+
+
+def rotor_lag(thrust_n, target_n, blend):
+    """One plant step of the first-order rotor lag: blend = 1 - exp(-dt / tau). Arrays of any
+    shape (one run's (4,), a batch's (N, 4)), parameters broadcast."""
+    return thrust_n + blend * (target_n - thrust_n)
+
+
+def servo(angle_rad, command_rad, tilt_max_rad, blend, step_max_rad, dt_s):
+    """One plant step of a tilt servo: first order toward the command clipped to the stop
+    (blend = 1 - exp(-2 pi f dt)), slew-limited to step_max per step; (angle, rate rad/s)."""
+    target = clip(command_rad, -tilt_max_rad, tilt_max_rad)
+    change = clip(blend * (target - angle_rad), -step_max_rad, step_max_rad)
+    return angle_rad + change, change / dt_s

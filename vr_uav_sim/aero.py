@@ -1,6 +1,6 @@
 """Quadratic aerodynamic drag on the air-relative velocity (turns wind into a wrench).
 
-Body frame B is FLU, world E is z up. The plant calls `drag_wrench` inside RK4 (4 times
+Body frame B is FLU, world E is z up. The plant calls `drag_wrench_values` inside RK4 (4 times
 per 1 ms step), so it does no input checking: DragParams is validated once at construction.
 """
 from dataclasses import dataclass, field
@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from vr_uav_sim.errors import SimError
+from vr_uav_sim.lanes import SCALAR, matvec3, matvec3_transposed
 from vr_uav_sim.vehicle import require_vector3
 
 _DRAG = 'aero.drag'
@@ -70,13 +71,25 @@ def drag_wrench(params: DragParams, air_velocity_world: np.ndarray, velocity_wor
     """
     if not params.enabled:
         return np.zeros(3), np.zeros(3)
-    relative_body = (air_velocity_world - velocity_world) @ rotation_body_to_world  # R^T v
-    bx, by, bz = relative_body.tolist()  # 3-vector algebra in floats: ~3x cheaper than numpy
-    speed = math.sqrt(bx * bx + by * by + bz * bz)
-    if speed == 0.0:
-        return np.zeros(3), np.zeros(3)
-    kx, ky, kz = params.half_rho_cda_body
+    force, torque = drag_wrench_values(
+        SCALAR, (params.half_rho_cda_body, params.center_of_pressure_body_m),
+        np.asarray(air_velocity_world, dtype=float).tolist(),
+        np.asarray(velocity_world, dtype=float).tolist(),
+        np.asarray(rotation_body_to_world, dtype=float).ravel().tolist())
+    return np.array(force), np.array(torque)
+
+
+def drag_wrench_values(ops, drag, air_velocity_world, velocity_world, rotation):
+    """`drag_wrench` on numbers (floats or lanes, vr_uav_sim.lanes): drag = (0.5 rho CdA (3,),
+    centre of pressure (3,)), velocities 3 numbers each, rotation R_B^E 9 numbers row-major.
+    Returns (force world (3), torque body (3)); exactly zero when the air moves with the
+    vehicle."""
+    coefficients, centre = drag
+    (ax, ay, az), (vx, vy, vz) = air_velocity_world, velocity_world
+    bx, by, bz = matvec3_transposed(rotation, (ax - vx, ay - vy, az - vz))   # v_rel_b = R^T v
+    speed = ops.sqrt(bx * bx + by * by + bz * bz)
+    kx, ky, kz = coefficients
     fx, fy, fz = kx * bx * speed, ky * by * speed, kz * bz * speed
-    rx, ry, rz = params.center_of_pressure_body_m
-    torque_body = np.array((ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx))
-    return rotation_body_to_world @ (fx, fy, fz), torque_body
+    rx, ry, rz = centre
+    torque_body = (ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
+    return matvec3(rotation, (fx, fy, fz)), torque_body

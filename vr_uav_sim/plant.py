@@ -11,14 +11,12 @@ State x (13,): position p (world, m), velocity v (world, m/s), attitude quaterni
 F_i is the squared rotor speed; the allocator commands thrust in newtons through the nominal
 s_f, so F_i = thrust_cmd / s_f,nominal and the true thrust is s_f,true(t) F_i.
 """
-import math
-
 import numpy as np
 
 from vr_uav_sim.actuators import ActuatorModel, ActuatorParams
-from vr_uav_sim.aero import DragParams, drag_wrench
+from vr_uav_sim.aero import DragParams, drag_wrench_values
 from vr_uav_sim.errors import SimError
-from vr_uav_sim.rotations import rotation_from_quaternion
+from vr_uav_sim.lanes import SCALAR, matvec3_transposed, rotation_values
 from vr_uav_sim.sensors import Measurement
 from vr_uav_sim.uncertainty import UncertaintyProfile, check_positive, nominal_profile
 from vr_uav_sim.vehicle import REACTION_SIGNS, VehicleParams, require_finite
@@ -58,7 +56,7 @@ class Plant:
         self._rotor_positions_list = vehicle.rotor_positions_body_m.tolist()
         self._signs = REACTION_SIGNS.tolist()
         self._inv_nominal_sf = 1.0 / vehicle.thrust_coeff
-        self._drag_enabled = self.drag.enabled
+        self._drag_terms = drag_terms(self.drag) if self.drag.enabled else None
         self._gravity_mps2 = vehicle.gravity_mps2
         profile = self.uncertainty
         self._truth_terms = (profile.mass_kg, profile.jxx, profile.jyy, profile.jzz,
@@ -96,9 +94,8 @@ class Plant:
         """The true state as an odometry sample (velocity in body axes, REP 105)."""
         x = self._x
         state = np.array(x)   # one array and three views: cheaper than three small arrays
-        rotation = rotation_from_quaternion(x[_Q])
-        # ndarray.dot: the BLAS call of `@` (same bits) at about half the call overhead.
-        return Measurement(state[_P], state[_Q], rotation.T.dot(x[_V]), state[_W])
+        velocity_body = matvec3_transposed(rotation_values(x[_Q]), x[_V])   # R^T v
+        return Measurement(state[_P], state[_Q], np.array(velocity_body), state[_W])
 
     def step(self, thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad, wind, steps=1):
         """Advance `steps` steps of dt_s under held actuator commands and a held wind sample.
@@ -107,7 +104,7 @@ class Plant:
         force_world_n, torque_world_nm, air_velocity_world_mps (world axes).
         """
         disturbance = (_floats(wind.force_world_n), _floats(wind.torque_world_nm),
-                       np.asarray(wind.air_velocity_world_mps, dtype=float))
+                       _floats(wind.air_velocity_world_mps))
         ideal = self._ideal_actuators
         actuators = self.actuators
         for index in range(steps):
@@ -117,46 +114,13 @@ class Plant:
             self._rk4(rotor_sums, disturbance)
 
     def _rotor_sums(self, thrust_n, alpha, beta):
-        """(sum F_i n_i, sum r_i x F_i n_i, sum eps_i F_i n_i), each 3 floats (Eqs. 6, 9, 12).
-
-        Scalar locals, not numpy: four rotors are too few for numpy's per-call cost to pay.
-        """
-        inv_sf = self._inv_nominal_sf
-        nx = ny = nz = ax = ay = az = ex = ey = ez = 0.0
-        for (rx, ry, rz), sign, thrust, a, b in zip(self._rotor_positions_list, self._signs,
-                                                    thrust_n.tolist(), alpha.tolist(),
-                                                    beta.tolist(), strict=True):
-            rotor_sq_speed = thrust * inv_sf                                        # F_i
-            cos_b = math.cos(b)
-            ux = rotor_sq_speed * math.sin(a) * cos_b                               # F_i n_i
-            uy = -rotor_sq_speed * math.sin(b)
-            uz = rotor_sq_speed * math.cos(a) * cos_b
-            nx += ux
-            ny += uy
-            nz += uz
-            ax += ry * uz - rz * uy                                                 # r_i x F_i n_i
-            ay += rz * ux - rx * uz
-            az += rx * uy - ry * ux
-            ex += sign * ux                                                         # eps_i F_i n_i
-            ey += sign * uy
-            ez += sign * uz
-        return (nx, ny, nz), (ax, ay, az), (ex, ey, ez)
+        return rotor_sums(SCALAR, self._rotor_positions_list, self._signs, self._inv_nominal_sf,
+                          thrust_n.tolist(), alpha.tolist(), beta.tolist())
 
     def _rk4(self, rotor_sums, disturbance):
-        t0, h = self.time_s, self.dt_s
-        half = 0.5 * h
-        x = self._x
-        k1 = self._derivative(t0, x, rotor_sums, disturbance)
-        k2 = self._derivative(t0 + half, _axpy(x, half, k1), rotor_sums, disturbance)
-        k3 = self._derivative(t0 + half, _axpy(x, half, k2), rotor_sums, disturbance)
-        k4 = self._derivative(t0 + h, _axpy(x, h, k3), rotor_sums, disturbance)
-        sixth = h / 6.0
-        x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4)
-             for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
-        qw, qx, qy, qz = x[_Q]
-        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        x[_Q] = (qw / norm, qx / norm, qy / norm, qz / norm)
-        self._x = x
+        truth = (lambda _: self._truth) if self._constant_truth else self._truth_values
+        self._x = rk4_step(SCALAR, self._x, self.time_s, self.dt_s, truth, rotor_sums,
+                           disturbance, self._drag_terms, self._gravity_mps2)
         self.step_index += 1
 
     def _truth_values(self, t_s):
@@ -167,44 +131,6 @@ class Plant:
             self._truth = [term.at(t_s) for term in self._truth_terms]
         return self._truth
 
-    def _derivative(self, t_s, x, rotor_sums, disturbance):
-        """dx/dt (13 floats). Scalar arithmetic: numpy calls on 3-vectors cost more than
-        the math itself, and this runs four times per 1 ms step."""
-        _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = x
-        truth = self._truth if self._constant_truth else self._truth_values(t_s)
-        mass, jx, jy, jz, sf, sm = truth
-        (nx, ny, nz), (ax, ay, az), (ex, ey, ez) = rotor_sums
-        (dfx, dfy, dfz), (dtx, dty, dtz), air_velocity = disturbance
-        # R_B^E of the quaternion.
-        r00, r01, r02 = (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz),
-                         2 * (qx * qz + qw * qy))
-        r10, r11, r12 = (2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz),
-                         2 * (qy * qz - qw * qx))
-        r20, r21, r22 = (2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx),
-                         1 - 2 * (qx * qx + qy * qy))
-        fbx, fby, fbz = sf * nx, sf * ny, sf * nz                               # Eq. 9, body
-        fx = r00 * fbx + r01 * fby + r02 * fbz + dfx                            # Eq. 8, world
-        fy = r10 * fbx + r11 * fby + r12 * fbz + dfy
-        fz = r20 * fbx + r21 * fby + r22 * fbz + dfz
-        tx = sf * ax + sm * ex + r00 * dtx + r10 * dty + r20 * dtz              # Eq. 12 + R^T tau
-        ty = sf * ay + sm * ey + r01 * dtx + r11 * dty + r21 * dtz
-        tz = sf * az + sm * ez + r02 * dtx + r12 * dty + r22 * dtz
-        if self._drag_enabled:
-            rotation = np.array(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)))
-            drag_force, drag_torque = drag_wrench(self.drag, air_velocity,
-                                                  np.array((vx, vy, vz)), rotation)
-            fx, fy, fz = fx + drag_force[0], fy + drag_force[1], fz + drag_force[2]
-            tx, ty, tz = tx + drag_torque[0], ty + drag_torque[1], tz + drag_torque[2]
-        return [
-            vx, vy, vz,
-            fx / mass, fy / mass, fz / mass - self._gravity_mps2,
-            0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
-            0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
-            (tx - (jz - jy) * wy * wz) / jx,                                    # Eq. 13
-            (ty - (jx - jz) * wz * wx) / jy,
-            (tz - (jy - jx) * wx * wy) / jz,
-        ]
-
     def energy_j(self):
         """Kinetic + potential energy of the nominal body (for conservation checks), J."""
         mass_kg, jxx, jyy, jzz, _, _ = self._truth
@@ -213,6 +139,92 @@ class Plant:
         return (0.5 * mass_kg * velocity @ velocity
                 + 0.5 * omega @ (np.asarray((jxx, jyy, jzz)) * omega)
                 + mass_kg * self.vehicle.gravity_mps2 * state[_P][2])
+
+
+def drag_terms(drag: DragParams):
+    """(0.5 rho CdA per body axis (3,) N s^2/m^2, centre of pressure (3,) m) as floats."""
+    return tuple(drag.half_rho_cda_body), tuple(drag.center_of_pressure_body_m)
+
+
+def rotor_sums(ops, rotor_positions, signs, inv_nominal_sf, thrust_n, alpha, beta):
+    """(sum F_i n_i, sum r_i x F_i n_i, sum eps_i F_i n_i), each 3 numbers (Eqs. 6, 9, 12).
+
+    thrust_n, alpha, beta: 4 numbers each (N through the nominal s_f, rad); rotor_positions
+    4 x (x, y, z) m, signs the 4 eps_i; numbers are floats or lanes (vr_uav_sim.lanes).
+    """
+    nx = ny = nz = ax = ay = az = ex = ey = ez = 0.0
+    for (rx, ry, rz), sign, thrust, a, b in zip(rotor_positions, signs, thrust_n, alpha, beta,
+                                                strict=True):
+        rotor_sq_speed = thrust * inv_nominal_sf                                # F_i
+        cos_b = ops.cos(b)
+        ux = rotor_sq_speed * ops.sin(a) * cos_b                                # F_i n_i
+        uy = -rotor_sq_speed * ops.sin(b)
+        uz = rotor_sq_speed * ops.cos(a) * cos_b
+        nx += ux
+        ny += uy
+        nz += uz
+        ax += ry * uz - rz * uy                                                 # r_i x F_i n_i
+        ay += rz * ux - rx * uz
+        az += rx * uy - ry * ux
+        ex += sign * ux                                                         # eps_i F_i n_i
+        ey += sign * uy
+        ez += sign * uz
+    return (nx, ny, nz), (ax, ay, az), (ex, ey, ez)
+
+
+def derivative(ops, x, truth, rotor_sums, disturbance, drag, gravity_mps2):
+    """dx/dt (13 numbers) of the state x (13 numbers) under the true parameters
+    truth = (m kg, Jxx, Jyy, Jzz kg m^2, s_f, s_m), the held rotor sums, the wind
+    disturbance (force world N, torque world N m, air velocity world m/s; 3 numbers each)
+    and drag (drag_terms(...) or None). Eqs. 8-13, written out in scalars."""
+    _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = x
+    mass, jx, jy, jz, sf, sm = truth
+    (nx, ny, nz), (ax, ay, az), (ex, ey, ez) = rotor_sums
+    (dfx, dfy, dfz), (dtx, dty, dtz), air_velocity = disturbance
+    rotation = rotation_values((qw, qx, qy, qz))                                # R_B^E
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
+    fbx, fby, fbz = sf * nx, sf * ny, sf * nz                                   # Eq. 9, body
+    fx = r00 * fbx + r01 * fby + r02 * fbz + dfx                                # Eq. 8, world
+    fy = r10 * fbx + r11 * fby + r12 * fbz + dfy
+    fz = r20 * fbx + r21 * fby + r22 * fbz + dfz
+    tx = sf * ax + sm * ex + r00 * dtx + r10 * dty + r20 * dtz                  # Eq. 12 + R^T tau
+    ty = sf * ay + sm * ey + r01 * dtx + r11 * dty + r21 * dtz
+    tz = sf * az + sm * ez + r02 * dtx + r12 * dty + r22 * dtz
+    if drag is not None:
+        (drag_fx, drag_fy, drag_fz), (drag_tx, drag_ty, drag_tz) = drag_wrench_values(
+            ops, drag, air_velocity, (vx, vy, vz), rotation)
+        fx, fy, fz = fx + drag_fx, fy + drag_fy, fz + drag_fz
+        tx, ty, tz = tx + drag_tx, ty + drag_ty, tz + drag_tz
+    return [
+        vx, vy, vz,
+        fx / mass, fy / mass, fz / mass - gravity_mps2,
+        0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
+        (tx - (jz - jy) * wy * wz) / jx,                                        # Eq. 13
+        (ty - (jx - jz) * wz * wx) / jy,
+        (tz - (jy - jx) * wx * wy) / jz,
+    ]
+
+
+def rk4_step(ops, x, t0_s, h_s, truth_at, rotor_sums, disturbance, drag, gravity_mps2):
+    """x (13 numbers) after one RK4 step of h_s from t0_s, quaternion renormalized;
+    truth_at(t_s) gives the true parameters (see `derivative`)."""
+    half = 0.5 * h_s
+    k1 = derivative(ops, x, truth_at(t0_s), rotor_sums, disturbance, drag, gravity_mps2)
+    middle = truth_at(t0_s + half)
+    k2 = derivative(ops, _axpy(x, half, k1), middle, rotor_sums, disturbance, drag,
+                    gravity_mps2)
+    k3 = derivative(ops, _axpy(x, half, k2), middle, rotor_sums, disturbance, drag,
+                    gravity_mps2)
+    k4 = derivative(ops, _axpy(x, h_s, k3), truth_at(t0_s + h_s), rotor_sums, disturbance,
+                    drag, gravity_mps2)
+    sixth = h_s / 6.0
+    x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4)
+         for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+    qw, qx, qy, qz = x[_Q]
+    norm = ops.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    x[_Q] = (qw / norm, qx / norm, qy / norm, qz / norm)
+    return x
 
 
 def _floats(vector):

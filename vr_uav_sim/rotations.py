@@ -1,6 +1,8 @@
 """Quaternion helpers for the plant. Quaternions are [w, x, y, z], body -> world."""
 import numpy as np
 
+from vr_uav_sim.lanes import quaternion_product
+
 
 def rotation_from_quaternion(quaternion_wxyz):
     """R_B^E (3, 3) of a unit quaternion [w, x, y, z].
@@ -18,11 +20,4 @@ def rotation_from_quaternion(quaternion_wxyz):
 
 def quaternion_multiply(left_wxyz, right_wxyz):
     """Hamilton product left (x) right."""
-    aw, ax, ay, az = left_wxyz
-    bw, bx, by, bz = right_wxyz
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
+    return np.array(quaternion_product(left_wxyz, right_wxyz))

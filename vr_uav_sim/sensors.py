@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vr_uav_sim.errors import SimError
-from vr_uav_sim.rotations import quaternion_multiply
+from vr_uav_sim.lanes import SCALAR, quaternion_product
 from vr_uav_sim.vehicle import build_dataclass, require_finite
 
 
@@ -70,12 +70,26 @@ class SensorModel:
         if self._perfect:
             return true
         p = self.params
-        rotation_noise = self._rng.normal(0.0, p.attitude_noise_rad, 3)
-        small = np.concatenate(([1.0], 0.5 * rotation_noise))
-        quaternion = quaternion_multiply(true.quaternion_wxyz, small)
-        return Measurement(
-            true.position_m + self._rng.normal(0.0, p.position_noise_m, 3),
-            quaternion / np.linalg.norm(quaternion),
-            true.velocity_body_mps + self._rng.normal(0.0, p.velocity_noise_mps, 3),
-            true.angular_velocity_body_radps + self._rng.normal(0.0, p.angular_rate_noise_radps,
-                                                                3))
+        draws = [self._rng.normal(0.0, sigma, 3).tolist()
+                 for sigma in (p.attitude_noise_rad, p.position_noise_m, p.velocity_noise_mps,
+                               p.angular_rate_noise_radps)]
+        position, quaternion, velocity, rate = noisy_values(
+            SCALAR, *(v.tolist() for v in (true.position_m, true.quaternion_wxyz,
+                                           true.velocity_body_mps,
+                                           true.angular_velocity_body_radps)), *draws)
+        return Measurement(np.array(position), np.array(quaternion), np.array(velocity),
+                           np.array(rate))
+
+
+def noisy_values(ops, position, quaternion, velocity, rate, rotation_noise, position_noise,
+                 velocity_noise, rate_noise):
+    """A true sample (3, 4, 3, 3 numbers) with the noise draws added: the attitude turned by
+    the small rotation 0.5 * rotation_noise (rad, body axes) and renormalized, the others
+    summed. Numbers are floats or lanes (vr_uav_sim.lanes)."""
+    half = [0.5 * value for value in rotation_noise]
+    qw, qx, qy, qz = quaternion_product(quaternion, (1.0, *half))
+    size = ops.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return ([a + b for a, b in zip(position, position_noise, strict=True)],
+            (qw / size, qx / size, qy / size, qz / size),
+            [a + b for a, b in zip(velocity, velocity_noise, strict=True)],
+            [a + b for a, b in zip(rate, rate_noise, strict=True)])
