@@ -70,19 +70,21 @@ def _euler(columns):
     return np.array([euler_from_quaternion(q) for q in quaternions]).reshape(-1, 3)
 
 
-def _pose(columns):
+def pose_rows(columns):
+    """odom rows [x, y, z, roll, pitch, yaw] (n, 6) from columns x, y, z, qw, qx, qy, qz."""
     return np.column_stack((columns['x'], columns['y'], columns['z'], _euler(columns)))
 
 
-def _reference(columns):
-    return np.column_stack((_pose(columns), columns['vx'], columns['vy'], columns['vz']))
+def reference_rows(columns):
+    """reference rows (n, 9): pose_rows plus vx, vy, vz."""
+    return np.column_stack((pose_rows(columns), columns['vx'], columns['vy'], columns['vz']))
 
 
 def _wrench(columns):
     return np.column_stack([columns[k] for k in ('fx', 'fy', 'fz', 'tx', 'ty', 'tz')])
 
 
-_BUILDS = {topics.ODOM: _pose, topics.REFERENCE: _reference, topics.UNALLOCATED: _wrench,
+_BUILDS = {topics.ODOM: pose_rows, topics.REFERENCE: reference_rows, topics.UNALLOCATED: _wrench,
            topics.WIND_WRENCH: _wrench, topics.ETA_HAT: lambda columns: columns['data'][:, None]}
 
 

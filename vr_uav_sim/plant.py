@@ -142,8 +142,9 @@ class Plant:
 
 
 def drag_terms(drag: DragParams):
-    """(0.5 rho CdA per body axis (3,) N s^2/m^2, centre of pressure (3,) m) as floats."""
-    return tuple(drag.half_rho_cda_body), tuple(drag.center_of_pressure_body_m)
+    """(0.5 rho CdA per body axis (3,) N s^2/m^2, centre of pressure (3,) m, enabled None)
+    as floats: what `derivative` reads."""
+    return tuple(drag.half_rho_cda_body), tuple(drag.center_of_pressure_body_m), None
 
 
 def rotor_sums(ops, rotor_positions, signs, inv_nominal_sf, thrust_n, alpha, beta):
@@ -176,7 +177,8 @@ def derivative(ops, x, truth, rotor_sums, disturbance, drag, gravity_mps2):
     """dx/dt (13 numbers) of the state x (13 numbers) under the true parameters
     truth = (m kg, Jxx, Jyy, Jzz kg m^2, s_f, s_m), the held rotor sums, the wind
     disturbance (force world N, torque world N m, air velocity world m/s; 3 numbers each)
-    and drag (drag_terms(...) or None). Eqs. 8-13, written out in scalars."""
+    and drag (drag_terms(...) or None; in a batch its `enabled` lanes say which runs have
+    drag). Eqs. 8-13, written out in scalars."""
     _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = x
     mass, jx, jy, jz, sf, sm = truth
     (nx, ny, nz), (ax, ay, az), (ex, ey, ez) = rotor_sums
@@ -191,10 +193,15 @@ def derivative(ops, x, truth, rotor_sums, disturbance, drag, gravity_mps2):
     ty = sf * ay + sm * ey + r01 * dtx + r11 * dty + r21 * dtz
     tz = sf * az + sm * ez + r02 * dtx + r12 * dty + r22 * dtz
     if drag is not None:
-        (drag_fx, drag_fy, drag_fz), (drag_tx, drag_ty, drag_tz) = drag_wrench_values(
-            ops, drag, air_velocity, (vx, vy, vz), rotation)
-        fx, fy, fz = fx + drag_fx, fy + drag_fy, fz + drag_fz
-        tx, ty, tz = tx + drag_tx, ty + drag_ty, tz + drag_tz
+        coefficients, centre, enabled = drag
+        force, torque = drag_wrench_values(ops, (coefficients, centre), air_velocity,
+                                           (vx, vy, vz), rotation)
+        with_drag = [a + b for a, b in zip((fx, fy, fz, tx, ty, tz), (*force, *torque),
+                                           strict=True)]
+        if enabled is not None:   # lanes: only the runs that have drag
+            with_drag = [ops.select(enabled, a, b) for a, b in zip(
+                with_drag, (fx, fy, fz, tx, ty, tz), strict=True)]
+        fx, fy, fz, tx, ty, tz = with_drag
     return [
         vx, vy, vz,
         fx / mass, fy / mass, fz / mass - gravity_mps2,

@@ -1,0 +1,411 @@
+"""The batched engine: N lockstep runs advanced together, one numpy lane per run.
+
+Each run is built exactly as `LockstepLoop` builds it (the same builders, from its own merged
+parameters: seed, wind, uncertainty profile, gains, controller and vehicle kind, sensor and
+actuator models), then its numbers are stacked into lanes and every tick runs the shared
+equations of the scalar cores (`vr_uav_sim.lanes`) on arrays of shape (N,):
+
+- open-loop inputs come from each run's own scalar objects, sampled once per tick before the
+  loop: the wind (`sample`), the mission reference (sample -> wire -> reference, as the
+  graph passes it) and the reference guard (it only reads the reference stream), and the
+  sensor noise draws (the same Generator calls, drawn ahead);
+- the closed loop is vectorized: sensors (delay, noise), Euler kinematics, the supervisor's
+  checks, the three control laws, the pseudo-inverse and QUAV allocation, actuator dynamics,
+  RK4 with drag and the time-varying truth;
+- a tick where the pseudo-inverse answer of a run breaks a limit is solved for that run alone
+  by its own `Allocator.allocate_limited` (the scalar solver, same inputs).
+
+So lane i is bit-for-bit the scalar run i (test/test_batch.py). Every run of a batch must
+share the timing (control rate, plant step, duration).
+"""
+from dataclasses import dataclass
+import json
+
+import numpy as np
+
+from vr_uav_control.allocator import (
+    SATURATION_TOLERANCE,
+    AllocationRows,
+    pinv_allocation_lanes,
+    quav_allocation_lanes,
+)
+from vr_uav_control.controllers import (
+    LawConstants,
+    adapted_eta,
+    constraint_following_acceleration,
+    servo_terms,
+    smc_acceleration,
+)
+from vr_uav_control.errors import ControlError
+from vr_uav_control.flight_data import FlightLog, Series
+from vr_uav_control.flight_log import pose_rows, reference_rows
+from vr_uav_control.kinematics import generalized_state_lanes
+from vr_uav_control.lockstep import LockstepLoop
+from vr_uav_control.metrics import compute_metrics, finite_or_none
+from vr_uav_control.model import body_wrench_values, inverse_dynamics_values, term_lanes
+from vr_uav_control.reference import reference_from_wire, reference_to_wire
+from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py.roster import SIMULATED_ROLES
+from vr_uav_sim.actuators import rotor_lag, servo
+from vr_uav_sim.lanes import LANES, matvec3_transposed, norm, rotation_values
+from vr_uav_sim.plant import rk4_step, rotor_sums
+from vr_uav_sim.sensors import noisy_values
+from vr_uav_sim.vehicle import REACTION_SIGNS, clip
+
+NOISE_DRAWS = 12   # per tick of a noisy sensor: attitude, position, velocity, rate (3 each)
+QUATERNION_KEYS = ('qw', 'qx', 'qy', 'qz')
+
+
+def stack(values):
+    """Lanes (N,) of one number per run."""
+    return np.array(values, dtype=float)
+
+
+def _lanes_of(array):
+    """(N, a, b, ...) -> nested lists [a][b]... of (N,) arrays."""
+    if array.ndim == 1:
+        return array
+    return [_lanes_of(array[:, index]) for index in range(array.shape[1])]
+
+
+@dataclass
+class RunRecord:
+    """What a run's metrics read, per tick (the bag topics flight_log turns into a FlightLog):
+    odom position (n, 3) and quaternion (n, 4), commanded thrust (n, 4), eta_hat (n,) and the
+    unallocated wrench (n, 6)."""
+
+    position_m: np.ndarray
+    quaternion_wxyz: np.ndarray
+    thrust_n: np.ndarray
+    eta_hat: np.ndarray
+    unallocated: np.ndarray
+
+
+class BatchLoop:
+    """N runs, each from its merged parameters (read_params_files + the runner's options),
+    resolved for its nodes in `namespace`; `run()` advances them all to the end."""
+
+    def __init__(self, merged_runs, namespace):
+        if not merged_runs:
+            raise ControlError('a batch needs at least one run')
+        self.loops = [LockstepLoop(merged, namespace) for merged in merged_runs]
+        self.timing = self.loops[0].timing
+        for index, loop in enumerate(self.loops):
+            if loop.timing != self.timing:
+                raise ControlError(f'batch run {index}: its timing {loop.timing} differs from '
+                                   f'run 0 ({self.timing}); a batch shares one timing')
+        self.size = len(self.loops)
+        self._open_loop_inputs()
+        self._stack_plant()
+        self._stack_control()
+
+    # --- set-up -----------------------------------------------------------------------
+
+    def _open_loop_inputs(self):
+        """Wind, the flown reference and the noise draws of every run and tick, from the
+        runs' own scalar objects (what LockstepLoop asks them, in the same order)."""
+        ticks, period_ns = self.timing.tick_count, self.timing.period_ns
+        self.wind = np.zeros((ticks, 9, self.size))         # force, torque, air velocity
+        self.wire = []                                       # per run: the reference wires
+        self.flown = np.zeros((ticks, 18, self.size))       # q, q_dot, q_ddot flown
+        self.unguided = np.zeros((ticks, self.size), dtype=bool)   # no reference accepted yet
+        self.noise = np.zeros((ticks, NOISE_DRAWS, self.size))
+        for lane, loop in enumerate(self.loops):
+            guard = loop.controller.guard
+            wires = []
+            sensors = loop.sensors
+            for index in range(ticks):
+                t_s = index * period_ns * 1e-9
+                wind = loop.wind.sample(t_s)
+                self.wind[index, :, lane] = np.concatenate((
+                    wind.force_world_n, wind.torque_world_nm, wind.air_velocity_world_mps))
+                wire = reference_to_wire(loop.trajectory.sample(t_s))
+                wires.append(wire)
+                flown, _ = guard.check(reference_from_wire(*wire))
+                if flown is None:
+                    self.unguided[index, lane] = True
+                else:
+                    self.flown[index, :, lane] = np.concatenate((flown.q, flown.q_dot,
+                                                                flown.q_ddot))
+            self.wire.append(wires)
+            if not sensors.perfect:
+                p = sensors.params
+                sigmas = (p.attitude_noise_rad, p.position_noise_m, p.velocity_noise_mps,
+                          p.angular_rate_noise_radps)
+                draws = [sensors._rng.normal(0.0, sigma, 3) for _ in range(ticks)
+                         for sigma in sigmas]
+                self.noise[:, :, lane] = np.reshape(draws, (ticks, NOISE_DRAWS))
+
+    def _stack_plant(self):
+        plants = [loop.plant for loop in self.loops]
+        self.x = [np.array(lane) for lane in _lanes_of(np.array([p.state for p in plants]))]
+        vehicles = [plant.vehicle for plant in plants]
+        self.rotor_positions = _lanes_of(np.array([v.rotor_positions_body_m for v in vehicles]))
+        self.signs = REACTION_SIGNS.tolist()
+        self.inv_sf = stack([1.0 / v.thrust_coeff for v in vehicles])
+        self.gravity = stack([v.gravity_mps2 for v in vehicles])
+        self.truth_terms = [
+            [stack([getattr(term, name) for term in terms]) for name in
+             ('base', 'amplitude', 'frequency_radps', 'phase_rad')]
+            for terms in zip(*(p._truth_terms for p in plants), strict=True)]
+        drag = [p._drag_terms for p in plants]
+        self.drag_enabled = np.array([terms is not None for terms in drag])
+        zero = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        coefficients = np.array([(terms or zero)[0] for terms in drag])
+        centre = np.array([(terms or zero)[1] for terms in drag])
+        self.drag = ((tuple(coefficients.T), tuple(centre.T), self.drag_enabled)
+                     if self.drag_enabled.any() else None)
+        actuators = [plant.actuators for plant in plants]
+        self.thrust_limits = (stack([a.params.thrust_min_n for a in actuators])[:, None],
+                              stack([a.params.thrust_max_n for a in actuators])[:, None])
+        self.tilt_max = stack([a.params.tilt_max_rad for a in actuators])[:, None]
+        self.rotor_blend = stack([a._rotor_blend for a in actuators])[:, None]
+        self.tilt_blend = stack([a._tilt_blend for a in actuators])[:, None]
+        self.tilt_step_max = stack([a._tilt_step_max for a in actuators])[:, None]
+        self.ideal = np.array([a._ideal for a in actuators])[:, None]
+        self.locked = np.array([a.locked_tilts for a in actuators])[:, None]
+        self.all_ideal = bool(self.ideal.all())
+        self.realized = [np.array([getattr(a, name) for a in actuators])
+                         for name in ('thrust_n', 'alpha_rad', 'beta_rad')]
+        sensors = [loop.sensors for loop in self.loops]
+        self.perfect = np.array([s.perfect for s in sensors])
+        self.delay_steps = np.array([s._history.maxlen - 1 for s in sensors])
+        depth = int(self.delay_steps.max()) + 1
+        self.history = np.zeros((depth, 13, self.size))     # ring of true samples
+        self.history[0] = np.array([_sample_values(s._history[0]) for s in sensors]).T
+        self.pushes = 1
+
+    def _stack_control(self):
+        controllers = [loop.controller for loop in self.loops]
+        laws = [c.controller.law for c in controllers]
+        self.law = LawConstants(*(
+            _lanes_of(np.array([getattr(law, name) for law in laws]))
+            for name in LawConstants.__dataclass_fields__))
+        kinds = [c.controller.kind for c in controllers]
+        self.is_arcfc = np.array([kind == 'arcfc' for kind in kinds])
+        self.is_smc = np.array([kind == 'smc' for kind in kinds])
+        models = [c.controller.model.constants() for c in controllers]
+        self.model = (stack([m[0] for m in models]),
+                      _lanes_of(np.array([m[1] for m in models])),
+                      stack([m[2] for m in models]),
+                      _lanes_of(np.array([m[3] for m in models])))
+        self.eta_hat = stack([c.controller.eta_hat for c in controllers])
+        self.eta_hat0 = stack([c.controller.gains.eta_hat0 for c in controllers])
+        self.force_limit = stack([c.limits.force_n for c in controllers])
+        self.torque_limit = stack([c.limits.torque_nm for c in controllers])
+        self.failsafe_force = _lanes_of(np.array([c.failsafe_wrench[0] for c in controllers]))
+        allocators = [loop.allocator for loop in self.loops]
+        self.allocators = allocators
+        self.is_quav = np.array([a.vehicle_kind == 'quav' for a in allocators])
+        self.rows = AllocationRows(*(
+            _lanes_of(np.array([getattr(a.rows, name) for a in allocators]))
+            for name in ('pinv', 'effectiveness', 'quav_inverse', 'quav_map')))
+        self.alloc_thrust = (stack([a.limits.thrust_min_n for a in allocators]),
+                             stack([a.limits.thrust_max_n for a in allocators]))
+        self.alloc_tilt = stack([a.limits.tilt_max_rad for a in allocators])
+
+    # --- the loop ---------------------------------------------------------------------
+
+    def run(self):
+        """Advance every run to the end; returns one RunRecord per run."""
+        ticks = self.timing.tick_count
+        record = {name: np.zeros((ticks, width, self.size)) for name, width in (
+            ('position', 3), ('quaternion', 4), ('thrust', 4), ('unallocated', 6))}
+        record['eta_hat'] = np.zeros((ticks, self.size))
+        saturated = np.zeros(self.size, dtype=bool)
+        with np.errstate(all='ignore'):
+            for index in range(ticks):
+                position, quaternion, velocity, rate = self._measure(index)
+                record['position'][index] = position
+                record['quaternion'][index] = quaternion
+                force, torque, eta_out = self._control(index, position, quaternion, velocity,
+                                                       rate, saturated)
+                record['eta_hat'][index] = eta_out
+                thrust, alpha, beta, unallocated = self._allocate(force, torque)
+                record['thrust'][index] = thrust
+                record['unallocated'][index] = unallocated
+                saturated = _saturated(unallocated)
+                self._advance(index, thrust, alpha, beta)
+        return [RunRecord(record['position'][:, :, lane], record['quaternion'][:, :, lane],
+                          record['thrust'][:, :, lane], record['eta_hat'][:, lane],
+                          record['unallocated'][:, :, lane]) for lane in range(self.size)]
+
+    def _measure(self, index):
+        """The odometry every run's controller reads at tick `index` (SensorModel.measure)."""
+        depth = len(self.history)
+        slot = np.maximum(self.pushes - 1 - self.delay_steps, 0) % depth
+        true = self.history[slot, :, np.arange(self.size)].T         # (13, N)
+        position, quaternion, velocity, rate = true[0:3], true[3:7], true[7:10], true[10:13]
+        if self.perfect.all():
+            return position, quaternion, velocity, rate
+        noise = self.noise[index]
+        noisy = noisy_values(LANES, list(position), list(quaternion), list(velocity),
+                             list(rate), list(noise[0:3]), list(noise[3:6]), list(noise[6:9]),
+                             list(noise[9:12]))
+        return tuple(np.where(self.perfect, true_part, np.array(noisy_part))
+                     for true_part, noisy_part in zip((position, quaternion, velocity, rate),
+                                                      noisy, strict=True))
+
+    def _control(self, index, position, quaternion, velocity, rate, saturated):
+        """SupervisedController.update on lanes: (force (3, N), torque (3, N), the tick's
+        published eta_hat (N,)); updates the adaptive state."""
+        q, q_dot = generalized_state_lanes(LANES, list(position), list(quaternion),
+                                           list(velocity), list(rate))
+        law = self.law
+        flown = self.flown[index]
+        reference_q, reference_q_dot, reference_q_ddot = (list(flown[0:6]), list(flown[6:12]),
+                                                          list(flown[12:18]))
+        error, error_rate, constraint_error, c = servo_terms(
+            q, q_dot, reference_q, reference_q_dot, reference_q_ddot, law.K)
+        mass, inertia, bias, rotation, torque_map = term_lanes(LANES, *self.model, q[3:],
+                                                               q_dot[3:])
+        eta = self.eta_hat
+        acceleration_cfc = constraint_following_acceleration(LANES, law, False, c,
+                                                             constraint_error, eta)
+        acceleration_arcfc = constraint_following_acceleration(LANES, law, True, c,
+                                                               constraint_error, eta)
+        acceleration_smc = smc_acceleration(LANES, law, reference_q_ddot, error, error_rate)
+        acceleration = [np.where(self.is_smc, s, np.where(self.is_arcfc, a, f)) for f, a, s in
+                        zip(acceleration_cfc, acceleration_arcfc, acceleration_smc, strict=True)]
+        command = inverse_dynamics_values(mass, inertia, bias, acceleration)
+        adapted = np.where(self.is_arcfc,
+                           adapted_eta(LANES, law, constraint_error, eta, saturated), eta)
+        force, torque = body_wrench_values(command, rotation, torque_map)
+        force, torque = np.array(force), np.array(torque)
+        # The supervisor (safety.SupervisedController): odom, reference, divergence.
+        odom_ok = np.isfinite(np.array(q)).all(axis=0) & np.isfinite(np.array(q_dot)).all(axis=0)
+        ran = odom_ok & ~self.unguided[index]
+        finite = (np.isfinite(force).all(axis=0) & np.isfinite(torque).all(axis=0)
+                  & np.isfinite(np.array(constraint_error)).all(axis=0) & np.isfinite(adapted))
+        diverged = ran & ~(finite & ~(norm(list(force), LANES) > self.force_limit)
+                           & ~(norm(list(torque), LANES) > self.torque_limit))
+        eta_next = np.where(ran, np.where(diverged, self.eta_hat0, adapted), eta)
+        healthy = ran & ~diverged
+        published = np.where(healthy, eta, eta_next)
+        self.eta_hat = eta_next
+        force = np.where(healthy, force, np.array(self.failsafe_force))
+        torque = np.where(healthy, torque, 0.0)
+        return force, torque, published
+
+    def _allocate(self, force, torque):
+        """Allocator.allocate on lanes: (thrust, alpha, beta (4, N) each, unallocated (6, N))."""
+        wrench = list(np.concatenate((force, torque)))
+        u, (thrust, alpha, beta), unallocated = pinv_allocation_lanes(LANES, self.rows, wrench)
+        thrust, alpha, beta, unallocated = (np.array(v) for v in (thrust, alpha, beta,
+                                                                   unallocated))
+        low, high = self.alloc_thrust
+        tilt = np.maximum(np.abs(alpha).max(axis=0), np.abs(beta).max(axis=0))
+        within = (thrust.min(axis=0) >= low) & (thrust.max(axis=0) <= high) & (
+            tilt <= self.alloc_tilt)
+        if self.is_quav.any():
+            quav_thrust, quav_unallocated = quav_allocation_lanes(LANES, self.rows, wrench,
+                                                                  low, high)
+            thrust = np.where(self.is_quav, np.array(quav_thrust), thrust)
+            alpha = np.where(self.is_quav, 0.0, alpha)
+            beta = np.where(self.is_quav, 0.0, beta)
+            unallocated = np.where(self.is_quav, np.array(quav_unallocated), unallocated)
+        for lane in np.flatnonzero(~within & ~self.is_quav):
+            limited = self.allocators[lane].allocate_limited(
+                np.array([value[lane] for value in wrench]), np.array([v[lane] for v in u]))
+            thrust[:, lane], alpha[:, lane], beta[:, lane] = (
+                limited.thrust_n, limited.alpha_rad, limited.beta_rad)
+            unallocated[:, lane] = limited.unallocated
+        return thrust, alpha, beta, unallocated
+
+    def _advance(self, index, thrust_cmd, alpha_cmd, beta_cmd):
+        """stepping.advance on lanes: `substeps` plant steps under the held command and the
+        tick's wind, the sensors' history pushed after each step."""
+        wind = self.wind[index]
+        disturbance = (tuple(wind[0:3]), tuple(wind[3:6]), tuple(wind[6:9]))
+        thrust_cmd, alpha_cmd, beta_cmd = thrust_cmd.T, alpha_cmd.T, beta_cmd.T   # (N, 4)
+        record_every_step = not self.perfect.all()
+        for step in range(self.timing.substeps):
+            if step == 0 or not self.all_ideal:
+                realized = self._actuators(thrust_cmd, alpha_cmd, beta_cmd)
+                sums = rotor_sums(LANES, self.rotor_positions, self.signs, self.inv_sf,
+                                  *(list(values.T) for values in realized))
+            dt_s = self.timing.plant_dt_s
+            self.x = rk4_step(LANES, self.x, self._steps * dt_s, dt_s, self._truth_at, sums,
+                              disturbance, self.drag, self.gravity)
+            self._steps += 1
+            if record_every_step or step == self.timing.substeps - 1:
+                self._push()
+
+    _steps = 0
+
+    def _actuators(self, thrust_cmd, alpha_cmd, beta_cmd):
+        """ActuatorModel.step on (N, 4) arrays; returns the realized (thrust, alpha, beta)."""
+        low, high = self.thrust_limits
+        target = clip(thrust_cmd, low, high)
+        thrust, alpha, beta = self.realized
+        ideal_alpha = clip(alpha_cmd, -self.tilt_max, self.tilt_max)
+        ideal_beta = clip(beta_cmd, -self.tilt_max, self.tilt_max)
+        if self.all_ideal:
+            thrust = target
+            alpha = np.where(self.locked, alpha, ideal_alpha)
+            beta = np.where(self.locked, beta, ideal_beta)
+        else:
+            lag_alpha, _ = servo(alpha, alpha_cmd, self.tilt_max, self.tilt_blend,
+                                 self.tilt_step_max, self.timing.plant_dt_s)
+            lag_beta, _ = servo(beta, beta_cmd, self.tilt_max, self.tilt_blend,
+                                self.tilt_step_max, self.timing.plant_dt_s)
+            thrust = np.where(self.ideal, target, rotor_lag(thrust, target, self.rotor_blend))
+            alpha = np.where(self.locked, alpha, np.where(self.ideal, ideal_alpha, lag_alpha))
+            beta = np.where(self.locked, beta, np.where(self.ideal, ideal_beta, lag_beta))
+        self.realized = [thrust, alpha, beta]
+        return thrust, alpha, beta
+
+    def _truth_at(self, t_s):
+        """The true (m, Jxx, Jyy, Jzz, s_f, s_m) lanes at t_s (SinusoidTerm.at)."""
+        return [base + amplitude * np.sin(frequency * t_s + phase)
+                for base, amplitude, frequency, phase in self.truth_terms]
+
+    def _push(self):
+        """SensorModel.push of every run's true sample (Plant.measurement)."""
+        x = self.x
+        velocity_body = matvec3_transposed(rotation_values(x[6:10]), x[3:6])
+        slot = self.pushes % len(self.history)
+        self.history[slot] = np.array((*x[0:3], *x[6:10], *velocity_body, *x[10:13]))
+        self.pushes += 1
+
+
+def _sample_values(sample):
+    """A Measurement as 13 numbers: position, quaternion, body velocity, body rates."""
+    return np.concatenate((sample.position_m, sample.quaternion_wxyz, sample.velocity_body_mps,
+                           sample.angular_velocity_body_radps))
+
+
+def _saturated(unallocated):
+    """allocator.is_saturated per lane: max |unallocated| > tolerance and no NaN."""
+    return (np.abs(unallocated).max(axis=0) > SATURATION_TOLERANCE) & ~np.isnan(
+        unallocated).any(axis=0)
+
+
+
+def run_flight_log(loop: LockstepLoop, record: RunRecord, wires, namespace):
+    """The FlightLog the run's bag would give (flight_log.load_flight), from its record and
+    reference wires: the same rows, descriptions and conversions, without the bag."""
+    timing = loop.timing
+    stamps = np.arange(timing.tick_count, dtype=np.int64) * timing.period_ns
+    odom = {'x': record.position_m[:, 0], 'y': record.position_m[:, 1],
+            'z': record.position_m[:, 2],
+            **{key: record.quaternion_wxyz[:, i] for i, key in enumerate(QUATERNION_KEYS)}}
+    reference = np.array([(*position, *quaternion, *velocity)
+                          for position, quaternion, velocity, *_ in wires])
+    reference_columns = {key: reference[:, i] for i, key in enumerate(
+        ('x', 'y', 'z', *QUATERNION_KEYS, 'vx', 'vy', 'vz'))}
+    descriptions = {node: json.loads(json.dumps(
+        conv.description(node, loop.params[node]), sort_keys=True))['parameters']
+        for node in SIMULATED_ROLES}
+    return FlightLog('(batched run: no bag)', namespace, descriptions,
+                     pose=Series(stamps, pose_rows(odom)),
+                     reference=Series(stamps, reference_rows(reference_columns)),
+                     thrust_cmd=Series(stamps, record.thrust_n),
+                     eta_hat=Series(stamps, record.eta_hat[:, None]),
+                     unallocated=Series(stamps, record.unallocated))
+
+
+def batch_metrics(batch: BatchLoop, records, namespace):
+    """The metrics.json object of every run (metrics.compute_metrics on its FlightLog)."""
+    return [finite_or_none(compute_metrics(run_flight_log(loop, record, wires, namespace)))
+            for loop, record, wires in zip(batch.loops, records, batch.wire, strict=True)]
