@@ -104,37 +104,21 @@ class BatchLoop:
     def _open_loop_inputs(self):
         """Wind, the flown reference and the noise draws of every run and tick, from the
         runs' own scalar objects (what LockstepLoop asks them, in the same order)."""
-        ticks, period_ns = self.timing.tick_count, self.timing.period_ns
+        ticks = self.timing.tick_count
         self.wind = np.zeros((ticks, 9, self.size))         # force, torque, air velocity
-        self.wire = []                                       # per run: the reference wires
+        self.reference_rows = np.zeros((ticks, 10, self.size))   # wire position, q, velocity
         self.flown = np.zeros((ticks, 18, self.size))       # q, q_dot, q_ddot flown
         self.unguided = np.zeros((ticks, self.size), dtype=bool)   # no reference accepted yet
         self.noise = np.zeros((ticks, NOISE_DRAWS, self.size))
         for lane, loop in enumerate(self.loops):
-            guard = loop.controller.guard
-            wires = []
-            sensors = loop.sensors
-            for index in range(ticks):
-                t_s = index * period_ns * 1e-9
-                wind = loop.wind.sample(t_s)
-                self.wind[index, :, lane] = np.concatenate((
-                    wind.force_world_n, wind.torque_world_nm, wind.air_velocity_world_mps))
-                wire = reference_to_wire(loop.trajectory.sample(t_s))
-                wires.append(wire)
-                flown, _ = guard.check(reference_from_wire(*wire))
-                if flown is None:
-                    self.unguided[index, lane] = True
-                else:
-                    self.flown[index, :, lane] = np.concatenate((flown.q, flown.q_dot,
-                                                                flown.q_ddot))
-            self.wire.append(wires)
-            if not sensors.perfect:
-                p = sensors.params
-                sigmas = (p.attitude_noise_rad, p.position_noise_m, p.velocity_noise_mps,
-                          p.angular_rate_noise_radps)
-                draws = [sensors._rng.normal(0.0, sigma, 3) for _ in range(ticks)
-                         for sigma in sigmas]
-                self.noise[:, :, lane] = np.reshape(draws, (ticks, NOISE_DRAWS))
+            self.wind[:, :, lane] = _cached(_wind_key(loop), wind_rows, loop)
+            rows, flown, unguided = _cached(_reference_key(loop), reference_inputs,
+                                            loop)
+            self.reference_rows[:, :, lane] = rows
+            self.flown[:, :, lane] = flown
+            self.unguided[:, lane] = unguided
+            if not loop.sensors.perfect:
+                self.noise[:, :, lane] = noise_draws(loop)
 
     def _stack_plant(self):
         plants = [loop.plant for loop in self.loops]
@@ -369,6 +353,76 @@ class BatchLoop:
         self.pushes += 1
 
 
+OPEN_LOOP_CACHE_SIZE = 256   # runs' open-loop inputs kept per process (a few MB each)
+_OPEN_LOOP = {}
+
+
+def _cached(key, compute, loop):
+    """compute(loop) once per key in this process (oldest entries dropped past the size)."""
+    if key not in _OPEN_LOOP:
+        if len(_OPEN_LOOP) >= OPEN_LOOP_CACHE_SIZE:
+            _OPEN_LOOP.pop(next(iter(_OPEN_LOOP)))
+        _OPEN_LOOP[key] = compute(loop)
+    return _OPEN_LOOP[key]
+
+
+def _timing_key(loop):
+    return repr(loop.timing)
+
+
+def _wind_key(loop):
+    """The wind samples depend on the wind node's parameters (model, scale, seed) and the
+    timing only."""
+    return ('wind', _timing_key(loop), json.dumps(loop.params['wind'], sort_keys=True))
+
+
+def _reference_key(loop):
+    """The flown reference depends on the setpoint's parameters, the timing and the
+    controller's reference guard only."""
+    guard = loop.controller.guard
+    return ('reference', _timing_key(loop), json.dumps(loop.params['setpoint'], sort_keys=True),
+            guard.max_step_m, guard.max_step_rad, guard._slew_m, guard._slew_rad)
+
+
+def wind_rows(loop):
+    """(ticks, 9): force, torque and air velocity (world) of every tick's wind sample."""
+    period_ns = loop.timing.period_ns
+    rows = np.zeros((loop.timing.tick_count, 9))
+    for index in range(loop.timing.tick_count):
+        wind = loop.wind.sample(index * period_ns * 1e-9)
+        rows[index] = (*wind.force_world_n, *wind.torque_world_nm, *wind.air_velocity_world_mps)
+    return rows
+
+
+def reference_inputs(loop):
+    """(wire rows (ticks, 10): position, quaternion, velocity; flown (ticks, 18): q, q_dot,
+    q_ddot after the reference guard; unguided (ticks,): no reference accepted yet)."""
+    ticks, period_ns = loop.timing.tick_count, loop.timing.period_ns
+    guard = loop.controller.guard
+    rows, flown = np.zeros((ticks, 10)), np.zeros((ticks, 18))
+    unguided = np.zeros(ticks, dtype=bool)
+    for index in range(ticks):
+        wire = reference_to_wire(loop.trajectory.sample(index * period_ns * 1e-9))
+        rows[index] = np.concatenate(wire[:3])
+        accepted, _ = guard.check(reference_from_wire(*wire))
+        if accepted is None:
+            unguided[index] = True
+        else:
+            flown[index] = np.concatenate((accepted.q, accepted.q_dot, accepted.q_ddot))
+    return rows, flown, unguided
+
+
+def noise_draws(loop):
+    """(ticks, 12): the sensor's noise draws of every tick, drawn ahead from its Generator.
+    SensorModel.measure draws normal(0, sigma, 3) for the attitude, position, velocity and
+    rate in turn; normal(0, s) is 0 + s * standard_normal on the same stream, bit for bit."""
+    p = loop.sensors.params
+    sigmas = np.repeat((p.attitude_noise_rad, p.position_noise_m, p.velocity_noise_mps,
+                        p.angular_rate_noise_radps), 3)
+    ticks = loop.timing.tick_count
+    return 0.0 + sigmas * loop.sensors._rng.standard_normal((ticks, NOISE_DRAWS))
+
+
 def _sample_values(sample):
     """A Measurement as 13 numbers: position, quaternion, body velocity, body rates."""
     return np.concatenate((sample.position_m, sample.quaternion_wxyz, sample.velocity_body_mps,
@@ -382,16 +436,14 @@ def _saturated(unallocated):
 
 
 
-def run_flight_log(loop: LockstepLoop, record: RunRecord, wires, namespace):
+def run_flight_log(loop: LockstepLoop, record: RunRecord, reference, namespace):
     """The FlightLog the run's bag would give (flight_log.load_flight), from its record and
-    reference wires: the same rows, descriptions and conversions, without the bag."""
+    reference wire rows (ticks, 10): the same rows, descriptions and conversions, no bag."""
     timing = loop.timing
     stamps = np.arange(timing.tick_count, dtype=np.int64) * timing.period_ns
     odom = {'x': record.position_m[:, 0], 'y': record.position_m[:, 1],
             'z': record.position_m[:, 2],
             **{key: record.quaternion_wxyz[:, i] for i, key in enumerate(QUATERNION_KEYS)}}
-    reference = np.array([(*position, *quaternion, *velocity)
-                          for position, quaternion, velocity, *_ in wires])
     reference_columns = {key: reference[:, i] for i, key in enumerate(
         ('x', 'y', 'z', *QUATERNION_KEYS, 'vx', 'vy', 'vz'))}
     descriptions = {node: json.loads(json.dumps(
@@ -407,5 +459,6 @@ def run_flight_log(loop: LockstepLoop, record: RunRecord, wires, namespace):
 
 def batch_metrics(batch: BatchLoop, records, namespace):
     """The metrics.json object of every run (metrics.compute_metrics on its FlightLog)."""
-    return [finite_or_none(compute_metrics(run_flight_log(loop, record, wires, namespace)))
-            for loop, record, wires in zip(batch.loops, records, batch.wire, strict=True)]
+    return [finite_or_none(compute_metrics(run_flight_log(
+        loop, record, batch.reference_rows[:, :, lane], namespace)))
+        for lane, (loop, record) in enumerate(zip(batch.loops, records, strict=True))]

@@ -29,11 +29,12 @@ import json
 import numpy as np
 
 from vr_uav_control.flight_data import FlightLog, Series
-from vr_uav_control.kinematics import euler_from_quaternion
+from vr_uav_control.kinematics import euler_lanes
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py.bag import BagReader, message_class
 from vr_uav_msgs_py.columnar import extract_valid
 from vr_uav_msgs_py.wire_guard import MALFORMED
+from vr_uav_sim.lanes import LANES
 
 MALFORMED_REASON = 'malformed'
 DUPLICATE_REASON = 'duplicate stamp'
@@ -66,8 +67,9 @@ def _stamps(columns):
 
 
 def _euler(columns):
-    quaternions = np.stack([columns[k] for k in ('qw', 'qx', 'qy', 'qz')], axis=1)
-    return np.array([euler_from_quaternion(q) for q in quaternions]).reshape(-1, 3)
+    """(n, 3) roll, pitch, yaw of the quaternion columns (kinematics.euler_lanes on lanes)."""
+    return np.column_stack(euler_lanes(LANES, [np.asarray(columns[k], dtype=float)
+                                               for k in ('qw', 'qx', 'qy', 'qz')]))
 
 
 def pose_rows(columns):
