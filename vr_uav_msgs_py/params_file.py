@@ -25,7 +25,12 @@ in table order, each overriding those before it: the first position decides, not
 specific a name is nor which file wrote last. With `/**/controller` before `/**` in the base
 file, the controller reads `/**`'s value even when a later file sets `/**/controller` again.
 A command-line `-p name:=value` goes into the `/**` section, `-p node:name:=value` into a
-section `node` (root namespace only: not `/vr_uav/node`) (rcl src/rcl/arguments.c).
+section `node` (root namespace only: not `/vr_uav/node`; rcl's node prefix is one token,
+`-p /vr_uav/node:name:=value` is a parse error) (rcl src/rcl/arguments.c,
+_rcl_parse_param_rule), in the same table: so by rcl's rules alone a `-p` loses to a section
+that first appeared before `/**` (the base file's `/**/controller`). The vr_uav nodes give
+their `-p` rules top priority instead (ros_params.command_line_arguments); the pure part of
+that, finding the rules in a command line, is command_line_rules and rule_target here.
 
 Refused with one sentence (MsgsError), as rcl refuses them at start-up: a name that is not a
 node name, `ros__parameters` that is not a map (`ros__parameters:` alone), a section with
@@ -199,6 +204,46 @@ def read_params_files(paths):
             for name, params in _sections(document, '', source):
                 _flatten(params, '', merged.setdefault(name, {}), source, name)
     return merged
+
+
+# rcl's ROS-argument flags that take the next word as their value (rcl/arguments.h,
+# rcl_parse_arguments): -p/--param, -r/--remap, --params-file, -e/--enclave, --log-level,
+# --log-config-file, --log-file-name.
+_VALUE_FLAGS = frozenset(('-p', '--param', '-r', '--remap', '--params-file', '-e', '--enclave',
+                          '--log-level', '--log-config-file', '--log-file-name'))
+_PARAM_FLAGS = ('-p', '--param')
+# rcl's optional node prefix of a parameter rule: one token and a colon not followed by '='.
+_RULE_TARGET = re.compile(r'([A-Za-z0-9_]+):(?!=)', re.ASCII)
+
+
+def command_line_rules(argv):
+    """The `-p`/`--param` rules (`name:=value` or `node:name:=value`) of argv's ROS arguments,
+    in command-line order, found as rcl finds them: the words after a `--ros-args` up to a
+    `--` (or the end), each flag taking the next word as its value."""
+    rules = []
+    ros = False
+    index = 0
+    while index < len(argv):
+        word = argv[index]
+        if not ros:
+            ros = word == '--ros-args'
+        elif word == '--':
+            ros = False
+        elif word in _VALUE_FLAGS and index + 1 < len(argv):
+            if word in _PARAM_FLAGS:
+                rules.append(argv[index + 1])
+            index += 1
+        index += 1
+    return rules
+
+
+def rule_target(rule):
+    """(node prefix or None, parameter name) of a `-p` rule: `controller:gains.nu:=7.0` ->
+    ('controller', 'gains.nu'), `gains.nu:=7.0` -> (None, 'gains.nu')."""
+    match = _RULE_TARGET.match(rule)
+    target = match.group(1) if match else None
+    rest = rule[match.end():] if match else rule
+    return target, rest.split(':=', 1)[0]
 
 
 def fully_qualified_name(node, namespace):

@@ -10,6 +10,11 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 TESTED_RCLPY = '7.1'
 
 
+# The C extension's error type: rclpy.init raises it for ROS arguments rcl cannot parse
+# (e.g. a malformed `-p` rule); rclpy exports it under no public name.
+RCLError = _rclpy.RCLError
+
+
 def parameter_overrides(node):
     """{name: Parameter} the command line and params files gave `node` (declared or not).
 

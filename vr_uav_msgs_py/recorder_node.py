@@ -72,6 +72,11 @@ from vr_uav_msgs_py.ros_node import (
     lower_thread_priority,
     publish_description,
 )
+from vr_uav_msgs_py.ros_params import (
+    command_line_arguments,
+    refuse_stray_rules,
+    ros_arguments_sentence,
+)
 from vr_uav_msgs_py.wire_guard import WriterStreams, writer_name
 
 NODE_NAME = 'recorder'
@@ -134,8 +139,11 @@ class TakenByRecordLoop(CallbackGroup):
 class RecorderNode(Node):
     """Raw subscriptions to the recorded topics, written into one BagWriter."""
 
-    def __init__(self):
-        super().__init__(NODE_NAME)
+    def __init__(self, argv=None):
+        """argv: the process's command line; its `-p` rules outrank every params file, as
+        for the other nodes (ros_params.command_line_arguments)."""
+        super().__init__(NODE_NAME, cli_args=command_line_arguments(argv or []))
+        refuse_stray_rules(self, NODE_NAME, RECORDER_PARAMETERS, argv or [])
         self._declare_parameters()
         self._writer = self._open_bag()
         self._headerless = HeaderlessClock()           # timed by /clock
@@ -419,12 +427,17 @@ def _per_stream(channel):
 
 def main(args=None):
     """Record until SIGINT/SIGTERM; exit 0, or 2 with one sentence for a bad parameter."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    argv = sys.argv if args is None else args
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_private.RCLError as error:
+        print(ros_arguments_sentence(error), file=sys.stderr)
+        return 2
     stop = StopRequest()
     executor = SingleThreadedExecutor()
     node = None
     try:
-        node = RecorderNode()
+        node = RecorderNode(argv)
         node.lower_priority()    # after the DDS participant and its threads exist
         executor.add_node(node)
         node.record(executor, stop)

@@ -21,7 +21,13 @@ from std_msgs.msg import String
 
 from vr_uav_msgs_py import cdr, rclpy_private, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py.ros_params import params_file_problem
+from vr_uav_msgs_py.parameters import ROLE_SPECS
+from vr_uav_msgs_py.ros_params import (
+    command_line_arguments,
+    params_file_problem,
+    refuse_stray_rules,
+    ros_arguments_sentence,
+)
 from vr_uav_msgs_py.roster import RECORDER
 from vr_uav_msgs_py.topics import expected_readers
 from vr_uav_msgs_py.wire_guard import WireGuard, WriterWatch
@@ -128,8 +134,13 @@ class RoleNode(Node):
 
     ROLE = ''
 
-    def __init__(self):
-        super().__init__(self.ROLE)
+    def __init__(self, argv=None):
+        """argv: the process's command line (run() passes it); its `-p` rules are given to
+        the node again as its own arguments, so that they outrank every params file
+        (ros_params.command_line_arguments). None: the params files and `-p` resolve by rcl's
+        rules alone."""
+        super().__init__(self.ROLE, cli_args=command_line_arguments(argv or []))
+        self.argv = list(argv or [])
         self.exit_code = 0
         self.outputs_matched = False
         self._clock_subscription = None
@@ -320,20 +331,27 @@ def run(node_class, args=None):
 
     `node_class()` only creates the rclpy node; `configure()` declares parameters and builds
     the cores, so a ValueError there (every package's error type is one) is a bad config: one
-    sentence on the log, no traceback. `spin()` returns when the node is done or a stop
+    sentence on the log, no traceback. The node gets the command line, so its `-p` values
+    outrank every params file; a `-p` that could not take effect is a bad config too
+    (ros_params.refuse_stray_rules). `spin()` returns when the node is done or a stop
     signal came (STOP; rclpy installs no handler of its own); then, in this thread and in
     this order, the node is destroyed and the context shut down.
     """
-    problem = params_file_problem(sys.argv if args is None else args)
+    argv = sys.argv if args is None else args
+    problem = params_file_problem(argv)
     if problem is not None:
         print(problem, file=sys.stderr)
         return 2
     STOP.install()  # from here on, for the rest of the process
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_private.RCLError as error:
+        print(ros_arguments_sentence(error), file=sys.stderr)
+        return 2
     node = None
     exit_code = 2
     try:
-        node = node_class()
+        node = node_class(argv)
         if _configure(node):
             node.follow_sim_clock()
             lower_thread_priority(node.params['nice'])  # after the DDS threads start
@@ -351,6 +369,8 @@ def run(node_class, args=None):
 
 def _configure(node):
     try:
+        declared = {spec.name for spec in ROLE_SPECS.get(node.ROLE, ())}
+        refuse_stray_rules(node, node.ROLE, declared, node.argv)
         node.configure()
     except ValueError as error:
         node.get_logger().fatal(str(error))

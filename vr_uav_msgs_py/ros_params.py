@@ -7,6 +7,19 @@ role exactly as `params_file` resolves it, the same file the bring-up passes fir
 not set (e.g. the Dryden wind model's `wind.dryden.*`) is declared typed but unset: it stays
 out of the flat dict and the core's own default applies, as in the offline runner.
 `declare_parameters` returns the flat {dotted name: value} dict the builders take.
+
+Command-line `-p NAME:=VALUE` wins over every params file, wherever it stands on the line.
+rcl alone would not do that: it puts `-p` into the `/**` section of the same table as the
+files, and a section that first appeared before it (the base config's `/**/controller`)
+outranks it (params_file). So each node also gets its process's `-p` rules as node-local
+arguments (`command_line_arguments`, rclpy's Node(cli_args=...)): rclpy reads a node's own
+arguments after the process-wide ones, so they win, and rcl itself parses their values (the
+same YAML typing as `ros2 run` gives). They go through the same declaration, types and
+ranges as a file value; a read-only parameter takes its `-p` value at start (read-only means
+not settable at run time). A `-p` that cannot take effect in this process is refused with one
+sentence (`refuse_stray_rules`): one aimed at another node (`-p controller:gains.nu:=7.0` on
+the namespaced controller, whose node prefix rcl resolves to /controller) or one naming a
+parameter of another role.
 """
 from array import array
 import difflib
@@ -26,13 +39,23 @@ from vr_uav_msgs_py.parameters import (
     DOUBLE,
     DOUBLES,
     INTEGER,
+    RECORDER_PARAMETERS,
     ROLE_SPECS,
     ROS_PARAMETER_PREFIXES,
+    ROS_PARAMETERS,
     STRING,
     STRINGS,
     graph_parameter_names,
 )
-from vr_uav_msgs_py.params_file import config_dir, node_parameters, read_params_files, yaml_where
+from vr_uav_msgs_py.params_file import (
+    command_line_rules,
+    config_dir,
+    node_parameters,
+    read_params_files,
+    rule_target,
+    section_applies,
+    yaml_where,
+)
 
 ROS_TYPES = {DOUBLE: Parameter.Type.DOUBLE, INTEGER: Parameter.Type.INTEGER,
              STRING: Parameter.Type.STRING, BOOL: Parameter.Type.BOOL,
@@ -112,6 +135,42 @@ def _refuse_unknown(node, role, specs):
                         f'declares it{hint}')
 
 
+def command_line_arguments(argv):
+    """Node-local rclpy cli_args that repeat argv's `-p` rules (None without any): given to
+    the node itself, they outrank every params file (module docstring)."""
+    rules = command_line_rules(argv)
+    if not rules:
+        return None
+    return ['--ros-args', *(word for rule in rules for word in ('-p', rule))]
+
+
+def refuse_stray_rules(node, role, declared, argv):
+    """MsgsError naming the first `-p` rule of argv that cannot take effect on `node`.
+
+    `declared`: the names the role declares. A rule aimed at another node (rcl's one-token
+    node prefix names a root-namespace node) or naming another role's parameter would be
+    ignored silently in this one-node process; a name no vr_uav node declares is left to the
+    unknown-parameter check, which suggests the closest name.
+    """
+    fqn = node.get_fully_qualified_name()
+    for rule in command_line_rules(argv):
+        target, name = rule_target(rule)
+        if target is not None and not section_applies(target, fqn):
+            raise MsgsError(f'-p {rule} is addressed to node /{target} (rcl reads the prefix '
+                            f'before ":" as one node name in the root namespace), not to this '
+                            f'node {fqn}; write -p {rule[len(target) + 1:]}')
+        if name in declared or name in ROS_PARAMETERS or name.startswith(
+                ROS_PARAMETER_PREFIXES):
+            continue
+        owners = [other for other, specs in ROLE_SPECS.items()
+                  if any(spec.name == name for spec in specs)]
+        if name in RECORDER_PARAMETERS:
+            owners.append('recorder')
+        if owners:
+            raise MsgsError(f'-p {rule}: node {role} has no parameter {name} (it is a '
+                            f'parameter of {", ".join(owners)}); give it to that node')
+
+
 def _declare(node, spec, default):
     kind = ROS_TYPES[spec.type]
     if default is not None and Parameter.Type.from_parameter_value(default) != kind:
@@ -159,3 +218,11 @@ def params_file_problem(argv):
                 what += f' ({context} that started at line {start.line + 1})'
             return f'--params-file {path} is not valid YAML{yaml_where(problem)}: {what}'
     return None
+
+
+def ros_arguments_sentence(error):
+    """One sentence for rclpy.init's RCLError on ROS arguments rcl cannot parse: rcl's reason
+    without its source locations, and the `-p` forms rcl accepts."""
+    reason = str(error).split('. Error:')[0].removeprefix('failed to initialize rcl: ')
+    return (f'the ROS arguments cannot be parsed: {reason}; a parameter rule is -p NAME:=VALUE '
+            '(or NODE:NAME:=VALUE, NODE one name without /)')
