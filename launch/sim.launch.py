@@ -1,19 +1,24 @@
 """The vr_uav graph for ROS installs: the six nodes `vr_uav_bringup` starts, with the same
-parameter files (base config, scenario, then the launch arguments as overrides), under the
-namespace /vr_uav.
+command lines and after the same checks, both from vr_uav_control.graph_plan (this file only
+turns its description into launch_ros Node actions).
 
     ros2 launch vr_uav_control sim.launch.py scenario:=paper_6_3 controller:=smc bag:=run1
 
-Empty arguments keep the scenario's value. The plant ends the run; when it (or any node)
-exits, the launch shuts the others down with SIGINT, and the recorder closes the bag.
-Unlike the bring-up, metrics.json is not computed here.
+Empty arguments keep the scenario's value. Before any node starts, the bag folder must not
+exist, the scenario must exist and every params file must parse; otherwise the launch logs
+one sentence ("Caught exception in launch ...: <sentence>") and exits 1 with nothing started.
+The parameter files (base, scenario, params_file, overrides.yaml) are written to a fresh
+temporary folder, logged at start. The plant ends the run; when it (or any node) exits, the
+launch shuts the others down with SIGINT, and the recorder closes the bag; a node that exits
+with a non-zero code (before the shutdown began) makes the launch exit 1 too. Unlike the
+bring-up, metrics.json is not computed here.
 """
-from pathlib import Path
+import tempfile
 
-from ament_index_python.packages import get_package_share_directory
 from launch.actions import (
     DeclareLaunchArgument,
     EmitEvent,
+    LogInfo,
     OpaqueFunction,
     RegisterEventHandler,
 )
@@ -23,65 +28,43 @@ from launch.launch_description import LaunchDescription
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from vr_uav_msgs_py.roster import PACKAGE, ROLES
-
-NAMESPACE = 'vr_uav'
-ARGUMENTS = (
-    ('scenario', 'paper_6_3', 'scenario name in config/scenarios/ or a path to a YAML file'),
-    ('controller', '', "arcfc, cfc or smc; empty: the scenario's"),
-    ('vehicle', '', "vr_uav or quav; empty: the scenario's"),
-    ('wind_scale', '', "multiplies the disturbance; empty: the scenario's"),
-    ('seed', '', "root seed of every random draw; empty: the scenario's"),
-    ('bag', 'vr_uav_bag', 'folder of the recorded bag (must not exist yet)'),
-)
+from vr_uav_control import graph_plan
+from vr_uav_msgs_py.roster import PACKAGE
 
 
-def _argument(context, name):
-    return LaunchConfiguration(name).perform(context)
+class NodeFailedError(RuntimeError):
+    """A node exited with a non-zero code before the launch began shutting down."""
 
 
-def parameter_files(scenario):
-    """[base config, scenario file] from the installed share directory."""
-    config = Path(get_package_share_directory(PACKAGE)) / 'config'
-    path = Path(scenario)
-    if path.suffix not in ('.yaml', '.yml'):
-        path = config / 'scenarios' / f'{scenario}.yaml'
-    return [str(config / 'vr_uav.yaml'), str(path)]
-
-
-def overrides(context):
-    """{role or '*': {parameter: value}}: the non-empty arguments, as vr_uav_bringup maps its
-    options, plus the run settings of every node."""
-    table = {'*': {'wait_for_recorder': True, 'mode': 'lockstep'}, 'controller': {}, 'wind': {},
-             'recorder': {'bag_path': str(Path(_argument(context, 'bag')).resolve())}}
-    for name, role, parameter, kind in (('controller', 'controller', 'controller', str),
-                                        ('vehicle', '*', 'vehicle_kind', str),
-                                        ('wind_scale', 'wind', 'wind_scale', float),
-                                        ('seed', '*', 'seed', int)):
-        value = _argument(context, name)
-        if value:
-            table[role][parameter] = kind(value)
-    return table
+def _on_exit(role):
+    def handler(event, context):
+        if event.returncode != 0 and not context.is_shutdown:
+            raise NodeFailedError(f'{role} exited with code {event.returncode}')
+        return [EmitEvent(event=Shutdown(reason=f'{role} exited'))]
+    return handler
 
 
 def nodes(context):
-    """One Node per role, and a shutdown of the launch when any of them exits."""
-    files = parameter_files(_argument(context, 'scenario'))
-    table = overrides(context)
-    actions = []
-    for role, executable in ((role.name, role.executable) for role in ROLES):
-        parameters = [*files, table['*'], table.get(role, {})]
-        node = Node(package=PACKAGE, executable=executable, name=role, namespace=NAMESPACE,
-                    parameters=[p for p in parameters if p], output='screen')
-        actions += [node, RegisterEventHandler(OnProcessExit(
-            target_action=node,
-            on_exit=[EmitEvent(event=Shutdown(reason=f'{role} exited'))]))]
+    """The checks (raising one sentence before any Node action exists), then one Node per
+    role and a shutdown of the launch when any of them exits."""
+    values = {name: LaunchConfiguration(name).perform(context)
+              for name, *_ in graph_plan.LAUNCH_ARGUMENTS}
+    options, bag_dir = graph_plan.launch_options(values)
+    graph_plan.check_run(options, bag_dir)
+    params_dir = tempfile.mkdtemp(prefix='vr_uav_launch_params_')
+    commands = graph_plan.prepare(options, bag_dir, params_dir)
+    actions = [LogInfo(msg=f'vr_uav: parameter files in {params_dir}, bag {bag_dir}')]
+    for command in commands:
+        node = Node(package=PACKAGE, executable=command.executable,
+                    ros_arguments=list(command.ros_arguments), output='screen')
+        actions += [node, RegisterEventHandler(OnProcessExit(target_action=node,
+                                                             on_exit=_on_exit(command.role)))]
     return actions
 
 
 def generate_launch_description():
     return LaunchDescription([
         *(DeclareLaunchArgument(name, default_value=default, description=text)
-          for name, default, text in ARGUMENTS),
+          for name, _, default, text in graph_plan.LAUNCH_ARGUMENTS),
         OpaqueFunction(function=nodes),
     ])

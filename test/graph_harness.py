@@ -18,7 +18,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
-from vr_uav_control import bringup
+from vr_uav_control import bringup, graph_plan
 from vr_uav_msgs_py import topics
 
 DEADLINE_S = 60.0      # generous: a node imports scipy, the machine may be loaded
@@ -43,7 +43,7 @@ class Graph:
         root.mkdir(parents=True, exist_ok=True)
         extra = root / 'test_overrides.yaml'
         extra.write_text(yaml.safe_dump({
-            _selector(node): {'ros__parameters': bringup._nested(params)}
+            _selector(node): {'ros__parameters': graph_plan.nested(params)}
             for node, params in overrides.items()}), encoding='utf-8')
         args = Namespace(scenario=scenario, controller=None, vehicle=None, wind_scale=None,
                          seed=None, control_rate=None, params_file=[str(extra)], out=root,
@@ -59,13 +59,11 @@ class Graph:
         (root / 'logs').mkdir(exist_ok=True)
 
     def command(self, role):
-        """The command line bringup.start_graph gives `role`."""
-        ros_args = ['--ros-args']
-        for path in self.files:
-            ros_args += ['--params-file', str(path)]
-        ros_args += ['-r', f'__ns:={NAMESPACE}']
-        extra = ['-p', f'bag_path:={self.bag}'] if role == 'recorder' else []
-        return [str(bringup.executable(dict(bringup.NODES)[role])), *ros_args, *extra]
+        """The command line bringup.start_graph gives `role` (graph_plan.node_commands)."""
+        commands = {command.role: command
+                    for command in graph_plan.node_commands(self.files, self.bag, NAMESPACE)}
+        return [str(bringup.executable(commands[role].executable)), '--ros-args',
+                *commands[role].ros_arguments]
 
     def start(self, *roles):
         """Start `roles` (all six, recorder first, when none are named)."""

@@ -3,9 +3,11 @@ OUT/metrics.json computed from that bag by the offline runner's code.
 
     vr_uav_bringup --scenario paper_6_3 --controller smc --out out/graph_smc
 
-1. Parameters resolve as in `vr_uav_offline`. OUT/params/ receives copies of the base,
-   scenario and extra files, then overrides.yaml (the options, plus every node's `mode` and
-   `wait_for_recorder: true`), numbered in the order every node reads them.
+1. Parameters resolve as in `vr_uav_offline`. What runs, the checks before anything starts
+   and the parameter files are graph_plan's, which launch/sim.launch.py uses too: OUT/params/
+   receives copies of the base, scenario and extra files, then overrides.yaml (the options,
+   plus every node's `mode` and `wait_for_recorder: true`), numbered in the order every node
+   reads them.
 2. Every node runs as its own process, recorder first: `<prefix>/lib/vr_uav_control/<exe>
    --ros-args --params-file ... -r __ns:=/vr_uav` (the recorder also gets `bag_path`), with
    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set, the caller's ROS_DOMAIN_ID and
@@ -19,12 +21,10 @@ OUT/metrics.json computed from that bag by the offline runner's code.
 4. A node that exits early or with an error ends the run: one sentence naming it and its
    last output line, exit code 1.
 """
-import argparse
 from collections import deque
 import json
 import os
 from pathlib import Path
-import shutil
 import signal
 import subprocess
 import sys
@@ -32,13 +32,13 @@ import threading
 import time
 
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-import yaml
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.offline import add_scenario_arguments, resolve_parameters, write_metrics
-from vr_uav_msgs_py import topics
+
+# parameter_files: re-exported, the graph tests write their runs' files with it.
+from vr_uav_control.graph_plan import graph_parser, parameter_files, prepare  # noqa: F401
+from vr_uav_control.offline import write_metrics
 from vr_uav_msgs_py.errors import MsgsError
-from vr_uav_msgs_py.params_file import read_params_files, scenario_files
 from vr_uav_msgs_py.roster import PACKAGE, PRODUCERS, ROLES
 
 # (role, executable) in start order (roster.ROLES); the producers stop before the recorder.
@@ -53,51 +53,6 @@ SUMMARY_KEYS = ('scenario', 'controller', 'vehicle', 'rms_position_error_m',
 
 class BringupError(ControlError):
     """The graph failed: one sentence naming the node and what it last said."""
-
-
-def parameter_files(args, params_dir):
-    """Write OUT/params/ and return its files in reading order (base, scenario, extras,
-    overrides)."""
-    sources = scenario_files(args.scenario) + [Path(path) for path in args.params_file]
-    merged = resolve_parameters(args)
-    overrides = _difference(merged, read_params_files(sources))
-    overrides.setdefault('/**', {}).update(mode=args.mode, wait_for_recorder=True)
-    params_dir.mkdir(parents=True, exist_ok=True)
-    files = []
-    for index, source in enumerate(sources):
-        files.append(params_dir / f'{index:02d}_{Path(source).name}')
-        shutil.copyfile(source, files[-1])
-    files.append(params_dir / f'{len(sources):02d}_overrides.yaml')
-    # The merged table's section names and order: rcl adds a section met again to its first
-    # place, as the offline runner's table does (params_file).
-    document = {section: {'ros__parameters': _nested(params)}
-                for section, params in overrides.items()}
-    files[-1].write_text('# vr_uav_bringup command-line options and run settings\n'
-                         + yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
-    return files
-
-
-def _difference(merged, base):
-    """{section: {name: value}} of `merged` entries that `base` lacks or holds differently."""
-    out = {}
-    for node, params in merged.items():
-        changed = {name: value for name, value in params.items()
-                   if base.get(node, {}).get(name, ...) != value}
-        if changed:
-            out[node] = changed
-    return out
-
-
-def _nested(flat):
-    """{'a.b': 1} -> {'a': {'b': 1}} (the ros__parameters form)."""
-    tree = {}
-    for name, value in flat.items():
-        *parents, leaf = name.split('.')
-        branch = tree
-        for parent in parents:
-            branch = branch.setdefault(parent, {})
-        branch[leaf] = value
-    return tree
 
 
 def child_environment(out_dir):
@@ -164,19 +119,17 @@ class NodeProcess:
         return self.process.returncode, signal.SIGKILL
 
 
-def start_graph(out_dir, files, env):
-    """Start every node (recorder first); returns {role: NodeProcess}."""
+def start_graph(out_dir, commands, env):
+    """Start every node of graph_plan's NodeCommands (recorder first); returns
+    {role: NodeProcess}."""
     logs = out_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
-    ros_args = ['--ros-args']
-    for path in files:
-        ros_args += ['--params-file', str(path)]
-    ros_args += ['-r', f'__ns:={topics.DEFAULT_NAMESPACE}']
     graph = {}
-    for role, name in NODES:
-        extra = ['-p', f'bag_path:={(out_dir / "bag").resolve()}'] if role == 'recorder' else []
-        graph[role] = NodeProcess(role, [str(executable(name)), *ros_args, *extra], env,
-                                  logs / f'{role}.log', _echo_filter(role))
+    for command in commands:
+        graph[command.role] = NodeProcess(
+            command.role, [str(executable(command.executable)), '--ros-args',
+                           *command.ros_arguments],
+            env, logs / f'{command.role}.log', _echo_filter(command.role))
     return graph
 
 
@@ -218,10 +171,10 @@ def stop_graph(graph):
 def run(args):
     """The whole bring-up; returns the metrics. Raises BringupError, ControlError, MsgsError."""
     out_dir = Path(args.out)
-    if (out_dir / 'bag').exists():
+    if (out_dir / 'bag').exists():     # graph_plan.check_run says it too; exit code 1 here
         raise BringupError(f'{out_dir / "bag"} already exists; refusing to overwrite a bag')
-    files = parameter_files(args, out_dir / 'params')
-    graph = start_graph(out_dir, files, child_environment(out_dir))
+    commands = prepare(args, out_dir / 'bag', out_dir / 'params')
+    graph = start_graph(out_dir, commands, child_environment(out_dir))
     try:
         wait_for_plant(graph)
     except BaseException:
@@ -257,10 +210,7 @@ def _interrupt(signum, frame):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog='vr_uav_bringup', description=__doc__.split('\n')[0])
-    add_scenario_arguments(parser)
-    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
-    args = parser.parse_args(argv)
+    args = graph_parser('vr_uav_bringup', __doc__.split('\n')[0]).parse_args(argv)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)   # the ament index of this prefix
     signal.signal(signal.SIGTERM, _interrupt)
     try:

@@ -21,8 +21,9 @@ from vr_uav_msgs_py.params_file import node_parameters, read_params_files, scena
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS, SIMULATED_ROLES, VEHICLE_KINDS
 
 
-def add_scenario_arguments(parser):
-    """Options shared by the offline runner, the bring-up and the campaign."""
+def add_scenario_arguments(parser, out=True):
+    """Options shared by the offline runner, the bring-up and the campaign (and the launch
+    file, without `--out`: its bag folder is a launch argument)."""
     parser.add_argument('--scenario', required=True,
                         help='scenario name in config/scenarios/ or a YAML path')
     parser.add_argument('--controller', choices=CONTROLLER_KINDS)
@@ -32,7 +33,8 @@ def add_scenario_arguments(parser):
     parser.add_argument('--control-rate', type=float, metavar='HZ')
     parser.add_argument('--params-file', action='append', default=[], metavar='YAML',
                         help='extra ros__parameters file applied last (repeatable)')
-    parser.add_argument('--out', required=True, type=Path, help='output folder')
+    if out:
+        parser.add_argument('--out', required=True, type=Path, help='output folder')
 
 
 def run_argv(scenario, out, controller=None, vehicle=None, wind_scale=None, seed=None,
