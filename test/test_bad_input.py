@@ -291,10 +291,13 @@ def test_bad_command_lines_exit_2_with_one_sentence(domain, tmp_path, exe, argum
     assert output.endswith(sentence), output
 
 
-def test_a_shared_parameter_of_another_node_is_not_unknown(probe):
-    """`/**` files set values for every node: a name some other node declares is fine."""
+def test_a_shared_parameter_of_another_node_is_not_unknown(probe, tmp_path):
+    """`/**` files set values for every node: a name some other node declares is fine. (A
+    `-p` of another role's parameter is refused instead: test_command_line_params.)"""
     node, executor = probe
-    process = start('allocator_node', '-p', 'wind_scale:=2.0')
+    shared = tmp_path / 'shared.yaml'
+    shared.write_text('/**:\n  ros__parameters:\n    wind_scale: 2.0\n', encoding='utf-8')
+    process = start('allocator_node', '--params-file', str(shared))
     try:
         spin_until(executor, lambda: process.poll() is not None
                    or 'allocator' in node.get_node_names())
