@@ -377,16 +377,21 @@ def _wind_key(loop):
 
 
 def _reference_key(loop):
-    """The flown reference depends on the setpoint's parameters, the timing and the
-    controller's reference guard only."""
+    """The flown reference depends on the trajectory (its hold pose and segments), the timing
+    and the controller's reference guard only."""
     guard = loop.controller.guard
-    return ('reference', _timing_key(loop), json.dumps(loop.params['setpoint'], sort_keys=True),
+    trajectory = loop.trajectory
+    segments = tuple((segment.start_s, segment.end_s, segment.coefficients.tobytes())
+                     for segment in trajectory.segments)
+    return ('reference', _timing_key(loop), trajectory._hold.tobytes(), segments,
             guard.max_step_m, guard.max_step_rad, guard._slew_m, guard._slew_rad)
 
 
 def wind_rows(loop):
     """(ticks, 9): force, torque and air velocity (world) of every tick's wind sample."""
     period_ns = loop.timing.period_ns
+    if hasattr(loop.wind, 'rows'):   # a pure function of t with a many-times form
+        return loop.wind.rows(np.arange(loop.timing.tick_count) * period_ns * 1e-9)
     rows = np.zeros((loop.timing.tick_count, 9))
     for index in range(loop.timing.tick_count):
         wind = loop.wind.sample(index * period_ns * 1e-9)

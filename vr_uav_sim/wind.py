@@ -11,7 +11,7 @@ import math
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import block_diag, cholesky, expm, solve_discrete_lyapunov
+from scipy.linalg import cholesky, expm, solve_discrete_lyapunov
 
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.vehicle import require_vector3
@@ -85,6 +85,10 @@ class NoWind:
 
     def sample(self, t_s: float) -> WindSample:
         return _NO_WIND
+
+    def rows(self, times_s) -> np.ndarray:
+        """(T, 9) zeros: see PaperWindProfile.rows."""
+        return np.zeros((len(times_s), 9))
 
 
 class ConstantWind:
@@ -166,8 +170,8 @@ class PaperWindProfile:
         # Weights summing to the fraction bound every channel's deviation by it.
         weight *= params.turbulence_fraction / weight.sum(axis=1, keepdims=True)
         self._peak = params.scale * np.concatenate((params.peak_force_n, params.peak_torque_nm))
-        # Block-diagonal (24, 6): wrench i += peak_i weight_ij sin(omega_ij t + phase_ij).
-        self._mix = block_diag(*(self._peak[:, None] * weight)[:, :, None])
+        # wrench_i += peak_i weight_ij sin(omega_ij t + phase_ij), j = 0..3 (6, 4).
+        self._mix = self._peak[:, None] * weight
 
     def envelope(self, t_s: float) -> float:
         """Ramp-hold-decay envelope in [0, 1] at t_s (s)."""
@@ -184,9 +188,23 @@ class PaperWindProfile:
         envelope = self.envelope(t_s)
         if envelope == 0.0:
             return _NO_WIND
-        # ndarray.dot: the same BLAS product as `@` at half the call overhead.
-        wrench = envelope * (self._peak + np.sin(self._omega * t_s + self._phase).dot(self._mix))
-        return WindSample(wrench[:3], wrench[3:], _ZERO3)
+        wrench = self.rows(np.array([t_s]))[0]
+        return WindSample(wrench[:3], wrench[3:6], _ZERO3)
+
+    def rows(self, times_s) -> np.ndarray:
+        """(T, 9) force, torque (world) and air velocity (zero) at each time (s): the numbers
+        `sample` gives, for many times at once (the batched engine's open-loop input)."""
+        times = np.asarray(times_s, dtype=float)
+        envelope = np.array([self.envelope(t) for t in times.tolist()])
+        sines = np.sin(self._omega * times[:, None] + self._phase).reshape(-1, 6,
+                                                                          _SINES_PER_CHANNEL)
+        mix = self._mix
+        oscillation = sines[:, :, 0] * mix[:, 0]
+        for index in range(1, _SINES_PER_CHANNEL):   # summed left to right, channel by channel
+            oscillation = oscillation + sines[:, :, index] * mix[:, index]
+        wrench = np.where(envelope[:, None] == 0.0, 0.0,
+                          envelope[:, None] * (self._peak + oscillation))
+        return np.column_stack((wrench, np.zeros((len(times), 3))))
 
 
 # --- Dryden turbulence (MIL-F-8785C, low altitude) ---------------------------------------
