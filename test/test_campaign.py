@@ -1,7 +1,12 @@
-"""vr_uav_campaign: parallel runs equal to single offline runs, statistics, no overwrite."""
+"""vr_uav_campaign: batched runs equal to single offline runs, statistics, resume."""
 import json
+import os
 from pathlib import Path
+import signal
 import struct
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -19,10 +24,10 @@ def short_params(tmp_path_factory):
     return path
 
 
-def _argv(out, params):
+def _argv(out, params, *extra):
     return ['--scenario', 'paper_6_3', '--controllers', *CONTROLLERS, '--seeds', str(SEEDS),
             '--wind-scale', '1', '--params-file', str(params), '--workers', '2',
-            '--out', str(out)]
+            '--out', str(out), *extra]
 
 
 @pytest.fixture(scope='module')
@@ -34,7 +39,7 @@ def finished(tmp_path_factory, short_params):
     with stderr_path.open('w') as stream:
         capture.setattr(campaign.sys, 'stderr', stream)
         try:
-            assert campaign.main(_argv(out, short_params)) == 0
+            assert campaign.main(_argv(out, short_params, '--bags', 'worst')) == 0
         finally:
             capture.undo()
     return out, stderr_path.read_text()
@@ -45,9 +50,13 @@ def test_every_run_equals_a_single_offline_run_with_its_seed(finished, short_par
     runs = json.loads((out / 'campaign.json').read_text())
     assert [(m['controller'], m['seed'], m['wind_scale']) for m in runs] == [
         (controller, seed, 1.0) for controller in CONTROLLERS for seed in range(SEEDS)]
+    bags = sorted(path.parent.parent.name for path in out.glob('runs/*/bag/metadata.yaml'))
+    worst = [max((m for m in runs if m['controller'] == controller),
+                 key=lambda m: np.linalg.norm(m['rms_position_error_m'])) for controller in
+             CONTROLLERS]
+    assert bags == sorted(f'{m["controller"]}_w1_s{m["seed"]}' for m in worst)
     for metrics in runs:
         name = f'{metrics["controller"]}_w1_s{metrics["seed"]}'
-        assert (out / 'runs' / name / 'bag' / 'metadata.yaml').is_file()
         single = tmp_path / name
         assert offline.main(['--scenario', 'paper_6_3', '--controller', metrics['controller'],
                              '--seed', str(metrics['seed']), '--wind-scale', '1',
@@ -72,9 +81,15 @@ def test_campaign_md_holds_the_statistics(finished):
         position = [1000 * np.linalg.norm(m['rms_position_error_m']) for m in group]
         attitude = [np.linalg.norm(m['rms_attitude_error_deg']) for m in group]
         axes = 1000 * np.mean([m['rms_position_error_m'] for m in group], axis=0)
+        # 95 % CI of the mean of two values: t(0.975, 1) = 12.706.
+        half_position = 12.7062047 * np.std(position, ddof=1) / np.sqrt(2)
+        half_attitude = 12.7062047 * np.std(attitude, ddof=1) / np.sqrt(2)
         row = (f'| {controller} | 1 | {SEEDS} | {np.mean(position):.3f} | '
+               f'{np.mean(position) - half_position:.3f} .. '
+               f'{np.mean(position) + half_position:.3f} | '
                f'{np.std(position, ddof=1):.3f} | {max(position):.3f} | '
-               f'{np.mean(attitude):.4f} | {np.std(attitude, ddof=1):.4f} | '
+               f'{np.mean(attitude):.4f} | {np.mean(attitude) - half_attitude:.4f} .. '
+               f'{np.mean(attitude) + half_attitude:.4f} | {np.std(attitude, ddof=1):.4f} | '
                f'{max(attitude):.4f} | {", ".join(f"{v:.3f}" for v in axes)} |')
         assert row in table
 
@@ -91,14 +106,47 @@ def test_box_plots_and_progress(finished):
     assert all('elapsed, ETA ' in line for line in lines)
 
 
-def test_an_existing_run_folder_is_refused(finished, short_params, capsys):
+def test_the_same_command_resumes_and_runs_nothing_finished(finished, short_params):
     out, _ = finished
     before = (out / 'runs' / 'arcfc_w1_s0' / 'metrics.json').stat().st_mtime_ns
-    assert campaign.main(_argv(out, short_params)) == 2
-    assert capsys.readouterr().err == (
-        f'vr_uav_campaign: {out / "runs" / "arcfc_w1_s0"} already exists; a campaign never '
-        'overwrites recorded runs, so choose another --out\n')
+    summary = (out / 'campaign.json').read_text()
+    assert campaign.main(_argv(out, short_params)) == 0
     assert (out / 'runs' / 'arcfc_w1_s0' / 'metrics.json').stat().st_mtime_ns == before
+    assert (out / 'campaign.json').read_text() == summary
+
+
+def test_a_changed_plan_on_an_existing_out_is_refused(finished, short_params, capsys):
+    out, _ = finished
+    summary = (out / 'campaign.json').read_text()
+    argv = _argv(out, short_params)
+    argv[argv.index('--seeds') + 1] = '3'
+    assert campaign.main(argv) == 2
+    assert capsys.readouterr().err == (
+        f'vr_uav_campaign: {out} holds a campaign with another plan (seeds was 2, now 3); '
+        'rerun its command to resume it, or choose another --out\n')
+    assert (out / 'campaign.json').read_text() == summary
+
+
+def test_a_killed_campaign_resumes_to_the_same_result(finished, short_params, tmp_path):
+    """SIGKILL after the first finished run (one run per batch, one worker), then the same
+    command: the campaign.json equals the uninterrupted campaign's."""
+    out = tmp_path / 'killed'
+    environment = {**os.environ, 'PYTHONPATH': str(Path(__file__).resolve().parents[1])}
+    argv = _argv(out, short_params, '--batch', '1')
+    argv[argv.index('--workers') + 1] = '1'
+    process = subprocess.Popen([sys.executable, '-m', 'vr_uav_control.campaign', *argv],
+                               env=environment, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.monotonic() + 300.0
+    while not list(out.glob('runs/*/metrics.json')):
+        assert process.poll() is None, process.stderr.read().decode()
+        assert time.monotonic() < deadline, 'no run finished within 300 s'
+        time.sleep(0.05)   # polling the disk for the first finished run, not a topic
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    finished_before = len(list(out.glob('runs/*/metrics.json')))
+    assert 1 <= finished_before < 4 and not (out / 'campaign.json').exists()
+    assert campaign.main(_argv(out, short_params)) == 0
+    assert (out / 'campaign.json').read_text() == (finished[0] / 'campaign.json').read_text()
 
 
 def test_a_bad_scenario_is_one_sentence(tmp_path, capsys):

@@ -3,34 +3,46 @@
     vr_uav_campaign --scenario paper_6_3 --controllers arcfc cfc smc --seeds 20 \\
         --wind-scale 1 2 --out campaigns/c1
 
-Each run is the offline runner (`offline.run`, same parameters as `vr_uav_offline` with
---controller, --wind-scale and --seed 0..N-1) writing OUT/runs/<controller>_w<scale>_s<seed>/
-(bag/ + metrics.json); an existing run folder is refused before anything runs. Then
-OUT/campaign.json (the runs' metrics objects, ordered by controller, wind scale, seed),
-OUT/campaign.md (per controller and wind scale: mean, sample std and worst case of the RMS
-position and attitude error norms, per-axis means) and the box plots
-OUT/campaign_rms_position.png and OUT/campaign_rms_attitude.png. The norms are
+Runs go through the batched engine (`vr_uav_control.batch`: lanes equal to the offline
+runner's `LockstepLoop`, same parameters as `vr_uav_offline` with --controller, --wind-scale
+and --seed 0..N-1) in batches of --batch runs on --workers processes; each finished run
+writes OUT/runs/<controller>_w<scale>_s<seed>/metrics.json as its batch returns, plus bag/
+with --bags all (every run) or worst (the worst run of each cell), written by the offline
+runner itself. OUT/plan.json records what defines the runs: the same command on the same
+--out resumes an interrupted campaign (only the missing runs run), a changed plan is refused.
+Then OUT/campaign.json (the runs' metrics objects, ordered by controller, wind scale, seed),
+OUT/campaign.md (per controller and wind scale: mean, its 95 % confidence interval, sample
+std and worst case of the RMS position and attitude error norms, per-axis means) and the box
+plots OUT/campaign_rms_position.png and OUT/campaign_rms_attitude.png. The norms are
 sqrt(sum of squared per-axis RMS), i.e. the RMS of the error vector's norm.
 """
 import argparse
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+import hashlib
 import json
+import math
 import os
 from pathlib import Path
 import sys
 import time
 
 import numpy as np
+from scipy import stats
 
+from vr_uav_control.batch import BatchLoop, batch_metrics
 from vr_uav_control.errors import ControlError
 from vr_uav_control.figures import campaign_boxplot
 from vr_uav_control.offline import resolve_parameters, run, run_arguments
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS, VEHICLE_KINDS
+from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
 from vr_uav_sim.errors import SimError
 
 BAR_WIDTH = 30  # characters of the progress bar
+MAX_BATCH = 256  # default ceiling of runs per batch (bench/campaign_speed.py)
+BAG_CHOICES = ('none', 'all', 'worst')
+PLAN_FILE = 'plan.json'
 
 
 @dataclass(frozen=True)
@@ -54,38 +66,112 @@ def offline_arguments(options, job, out_dir):
                          params_files=options.params_file)
 
 
-def run_job(task):
-    """Worker: run one job; returns its metrics."""
-    options, job, out_dir = task
-    return run(resolve_parameters(offline_arguments(options, job, out_dir)), out_dir)
+def run_batch(task):
+    """Worker: the jobs of one batch through the batched engine; returns their metrics."""
+    options, jobs = task
+    merged = [resolve_parameters(offline_arguments(options, job, options.out)) for job in jobs]
+    batch = BatchLoop(merged, DEFAULT_NAMESPACE)
+    return batch_metrics(batch, batch.run(), DEFAULT_NAMESPACE)
+
+
+def run_with_bag(options, job):
+    """The job through the scalar offline runner, writing runs/<name>/bag and metrics.json
+    (the batched engine gives the same numbers: test_batch)."""
+    folder = run_folder(options, job)
+    if (folder / 'bag').exists():
+        return json.loads((folder / 'metrics.json').read_text(encoding='utf-8'))
+    return run(resolve_parameters(offline_arguments(options, job, folder)), folder)
+
+
+def run_folder(options, job):
+    return options.out / 'runs' / job.name
+
+
+def plan_document(options):
+    """What defines the campaign's runs: a resumed campaign must have the same."""
+    files = [{'path': str(path), 'sha256': _digest(path)} for path in options.params_file]
+    return {'scenario': options.scenario, 'controllers': list(options.controllers),
+            'seeds': options.seeds, 'wind_scale': [float(s) for s in options.wind_scale],
+            'vehicle': options.vehicle, 'control_rate': options.control_rate,
+            'params_files': files}
+
+
+def _digest(path):
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as error:
+        raise ControlError(f'--params-file {path} cannot be read ({error.strerror})') from None
 
 
 def plan(options):
-    """Jobs of the campaign; ControlError if a run folder exists or the parameters are bad."""
+    """Jobs of the campaign; ControlError if OUT holds another plan or the parameters are
+    bad. Writes OUT/plan.json on a new campaign."""
     jobs = [Job(controller, float(scale), seed) for controller in options.controllers
             for scale in options.wind_scale for seed in range(options.seeds)]
-    for job in jobs:
-        folder = options.out / 'runs' / job.name
-        if folder.exists():
-            raise ControlError(f'{folder} already exists; a campaign never overwrites recorded '
-                               'runs, so choose another --out')
     resolve_parameters(offline_arguments(options, jobs[0], options.out))
+    document = plan_document(options)
+    path = options.out / PLAN_FILE
+    if path.exists():
+        previous = json.loads(path.read_text(encoding='utf-8'))
+        changed = [key for key in document if previous.get(key) != document[key]]
+        if changed:
+            key = changed[0]
+            raise ControlError(f'{options.out} holds a campaign with another plan ({key} was '
+                               f'{previous.get(key)!r}, now {document[key]!r}); rerun its '
+                               'command to resume it, or choose another --out')
+    elif options.out.exists() and any(options.out.iterdir()):
+        raise ControlError(f'{options.out} exists and holds no campaign plan ({PLAN_FILE}); '
+                           'a campaign never writes into another folder, choose another --out')
+    else:
+        options.out.mkdir(parents=True, exist_ok=True)
+        _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
     return jobs
+
+
+def finished_results(options, jobs):
+    """{job: metrics} of the runs already on disk (a resumed campaign skips them)."""
+    results = {}
+    for job in jobs:
+        path = run_folder(options, job) / 'metrics.json'
+        if path.is_file():
+            results[job] = json.loads(path.read_text(encoding='utf-8'))
+    return results
+
+
+def _write_atomic(path, text):
+    """Write via a temporary file and a rename: a killed campaign never leaves half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(path.name + '.partial')
+    temporary.write_text(text, encoding='utf-8')
+    os.replace(temporary, path)
+
+
+def default_batch_size(missing, workers):
+    """Runs per batch: enough to spread the missing runs over the workers, at most
+    MAX_BATCH (bench/campaign_speed.py: the per-run cost stops falling past ~256 lanes)."""
+    return max(1, min(MAX_BATCH, math.ceil(missing / workers)))
+
+
+def batches(jobs, size):
+    """The jobs in batches of `size`, ordered by wind scale and seed first so the controllers
+    of one wind field share a batch (and its cached open-loop inputs)."""
+    ordered = sorted(jobs, key=lambda job: (job.wind_scale, job.seed, job.controller))
+    return [ordered[start:start + size] for start in range(0, len(ordered), size)]
 
 
 class Progress:
     """A plain-text progress bar with ETA on stderr ('\\r' on a terminal, lines otherwise)."""
 
-    def __init__(self, total, stream=None):
+    def __init__(self, total, stream=None, done=0):
         self._total = total
         self._stream = stream or sys.stderr
         self._start_s = time.monotonic()
-        self._done = 0
+        self._done = self._resumed = done
 
     def advance(self):
         self._done += 1
         elapsed_s = time.monotonic() - self._start_s
-        eta_s = elapsed_s / self._done * (self._total - self._done)
+        eta_s = elapsed_s / (self._done - self._resumed) * (self._total - self._done)
         filled = round(BAR_WIDTH * self._done / self._total)
         line = (f'[{"#" * filled}{"." * (BAR_WIDTH - filled)}] {self._done}/{self._total} runs '
                 f'{_clock(elapsed_s)} elapsed, ETA {_clock(eta_s)}')
@@ -101,27 +187,50 @@ def _clock(seconds):
 
 
 def execute(options, jobs, workers):
-    """Run the jobs in `workers` processes; {job: metrics}. The first failure cancels the
-    runs not started yet and is raised, naming its run."""
-    progress = Progress(len(jobs))
-    results = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        pending = {pool.submit(run_job, (options, job, options.out / 'runs' / job.name)): job
-                   for job in jobs}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                job = pending.pop(future)
-                error = future.exception()
-                if isinstance(error, ValueError):  # ControlError, SimError, MsgsError: bad input
-                    pool.shutdown(cancel_futures=True)
-                    raise ControlError(f'run {job.name}: {error}') from error
-                if error is not None:
-                    pool.shutdown(cancel_futures=True)
-                    raise error
-                results[job] = future.result()
-                progress.advance()
+    """Run the missing jobs in batches on `workers` processes; {job: metrics}. Each finished
+    run's metrics.json is written as its batch returns, so an interrupted campaign resumes
+    where it stopped. The first failure cancels the batches not started yet and is raised,
+    naming its first run."""
+    results = finished_results(options, jobs)
+    missing = [job for job in jobs if job not in results]
+    progress = Progress(len(jobs), done=len(results))
+    if missing:
+        size = options.batch or default_batch_size(len(missing), workers)
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            pending = {pool.submit(run_batch, (options, batch)): batch
+                       for batch in batches(missing, size)}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    batch = pending.pop(future)
+                    error = future.exception()
+                    if error is not None:
+                        pool.shutdown(cancel_futures=True)
+                        if isinstance(error, ValueError):  # ControlError, SimError, MsgsError
+                            raise ControlError(f'run {batch[0].name}: {error}') from error
+                        raise error
+                    for job, metrics in zip(batch, future.result(), strict=True):
+                        if options.bags == 'all':
+                            metrics = run_with_bag(options, job)
+                        _write_atomic(run_folder(options, job) / 'metrics.json',
+                                      json.dumps(metrics, indent=2, sort_keys=True) + '\n')
+                        results[job] = metrics
+                        progress.advance()
+    if options.bags == 'worst':
+        for job in worst_runs(jobs, results):
+            run_with_bag(options, job)
     return results
+
+
+def worst_runs(jobs, results):
+    """Per controller and wind scale, the job of the largest RMS position error norm."""
+    worst = {}
+    for job in jobs:
+        key = (job.controller, job.wind_scale)
+        norm = error_norms(results[job], 'rms_position_error_m')
+        if key not in worst or norm > worst[key][0]:
+            worst[key] = (norm, job)
+    return [job for _, job in worst.values()]
 
 
 def error_norms(metrics, key):
@@ -145,22 +254,35 @@ def group_statistics(jobs, results):
     return rows
 
 
+def confidence_interval(values, level=0.95):
+    """(low, high) of the mean's two-sided Student-t interval; (nan, nan) for one value."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        return math.nan, math.nan
+    half = (stats.t.ppf(0.5 + level / 2.0, len(values) - 1) * np.std(values, ddof=1)
+            / math.sqrt(len(values)))
+    return float(np.mean(values) - half), float(np.mean(values) + half)
+
+
 def _spread(values, digits):
     std = f'{np.std(values, ddof=1):.{digits}f}' if len(values) > 1 else 'n/a'
-    return f'{np.mean(values):.{digits}f} | {std} | {np.max(values):.{digits}f}'
+    low, high = confidence_interval(values)
+    interval = f'{low:.{digits}f} .. {high:.{digits}f}' if len(values) > 1 else 'n/a'
+    return f'{np.mean(values):.{digits}f} | {interval} | {std} | {np.max(values):.{digits}f}'
 
 
 def campaign_table(rows):
-    """Markdown table of group_statistics (std: sample std, ddof 1; worst: the largest)."""
-    lines = ['| controller | wind scale | runs | RMS pos norm mean (mm) | std | worst | '
-             'RMS att norm mean (deg) | std | worst | mean RMS pos x, y, z (mm) | '
-             'mean RMS att r, p, y (deg) |', '|---' * 11 + '|']
-    for controller, scale, stats in rows:
+    """Markdown table of group_statistics (95 % CI: Student t of the mean; std: sample std,
+    ddof 1; worst: the largest)."""
+    lines = ['| controller | wind scale | runs | RMS pos norm mean (mm) | 95 % CI | std | worst '
+             '| RMS att norm mean (deg) | 95 % CI | std | worst | mean RMS pos x, y, z (mm) | '
+             'mean RMS att r, p, y (deg) |', '|---' * 13 + '|']
+    for controller, scale, cell in rows:
         lines.append(
-            f'| {controller} | {scale:g} | {stats["runs"]} | '
-            f'{_spread(stats["position_mm"], 3)} | {_spread(stats["attitude_deg"], 4)} | '
-            f'{", ".join(f"{v:.3f}" for v in stats["axis_position_mm"])} | '
-            f'{", ".join(f"{v:.4f}" for v in stats["axis_attitude_deg"])} |')
+            f'| {controller} | {scale:g} | {cell["runs"]} | '
+            f'{_spread(cell["position_mm"], 3)} | {_spread(cell["attitude_deg"], 4)} | '
+            f'{", ".join(f"{v:.3f}" for v in cell["axis_position_mm"])} | '
+            f'{", ".join(f"{v:.4f}" for v in cell["axis_attitude_deg"])} |')
     return '\n'.join(lines)
 
 
@@ -175,8 +297,9 @@ def write_outputs(options, jobs, results):
             f'{len(jobs)} offline runs ({", ".join(options.controllers)}; wind scale '
             f'{", ".join(f"{s:g}" for s in options.wind_scale)}; {seeds}); run folders in runs/.',
             '', campaign_table(rows), '',
-            'Norms: sqrt(sum of the squared per-axis RMS errors); std: sample std (ddof 1); '
-            'worst: the largest over the seeds.', '',
+            'Norms: sqrt(sum of the squared per-axis RMS errors); 95 % CI: Student-t interval '
+            'of the mean over the seeds; std: sample std (ddof 1); worst: the largest over the '
+            'seeds.', '',
             '![RMS position error norm](campaign_rms_position.png)', '',
             '![RMS attitude error norm](campaign_rms_attitude.png)', '']
     (out / 'campaign.md').write_text('\n'.join(text), encoding='utf-8')
@@ -201,11 +324,20 @@ def parse_arguments(argv):
     parser.add_argument('--control-rate', type=float, metavar='HZ')
     parser.add_argument('--params-file', action='append', default=[], metavar='YAML',
                         help='extra ros__parameters file applied last (repeatable)')
-    parser.add_argument('--workers', type=int, default=os.cpu_count() or 1)
+    parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
+                        help='local worker processes (default: the CPU count)')
+    parser.add_argument('--batch', type=int, metavar='N',
+                        help=f'runs per batch of the batched engine (default: the missing '
+                             f'runs spread over the workers, at most {MAX_BATCH})')
+    parser.add_argument('--bags', choices=BAG_CHOICES, default='none',
+                        help="none (default): metrics only; all: every run's bag; worst: the "
+                             'bag of the worst run (RMS position) of each controller and wind '
+                             'scale')
     parser.add_argument('--out', required=True, type=Path, help='campaign folder')
     options = parser.parse_args(argv)
-    if options.seeds < 1 or options.workers < 1:
-        parser.error('--seeds and --workers must be >= 1')
+    if options.seeds < 1 or options.workers < 1 or (options.batch is not None
+                                                    and options.batch < 1):
+        parser.error('--seeds, --workers and --batch must be >= 1')
     return options
 
 
@@ -213,7 +345,6 @@ def main(argv=None):
     options = parse_arguments(argv)
     try:
         jobs = plan(options)
-        options.out.mkdir(parents=True, exist_ok=True)
         results = execute(options, jobs, options.workers)
         write_outputs(options, jobs, results)
     except (ControlError, SimError, MsgsError) as error:
