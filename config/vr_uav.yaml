@@ -76,8 +76,17 @@
       roll_deg: [0.0]
       pitch_deg: [0.0]
       yaw_deg: [0.0]
+    # Look-at targets (none here; see config/scenarios/orchard_row.yaml): target i at
+    # (x_m, y_m, z_m) is inspected over [start_s[i], end_s[i]] from standoff_m along the line
+    # of sight of azimuth_deg (from +x toward +y) and elevation_deg (+ = target above the
+    # vehicle): the manager computes the pose (vr_uav_control/look_at.py). Columns, all the
+    # same length: targets.start_s, end_s, x_m, y_m, z_m, standoff_m, azimuth_deg, elevation_deg.
+    sensor_axis_body: [1.0, 0.0, 0.0]   # base_link axis the inspection sensor looks along (+x: forward); ours
+    look_at:                    # a target on setpoint/look_at (PointStamped); changeable at run time
+      standoff_m: 1.5           # m, distance from the vehicle to the target; ours
+      elevation_deg: 0.0        # deg, line of sight elevation (+ = target above); ours
     mission_feasibility: enforce   # enforce: refuse an infeasible mission pose; warn: fly it
-    geofence_min_m: [-50.0, -50.0, 0.0]   # m, world; external goals outside are refused; ours
+    geofence_min_m: [-50.0, -50.0, 0.0]   # m, world; goals and targets outside are refused; ours
     geofence_max_m: [50.0, 50.0, 30.0]    # m, world; ours
     goal_speed_mps: 1.0         # m/s, average speed used to time a transition to a goal; ours
     goal_turn_rate_dps: 10.0    # deg/s, average attitude rate for the same; ours

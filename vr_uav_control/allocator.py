@@ -108,6 +108,36 @@ class Allocator:
         beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
         return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta))
 
+    def hold_margin(self, force_body_n):
+        """Smallest share of a limit left when force_body_n (N, base_link) is made with no
+        torque by the unlimited allocation (W^+; the QUAV: body z only): negative when a
+        limit is broken. Tilts count against min(tilt limit, 90 deg) (rad / rad), thrusts
+        against their floor and ceiling in units of the mean rotor thrust |F| / 4 (N / N);
+        a QUAV force with a lateral part is short by |lateral| / |F|. Holding still at
+        attitude R needs F = R^T [0, 0, m g] (reference.check_pose): look_at maximizes this
+        over the free rotation about the sensor axis.
+        """
+        force = np.asarray(force_body_n, dtype=float)
+        scale = max(float(np.linalg.norm(force)), 1e-12)
+        lim = self.limits
+        if self.vehicle_kind == 'quav':
+            lateral = float(np.linalg.norm(force[:2]))
+            if lateral > SATURATION_TOLERANCE:
+                return -lateral / scale
+            thrust = (self._quav_inverse @ np.concatenate((force[2:], np.zeros(3)))).tolist()
+            tilts = [0.0]
+        else:
+            u = self.W_pinv[:, :3].dot(force)
+            thrust, alpha, beta = _actuator_lists(u.reshape(ROTOR_COUNT, 3))
+            tilts = [abs(angle) for angle in alpha + beta]
+        tilt_limit = min(lim.tilt_max_rad, 0.5 * math.pi)
+        mean_thrust = scale / ROTOR_COUNT
+        margins = [(tilt_limit - max(tilts)) / tilt_limit,
+                   (min(thrust) - lim.thrust_min_n) / mean_thrust]
+        if math.isfinite(lim.thrust_max_n):
+            margins.append((lim.thrust_max_n - max(thrust)) / mean_thrust)
+        return min(margins)
+
     def _within_limits(self, thrust, alpha, beta):
         """True when lists of 4 floats (N, rad, rad) respect every limit."""
         lim = self.limits

@@ -79,6 +79,19 @@ class Trajectory:
         self.segments = [s for s in self.segments if s.start_s < start_s]
         self.segments.append(QuinticSegment.plan(start_s, end_s, q0, v0, a0, target_q))
 
+    def preempt(self, start_s, end_s, target_q):
+        """Replace everything planned from start_s on by one segment to target_q.
+
+        The segment starts from the reference state (q, q_dot, q_ddot) at start_s, so the
+        reference stays C2-continuous whatever was flown or planned: a segment under way is
+        cut at start_s, later ones are dropped. Earlier segments stay (samples before
+        start_s are unchanged).
+        """
+        q0, v0, a0 = self._state(start_s)
+        segment = QuinticSegment.plan(start_s, end_s, q0, v0, a0, target_q)
+        self.segments = [s for s in self.segments if s.start_s < start_s]
+        self.segments.append(segment)
+
     def _state(self, t_s):
         for segment in reversed(self.segments):
             if t_s >= segment.start_s:
@@ -94,8 +107,8 @@ class Trajectory:
         return self.segments[-1].end_s if self.segments else 0.0
 
 
-def check_pose(position_m, euler_rad, allocator, vehicle, geofence=None):
-    """None if the pose can be held at rest, else one sentence saying why not.
+def check_pose(position_m, euler_rad, allocator, vehicle, geofence=None, what='goal'):
+    """None if the pose can be held at rest, else one sentence saying why not (about `what`).
 
     Holding still at attitude w needs body force R^T [0, 0, m g] and no torque; the tilt and
     thrust limits must allow it, and |pitch| must stay below 80 deg (T of Eq. 4 is singular
@@ -103,23 +116,23 @@ def check_pose(position_m, euler_rad, allocator, vehicle, geofence=None):
     """
     values = np.concatenate((position_m, euler_rad))
     if not np.all(np.isfinite(values)):
-        return 'goal pose must be finite (got NaN or inf)'
+        return f'{what} pose must be finite (got NaN or inf)'
     pitch = euler_rad[1]
     if abs(pitch) >= PITCH_LIMIT_RAD:
-        return (f'goal pitch |{math.degrees(pitch):.1f}| deg must stay below 80 deg '
+        return (f'{what} pitch |{math.degrees(pitch):.1f}| deg must stay below 80 deg '
                 '(the Euler-rate map of Eq. 4 is singular at 90 deg)')
     if geofence is not None:
         low, high = (np.asarray(corner, dtype=float) for corner in geofence)
         for axis, value, lo, hi in zip('xyz', position_m, low, high, strict=True):
             if not lo <= value <= hi:
-                return f'goal {axis} = {value:.3f} m is outside the geofence [{lo}, {hi}] m'
+                return f'{what} {axis} = {value:.3f} m is outside the geofence [{lo}, {hi}] m'
     weight = np.array([0.0, 0.0, vehicle.mass_kg * vehicle.gravity_mps2])
     force_body = rotation_from_euler(euler_rad).T @ weight
     allocation = allocator.allocate(force_body, np.zeros(3))
     if allocation.saturated:
         tilt = math.degrees(float(np.max(np.abs(np.concatenate(
             (allocation.alpha_rad, allocation.beta_rad))))))
-        return (f'goal attitude (roll {math.degrees(euler_rad[0]):.1f}, pitch '
+        return (f'{what} attitude (roll {math.degrees(euler_rad[0]):.1f}, pitch '
                 f'{math.degrees(euler_rad[1]):.1f}, yaw {math.degrees(euler_rad[2]):.1f}) deg '
                 f'cannot be held at a fixed position: it needs tilts beyond the '
                 f'{math.degrees(allocator.limits.tilt_max_rad):.1f} deg limit or thrust '

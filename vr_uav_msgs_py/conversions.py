@@ -11,6 +11,7 @@ from array import array
 import json
 
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Transform, Twist, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -301,3 +302,30 @@ def description_to_msg(description):
 def description_from_msg(msg):
     """The dict a description_to_msg String carries."""
     return json.loads(msg.data)
+
+
+def point_from_msg(msg):
+    """position_m (3,) of a geometry_msgs/PointStamped (e.g. a look-at target)."""
+    return _xyz(msg.point)
+
+
+SETPOINT_STATUS_NAME = 'setpoint: status'
+
+
+def setpoint_status_to_msg(stamp_ns, message, values, hardware_id=''):
+    """diagnostic_msgs/DiagnosticArray stamped stamp_ns holding one OK status named
+    SETPOINT_STATUS_NAME: `message` (a sentence) and `values` ({key: str}) as key/values."""
+    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=SETPOINT_STATUS_NAME,
+                              message=message, hardware_id=hardware_id,
+                              values=[KeyValue(key=key, value=str(value))
+                                      for key, value in values.items()])
+    msg = DiagnosticArray(status=[status])
+    _set_stamp(msg.header.stamp, stamp_ns)
+    return msg
+
+
+def setpoint_status_from_msg(msg):
+    """(stamp_ns, message, {key: str}) of a setpoint_status_to_msg message."""
+    status = msg.status[0]
+    return (stamp_from_msg(msg.header), status.message,
+            {pair.key: pair.value for pair in status.values})

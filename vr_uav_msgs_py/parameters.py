@@ -206,12 +206,39 @@ MISSION_UNITS = {'start_s': 's', 'end_s': 's', 'x_m': 'm', 'y_m': 'm', 'z_m': 'm
                  'roll_deg': 'deg', 'pitch_deg': 'deg', 'yaw_deg': 'deg'}
 MISSION_COLUMNS = tuple(MISSION_UNITS)
 
+# The columns of `targets.*` (look-at target i is inspected over [start_s, end_s]: the pose at
+# standoff_m from (x_m, y_m, z_m) along the line of sight of azimuth_deg / elevation_deg),
+# their units and inclusive ranges (vr_uav_control.look_at).
+TARGET_UNITS = {'start_s': ('s', 0.0, None), 'end_s': ('s', 0.0, None),
+                'x_m': ('m', None, None), 'y_m': ('m', None, None), 'z_m': ('m', None, None),
+                'standoff_m': ('m', 0.05, 100.0), 'azimuth_deg': ('deg', -360.0, 360.0),
+                'elevation_deg': ('deg', -89.0, 89.0)}
+TARGET_COLUMNS = tuple(TARGET_UNITS)
+
+
+def target_limit(column):
+    """The range of a `targets.*` column's entries as words: 'within [0.05, 100.0] m'."""
+    unit, low, high = TARGET_UNITS[column]
+    words = f'>= {low}' if high is None else f'within [{low}, {high}]'
+    return f'{words} {unit}'
+
 SETPOINT = (
     SCENARIO, NICE, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING, *VEHICLE,
     *ACTUATORS,
     *(ParamSpec(f'mission.{column}', DOUBLES, unit,
                 f'mission column {column}: segment i moves the pose over [start_s, end_s]')
       for column, unit in MISSION_UNITS.items()),
+    *(ParamSpec(f'targets.{column}', DOUBLES, unit,
+                f'look-at target column {column}: target i is inspected over [start_s, end_s]'
+                + ('' if low is None else f' (entries {target_limit(column)})'))
+      for column, (unit, low, high) in TARGET_UNITS.items()),
+    ParamSpec('sensor_axis_body', DOUBLES, '1', 'body axis (base_link, normalized) the '
+              'inspection sensor looks along: look-at poses point it at the target'),
+    ParamSpec('look_at.standoff_m', DOUBLE, 'm', 'standoff of a target on setpoint/look_at',
+              low=0.05, high=100.0, read_only=False),
+    ParamSpec('look_at.elevation_deg', DOUBLE, 'deg', 'elevation of the line of sight to a '
+              'target on setpoint/look_at (+ = target above the vehicle)', low=-89.0,
+              high=89.0, read_only=False),
     ParamSpec('mission_feasibility', STRING, '',
               'enforce: refuse an infeasible mission pose; warn: fly it',
               choices=MISSION_FEASIBILITY),

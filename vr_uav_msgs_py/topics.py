@@ -4,7 +4,7 @@ Names without a leading '/' are relative: they resolve under the node namespace 
 `/vr_uav`), so two vehicles run side by side. `/clock` and `/diagnostics` are global.
 """
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -17,6 +17,8 @@ DEFAULT_NAMESPACE = '/vr_uav'
 CLOCK = '/clock'
 ODOM = 'odom'
 SETPOINT = 'setpoint'
+LOOK_AT = 'setpoint/look_at'
+SETPOINT_STATUS = 'setpoint/status'
 REFERENCE = 'reference'
 WRENCH_CMD = 'wrench_cmd'
 ACTUATOR_CMD = 'actuator_cmd'
@@ -44,6 +46,8 @@ TOPIC_CLASSES = {
     CLOCK: Clock,
     ODOM: Odometry,
     SETPOINT: PoseStamped,
+    LOOK_AT: PointStamped,
+    SETPOINT_STATUS: DiagnosticArray,
     REFERENCE: MultiDOFJointTrajectory,
     WRENCH_CMD: WrenchStamped,
     ACTUATOR_CMD: JointState,
@@ -90,6 +94,7 @@ SENSOR_QOS = QoSProfile(
 
 TOPIC_QOS = {name: LOCKSTEP_QOS for name in TOPIC_CLASSES}
 TOPIC_QOS[DESCRIPTION] = DESCRIPTION_QOS
+TOPIC_QOS[SETPOINT_STATUS] = DESCRIPTION_QOS    # latched: a late client gets the goal flown
 TOPIC_QOS[DIAGNOSTICS] = DEFAULT_QOS
 
 
