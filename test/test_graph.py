@@ -32,6 +32,8 @@ NAMESPACE = topics.DEFAULT_NAMESPACE
 CONTRACT = {
     '/clock': 'rosgraph_msgs/msg/Clock', 'odom': 'nav_msgs/msg/Odometry',
     'setpoint': 'geometry_msgs/msg/PoseStamped',
+    'setpoint/look_at': 'geometry_msgs/msg/PointStamped',
+    'setpoint/status': 'diagnostic_msgs/msg/DiagnosticArray',
     'reference': 'trajectory_msgs/msg/MultiDOFJointTrajectory',
     'wrench_cmd': 'geometry_msgs/msg/WrenchStamped', 'actuator_cmd': 'sensor_msgs/msg/JointState',
     'actuator_state': 'sensor_msgs/msg/JointState',

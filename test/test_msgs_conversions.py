@@ -213,6 +213,8 @@ def test_topic_types_follow_interfaces_table():
         '/clock': 'rosgraph_msgs/msg/Clock',
         'odom': 'nav_msgs/msg/Odometry',
         'setpoint': 'geometry_msgs/msg/PoseStamped',
+        'setpoint/look_at': 'geometry_msgs/msg/PointStamped',
+        'setpoint/status': 'diagnostic_msgs/msg/DiagnosticArray',
         'reference': 'trajectory_msgs/msg/MultiDOFJointTrajectory',
         'wrench_cmd': 'geometry_msgs/msg/WrenchStamped',
         'actuator_cmd': 'sensor_msgs/msg/JointState',
@@ -242,6 +244,8 @@ def test_qos_profiles():
     assert (latched.depth, latched.reliability, latched.durability) == (
         1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
     assert topics.qos_for('/uav2/description') is latched
+    assert topics.qos_for('/vr_uav/setpoint/status') is latched   # the goal flown, latched
+    assert topics.qos_for('/vr_uav/setpoint/look_at') is lockstep
     assert topics.qos_for('/vr_uav/wind/wrench') is lockstep
     assert topics.qos_for('/diagnostics') is topics.DEFAULT_QOS
     assert topics.qos_for('/vr_uav/not_ours') is topics.DEFAULT_QOS
@@ -267,3 +271,13 @@ def test_pose_stamped_goal_fields_map_to_position_and_wxyz():
     position, quaternion = conv.pose_from_msg(msg)
     assert position.tolist() == [1.5, -2.0, 3.25]
     assert quaternion.tolist() == [0.9, 0.1, 0.2, 0.3]
+
+
+def test_setpoint_status_round_trip():
+    msg = over_wire(conv.setpoint_status_to_msg(
+        4_004_000_000, 'flying the goal: planned to reach it at t = 5.940 s',
+        {'state': 'flying', 'dropped_mission_poses': 1}, '/vr_uav'))
+    assert conv.setpoint_status_from_msg(msg) == (
+        4_004_000_000, 'flying the goal: planned to reach it at t = 5.940 s',
+        {'state': 'flying', 'dropped_mission_poses': '1'})
+    assert msg.status[0].name == 'setpoint: status' and msg.status[0].hardware_id == '/vr_uav'
