@@ -14,7 +14,7 @@ from pathlib import Path
 import sys
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.figures import FIGURES, MissingDataError, label_runs
+from vr_uav_control.figures import FIGURES, MissingDataError, label_runs, mission_figures
 from vr_uav_control.flight_log import load_flight
 from vr_uav_control.metrics import compute_metrics, finite_or_none
 from vr_uav_msgs_py.bag import METADATA_FILE
@@ -46,7 +46,7 @@ def load_logs(paths, workers):
 def draw_figures(runs, out_dir):
     """Draw every figure the runs allow: ([(file name, caption)], [skip sentence])."""
     drawn, skipped = [], []
-    for file_name, caption, draw in FIGURES:
+    for file_name, caption, draw in FIGURES + mission_figures(runs):
         try:
             draw(runs, out_dir / file_name)
         except MissingDataError as reason:

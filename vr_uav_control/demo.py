@@ -1,7 +1,8 @@
 """`make demo`: the paper's scenarios through the ROS graph, recorded to bags, analysed.
 
-Runs Section 6.2 (VR-UAV and QUAV, CFC), Section 6.3 (ARCFC, CFC, SMC) and the realistic
-variant (ARCFC, CFC, SMC), each through `vr_uav_bringup` (six node processes, lockstep) into
+Runs Section 6.2 (VR-UAV and QUAV, CFC), Section 6.3 (ARCFC, CFC, SMC), the realistic
+variant (ARCFC, CFC, SMC) and the orchard-row look-at inspection (ARCFC), each through
+`vr_uav_bringup` (six node processes, lockstep) into
 OUT/<date-time>/<run>/bag + metrics.json (OUT/latest points at the newest), then runs
 `vr_uav_analyze` on every bag (figures, report.md in REPORT/) and prints the comparison table.
 `--runner offline` uses the one-process offline runner instead (same cores, same bags).
@@ -29,6 +30,7 @@ RUNS = (
     ('6.3_realistic_arcfc', 'paper_6_3_realistic', 'arcfc', 'vr_uav'),
     ('6.3_realistic_cfc', 'paper_6_3_realistic', 'cfc', 'vr_uav'),
     ('6.3_realistic_smc', 'paper_6_3_realistic', 'smc', 'vr_uav'),
+    ('orchard_row_arcfc', 'orchard_row', 'arcfc', 'vr_uav'),
 )
 
 
