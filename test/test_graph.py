@@ -1,7 +1,8 @@
 """The whole graph, six processes over real DDS, through `vr_uav_bringup`: the full 20 s
 paper_6_3 (ARCFC) scenario ends by itself, twice with the same odometry, equal to the offline
-runner; the bag is read with `rosbags` (an independent reader); external goals are flown, and
-malformed or unreachable ones are refused on /diagnostics while the last valid goal stays."""
+runner; the bag is read with `rosbags` (an independent reader); an external goal mid-mission
+preempts it and is flown and reached (setpoint/status says when), and malformed or
+unreachable ones are refused on /diagnostics while the last valid goal stays."""
 import itertools
 import json
 import os
@@ -224,7 +225,7 @@ def test_realtime_mode_ends_by_itself(tmp_path):
 
 # --- external goals ----------------------------------------------------------------------
 
-GOAL_AT_S = 12.5                                   # after the mission's last segment
+GOAL_AT_S = 3.0            # mid-mission: it preempts the first segment and drops the second
 GOAL = (np.array([10.4, 9.7, 5.3]), np.radians([5.0, 10.0, 20.0]))
 REFUSED = [  # (position, Euler angles deg), the phrase of the refusal
     ((np.array([np.nan, 0.0, 5.0]), (0.0, 0.0, 0.0)), 'must be finite'),
@@ -260,8 +261,10 @@ class GoalOperator:
         self._publisher = node.create_publisher(PoseStamped, f'{NAMESPACE}/{topics.SETPOINT}',
                                                 topics.qos_for(topics.SETPOINT))
         node.create_subscription(Clock, topics.CLOCK, self._on_clock, topics.DEFAULT_QOS)
-        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
-                                 topics.qos_for(topics.DIAGNOSTICS))
+        self._node = node
+        self._diagnostics = node.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+            topics.qos_for(topics.DIAGNOSTICS))
 
     def _on_clock(self, msg):
         self.sim_ns = conv.clock_from_msg(msg)
@@ -269,10 +272,18 @@ class GoalOperator:
     def _on_diagnostics(self, msg):
         self.statuses += [s for s in msg.status if s.name == 'setpoint: goal']
 
+    def _answers_heard(self):
+        """True once the setpoint's /diagnostics writer is among the matched ones (an answer
+        published before the match would be lost: at sim t = 3 s the graph may be young)."""
+        writers = self._node.get_publishers_info_by_topic(topics.DIAGNOSTICS)
+        return (any(info.node_name == 'setpoint' for info in writers)
+                and self._diagnostics.get_publisher_count() >= len(writers))
+
     def step(self):
         """Publish the next goal when it is due and the previous one was answered."""
         due = (self.sim_ns >= GOAL_AT_S * 1e9 and self._publisher.get_subscription_count() > 0
-               and time.monotonic() - self._sent_s >= GOAL_SPACING_S)
+               and time.monotonic() - self._sent_s >= GOAL_SPACING_S
+               and self._answers_heard())
         if self._pending and due and len(self.statuses) == self._answers:
             self._publisher.publish(self._pending.pop(0))
             self._sent_s = time.monotonic()
@@ -300,6 +311,8 @@ def test_external_goals_are_flown_and_bad_ones_refused(tmp_path):
     finished(process)
     levels = [status.level for status in operator.statuses]
     assert levels == [DiagnosticStatus.OK] + [DiagnosticStatus.WARN] * len(REFUSED)
+    assert operator.statuses[0].message.endswith(
+        'the rest of the mission is dropped (2 of its 2 poses not reached yet)')
     for status, (_, phrase) in zip(operator.statuses[1:], REFUSED, strict=True):
         assert phrase in status.message and 'the last valid goal stays' in status.message
     assert_goal_reached(tmp_path / 'goal')
@@ -325,3 +338,19 @@ def assert_goal_reached(run_dir):
     assert values.shape[0] == tick_count(run_dir) and np.all(np.isfinite(values))
     np.testing.assert_allclose((held.x, held.y, held.z), target_position, atol=1e-12)
     assert len(messages[topics.DIAGNOSTICS]) == 1 + len(REFUSED)
+    # setpoint/status in the bag: the mission, then the goal flown, then the goal reached
+    status_topic = topics.full_name(NAMESPACE, topics.SETPOINT_STATUS)
+    _, found = read_bag(bag, [status_topic])
+    states = [{pair.key: pair.value for pair in msg.status[0].values}
+              for _, msg in found[status_topic]]
+    assert [(s['source'], s['state']) for s in states] == [
+        ('mission', 'flying'), ('goal', 'flying'), ('goal', 'reached')]
+    flying, reached = states[1], states[2]
+    assert GOAL_AT_S <= float(flying['accepted_s']) < GOAL_AT_S + 1.0   # sim time
+    assert float(flying['start_s']) == pytest.approx(float(flying['accepted_s']) + 0.004,
+                                                     abs=1e-6)
+    assert 0.0 <= float(reached['reached_s']) - float(reached['planned_end_s']) <= 0.004 + 1e-6
+    assert float(reached['reached_s']) < 20.0 - 2.0       # reached, then held >= 2 s
+    np.testing.assert_allclose([float(reached[f'goal_{n}']) for n in ('x_m', 'y_m', 'z_m')],
+                               target_position, atol=1e-6)
+    assert flying['dropped_mission_poses'] == '2'

@@ -40,6 +40,7 @@ class Rig:
                                    LOCKSTEP_QOS).messages
         self.diagnostics = Listener(node, DiagnosticArray, topics.DIAGNOSTICS,
                                     topics.qos_for(topics.DIAGNOSTICS))
+        answers, = (sub for sub in node.subscriptions if sub.topic_name == topics.DIAGNOSTICS)
         self.status = Listener(node, DiagnosticArray, topics.SETPOINT_STATUS,
                                topics.qos_for(topics.SETPOINT_STATUS)).messages
         self.goal_pub = node.create_publisher(PoseStamped, topics.SETPOINT,
@@ -49,7 +50,8 @@ class Rig:
         self.clock_pub = node.create_publisher(Clock, topics.CLOCK, LOCKSTEP_QOS)
         spin_until(executor, lambda: all(pub.get_subscription_count() > 0 for pub in (
             self.goal_pub, self.look_pub, self.clock_pub))
-            and node.count_publishers(topics.REFERENCE) > 0 and self.status)
+            and node.count_publishers(topics.REFERENCE) > 0 and self.status
+            and answers.get_publisher_count() > 0)
         self.next_ns = 0
 
     def tick_to(self, t_s):
