@@ -200,6 +200,14 @@ def test_a_look_at_target_is_inspected_and_an_infeasible_one_refused(rig, confte
         '1.000) m from 2 m at azimuth ')
     assert 'cannot be inspected: no rotation about the sensor axis can be held at a fixed ' \
            'position within the 60.0 deg tilt' in refused.message
+    malformed = rig.send(rig.look_pub, point([math.nan, 0.0, 5.0]))
+    assert malformed.message == ('look-at target refused, the last valid goal stays: look-at '
+                                 'target must be finite (got [nan, 0.0, 5.0])')
+    foreign = point([1.0, 1.0, 4.0])
+    foreign.header.frame_id = 'map'
+    assert rig.send(rig.look_pub, foreign).message == (
+        "look-at target refused, the last valid goal stays: look-at target header.frame_id "
+        "must be 'world' or empty (got 'map')")
     rig.tick_to(end_s + 0.5)
     np.testing.assert_allclose(rig.rows()[-1][1:7], q, atol=1e-12)   # the last goal stays
     output = stop(rig.process)

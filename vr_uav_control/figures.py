@@ -344,8 +344,9 @@ def fig_inspection(runs, path):
     errors, standoffs = figure.add_subplot(grid[0, 1]), figure.add_subplot(grid[1, 1])
     inspected = sum(h['pointing_error_deg'] <= POINTING_TOLERANCE_DEG
                     and h['standoff_error_m'] <= STANDOFF_TOLERANCE_M for h in holds)
-    figure.suptitle(f'Look-at inspection ({run.scenario}, {run.label}): {inspected} of '
-                    f'{len(holds)} targets inspected')
+    name = run.label if run.scenario in run.label else f'{run.scenario}, {run.label}'
+    figure.suptitle(f'Look-at inspection ({name}): {inspected} of {len(holds)} targets '
+                    'inspected')
     plotted = {}
     path_xyz = run.log.pose.values[:, :3]
     for ax, (i, j), names in ((top, (0, 1), ('x (m)', 'y (m)')),
