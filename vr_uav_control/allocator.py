@@ -140,7 +140,7 @@ class Allocator:
             tilts = [0.0]
         else:
             u = self.W_pinv[:, :3].dot(force)
-            thrust, alpha, beta = _actuator_lists(u.reshape(ROTOR_COUNT, 3))
+            thrust, alpha, beta = actuator_lanes(SCALAR, u.tolist())
             tilts = [abs(angle) for angle in alpha + beta]
         tilt_limit = min(lim.tilt_max_rad, 0.5 * math.pi)
         mean_thrust = scale / ROTOR_COUNT
