@@ -1,0 +1,120 @@
+"""Campaign speed: runs per minute of the batched engine against the scalar per-run cost.
+
+paper_6_3, 20 s, 250 Hz control over the 1 ms plant step, ARCFC, CFC and SMC at wind scales
+1 and 2 (the runs cycle over the six cells, seeds 0, 1, ...), metrics computed, no bag:
+- the scalar cost: LockstepLoop per run, no bag and no metrics (a lower bound of what a
+  campaign run cost before the engine);
+- the batch-size scan: runs/min of one process for batches of 1, 8, 32, 128, 512;
+- 1 and 2 local workers (vr_uav_campaign's own execute) at the default batch size;
+- the memory per run: peak RSS growth of a batch over its size.
+Median of --repeats runs for the scalar cost and each batch size; prints figures and writes
+the batch-size curve to --png. Not a test: no assertion on time.
+
+    .venv/bin/python bench/campaign_speed.py [--repeats 3] [--png bench/campaign_speed.png]
+"""
+import argparse
+from pathlib import Path
+import resource
+import statistics
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import matplotlib  # noqa: E402
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+
+from vr_uav_control import batch as engine  # noqa: E402
+from vr_uav_control import campaign  # noqa: E402
+from vr_uav_control.batch import BatchLoop, batch_metrics  # noqa: E402
+from vr_uav_control.lockstep import LockstepLoop  # noqa: E402
+from vr_uav_control.offline import resolve_parameters, run_arguments  # noqa: E402
+from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE  # noqa: E402
+
+CELLS = [(controller, scale) for controller in ('arcfc', 'cfc', 'smc') for scale in (1.0, 2.0)]
+SIZES = (1, 8, 32, 128, 512)
+
+
+def merged_runs(count, first_seed=0):
+    """`count` runs cycling over the cells, each cell's seeds counting up from first_seed."""
+    runs = []
+    for index in range(count):
+        controller, scale = CELLS[index % len(CELLS)]
+        runs.append(resolve_parameters(run_arguments(
+            'paper_6_3', '/unused', controller=controller, wind_scale=scale,
+            seed=first_seed + index // len(CELLS))))
+    return runs
+
+
+def scalar_seconds_per_run(merged):
+    """LockstepLoop to the end, no bag, no metrics (a lower bound of the scalar cost)."""
+    start = time.perf_counter()
+    loop = LockstepLoop(merged, DEFAULT_NAMESPACE)
+    for _ in loop.ticks():
+        pass
+    return time.perf_counter() - start
+
+
+def batch_seconds(merged):
+    engine._OPEN_LOOP.clear()   # every measurement pays for its own open-loop inputs
+    start = time.perf_counter()
+    batch = BatchLoop(merged, DEFAULT_NAMESPACE)
+    batch_metrics(batch, batch.run(), DEFAULT_NAMESPACE)
+    return time.perf_counter() - start
+
+
+def worker_runs_per_minute(workers, count):
+    with tempfile.TemporaryDirectory() as folder:
+        options = campaign.parse_arguments([
+            '--scenario', 'paper_6_3', '--controllers', 'arcfc', 'cfc', 'smc', '--seeds',
+            str(count // len(CELLS)), '--wind-scale', '1', '2', '--workers', str(workers),
+            '--out', str(Path(folder) / 'c')])
+        jobs = campaign.plan(options)
+        start = time.perf_counter()
+        campaign.execute(options, jobs, workers)
+        return len(jobs) / (time.perf_counter() - start) * 60.0
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--png', type=Path, default=Path('bench/campaign_speed.png'))
+    options = parser.parse_args()
+    scalar = statistics.median(scalar_seconds_per_run(m) for m in merged_runs(options.repeats))
+    print(f'scalar LockstepLoop per run: {scalar:.2f} s ({60.0 / scalar:.1f} runs/min)')
+    rates = {}
+    for size in SIZES:
+        merged = merged_runs(size)
+        seconds = statistics.median(batch_seconds(merged) for _ in range(
+            options.repeats if size <= 128 else 1))
+        rates[size] = size / seconds * 60.0
+        print(f'batch {size:4d}: {seconds:7.2f} s, {rates[size]:7.1f} runs/min, '
+              f'{rates[size] * scalar / 60.0:5.1f} x the scalar per-run cost')
+    before_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    merged = merged_runs(512, first_seed=1000)
+    batch = BatchLoop(merged, DEFAULT_NAMESPACE)
+    batch.run()
+    after_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(f'memory: peak RSS grew {(after_kib - before_kib) / 1024:.0f} MiB for 512 runs '
+          f'({(after_kib - before_kib) / 512:.0f} KiB per run)')
+    for workers in (1, 2):
+        print(f'{workers} worker(s), default batch: '
+              f'{worker_runs_per_minute(workers, 384):.0f} runs/min (384 runs)')
+    figure, axes = plt.subplots(figsize=(6.4, 4.0))
+    axes.plot(list(rates), list(rates.values()), 'o-')
+    axes.axhline(60.0 / scalar, color='grey', linestyle='--', label='scalar loop')
+    axes.set_xscale('log', base=2)
+    axes.set_xlabel('runs per batch')
+    axes.set_ylabel('runs per minute (one process)')
+    axes.set_title('paper_6_3, 20 s runs, 250 Hz control, 1 ms plant step')
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(options.png, dpi=100)
+    print(f'wrote {options.png}')
+
+
+if __name__ == '__main__':
+    main()
