@@ -1,12 +1,15 @@
 """Campaign speed: runs per minute of the batched engine against the scalar per-run cost.
 
-paper_6_3, 20 s, 250 Hz control over the 1 ms plant step, ARCFC, CFC and SMC at wind scales
-1 and 2 (the runs cycle over the six cells, seeds 0, 1, ...), metrics computed, no bag:
+paper_6_3, 20 s, 250 Hz control over the 1 ms plant step, ARCFC, CFC and SMC at two wind
+scales (--scales, default 0.5 and 1; the runs cycle over the six cells, seeds 0, 1, ...),
+metrics computed, no bag:
 - the scalar cost: LockstepLoop per run, no bag and no metrics (a lower bound of what a
   campaign run cost before the engine);
 - the batch-size scan: runs/min of one process for batches of 1, 8, 32, 128, 512;
 - 1 and 2 local workers (vr_uav_campaign's own execute) at the default batch size;
-- the memory per run: peak RSS growth of a batch over its size.
+- the memory per run: peak RSS growth of a batch over its size;
+- with --saturating-scales (default 1 and 2: SMC loses the vehicle at 2 and the allocator's
+  limited solver, SLSQP per run and tick, dominates) the default batch on one process again.
 Median of --repeats runs for the scalar cost and each batch size; prints figures and writes
 the batch-size curve to --png. Not a test: no assertion on time.
 
@@ -34,18 +37,19 @@ from vr_uav_control.lockstep import LockstepLoop  # noqa: E402
 from vr_uav_control.offline import resolve_parameters, run_arguments  # noqa: E402
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE  # noqa: E402
 
-CELLS = [(controller, scale) for controller in ('arcfc', 'cfc', 'smc') for scale in (1.0, 2.0)]
+CONTROLLERS = ('arcfc', 'cfc', 'smc')
 SIZES = (1, 8, 32, 128, 512)
 
 
-def merged_runs(count, first_seed=0):
+def merged_runs(count, scales, first_seed=0):
     """`count` runs cycling over the cells, each cell's seeds counting up from first_seed."""
+    cells = [(controller, scale) for controller in CONTROLLERS for scale in scales]
     runs = []
     for index in range(count):
-        controller, scale = CELLS[index % len(CELLS)]
+        controller, scale = cells[index % len(cells)]
         runs.append(resolve_parameters(run_arguments(
             'paper_6_3', '/unused', controller=controller, wind_scale=scale,
-            seed=first_seed + index // len(CELLS))))
+            seed=first_seed + index // len(cells))))
     return runs
 
 
@@ -66,11 +70,12 @@ def batch_seconds(merged):
     return time.perf_counter() - start
 
 
-def worker_runs_per_minute(workers, count):
+def worker_runs_per_minute(workers, count, scales):
     with tempfile.TemporaryDirectory() as folder:
         options = campaign.parse_arguments([
-            '--scenario', 'paper_6_3', '--controllers', 'arcfc', 'cfc', 'smc', '--seeds',
-            str(count // len(CELLS)), '--wind-scale', '1', '2', '--workers', str(workers),
+            '--scenario', 'paper_6_3', '--controllers', *CONTROLLERS, '--seeds',
+            str(count // (len(CONTROLLERS) * len(scales))), '--wind-scale',
+            *(repr(s) for s in scales), '--workers', str(workers),
             '--out', str(Path(folder) / 'c')])
         jobs = campaign.plan(options)
         start = time.perf_counter()
@@ -82,19 +87,24 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--png', type=Path, default=Path('bench/campaign_speed.png'))
+    parser.add_argument('--scales', nargs=2, type=float, default=(0.5, 1.0))
+    parser.add_argument('--saturating-scales', nargs=2, type=float, default=(1.0, 2.0))
     options = parser.parse_args()
-    scalar = statistics.median(scalar_seconds_per_run(m) for m in merged_runs(options.repeats))
+    scales = tuple(options.scales)
+    print(f'paper_6_3, 20 s, 250 Hz; ARCFC, CFC, SMC x wind scales {scales}')
+    scalar = statistics.median(scalar_seconds_per_run(m)
+                               for m in merged_runs(options.repeats, scales))
     print(f'scalar LockstepLoop per run: {scalar:.2f} s ({60.0 / scalar:.1f} runs/min)')
     rates = {}
     for size in SIZES:
-        merged = merged_runs(size)
+        merged = merged_runs(size, scales)
         seconds = statistics.median(batch_seconds(merged) for _ in range(
-            options.repeats if size <= 128 else 1))
+            options.repeats if size <= 32 else 1))
         rates[size] = size / seconds * 60.0
         print(f'batch {size:4d}: {seconds:7.2f} s, {rates[size]:7.1f} runs/min, '
               f'{rates[size] * scalar / 60.0:5.1f} x the scalar per-run cost')
     before_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    merged = merged_runs(512, first_seed=1000)
+    merged = merged_runs(512, scales, first_seed=1000)
     batch = BatchLoop(merged, DEFAULT_NAMESPACE)
     batch.run()
     after_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -102,14 +112,18 @@ def main():
           f'({(after_kib - before_kib) / 512:.0f} KiB per run)')
     for workers in (1, 2):
         print(f'{workers} worker(s), default batch: '
-              f'{worker_runs_per_minute(workers, 384):.0f} runs/min (384 runs)')
+              f'{worker_runs_per_minute(workers, 384, scales):.0f} runs/min (384 runs)')
+    saturating = tuple(options.saturating_scales)
+    merged = merged_runs(96, saturating)
+    seconds = batch_seconds(merged)
+    print(f'wind scales {saturating}, batch 96, one process: {96 / seconds * 60.0:.1f} runs/min')
     figure, axes = plt.subplots(figsize=(6.4, 4.0))
     axes.plot(list(rates), list(rates.values()), 'o-')
     axes.axhline(60.0 / scalar, color='grey', linestyle='--', label='scalar loop')
     axes.set_xscale('log', base=2)
     axes.set_xlabel('runs per batch')
     axes.set_ylabel('runs per minute (one process)')
-    axes.set_title('paper_6_3, 20 s runs, 250 Hz control, 1 ms plant step')
+    axes.set_title(f'paper_6_3, 20 s, 250 Hz, wind scales {scales[0]:g} and {scales[1]:g}')
     axes.legend()
     figure.tight_layout()
     figure.savefig(options.png, dpi=100)

@@ -16,6 +16,7 @@ locked at 0: only body-z force and the three torques are reachable.
 the limited actuator values themselves, so forward(actuators) + unallocated == w exactly.
 """
 from dataclasses import dataclass
+import functools
 import math
 
 import numpy as np
@@ -160,43 +161,53 @@ class Allocator:
     def _solve_limited(self, wrench, start):
         """Weighted least-squares wrench error over the convex inner approximation of the
         limits (SLSQP; only runs when the pseudo-inverse answer breaks a limit)."""
-        lim = self.limits
-        t_min = max(lim.thrust_min_n, 1e-3)
         W = self.W
         weights = PRIORITY_WEIGHTS ** 2
-        linear = []
+        constraint, constraint_jacobian = self._limit_constraints
+        x0 = self._feasible_start(start, max(self.limits.thrust_min_n, 1e-3))
+        result = minimize(lambda u: 0.5 * np.sum(weights * (W @ u - wrench) ** 2), x0,
+                          jac=lambda u: W.T @ (weights * (W @ u - wrench)),
+                          constraints=[{'type': 'ineq', 'fun': constraint,
+                                        'jac': constraint_jacobian}],
+                          method='SLSQP', options={'maxiter': 200, 'ftol': 1e-12})
+        return result.x.reshape(ROTOR_COUNT, 3)
+
+    @functools.cached_property
+    def _limit_constraints(self):
+        """(g(u), dg/du) of the inner approximation, g >= 0: per rotor u_z >= T_min,
+        |u_x| <= tan(alpha_max) u_z, |u_y| <= sin(beta_max) u_z, then per rotor
+        |u|^2 <= T_max^2 when T_max is finite. One constraint function (SLSQP's Python
+        wrapper costs per function; the stacked values and rows are the same)."""
+        t_min = max(self.limits.thrust_min_n, 1e-3)
+        rows, offsets = [], []
         for rotor in range(ROTOR_COUNT):
             x, y, z = 3 * rotor, 3 * rotor + 1, 3 * rotor + 2
-            rows = [({z: 1.0}, -t_min),
-                    ({z: self._tan_alpha, x: -1.0}, 0.0), ({z: self._tan_alpha, x: 1.0}, 0.0),
-                    ({z: self._sin_beta, y: -1.0}, 0.0), ({z: self._sin_beta, y: 1.0}, 0.0)]
-            for coefficients, offset in rows:
+            for coefficients, offset in (({z: 1.0}, -t_min),
+                                         ({z: self._tan_alpha, x: -1.0}, 0.0),
+                                         ({z: self._tan_alpha, x: 1.0}, 0.0),
+                                         ({z: self._sin_beta, y: -1.0}, 0.0),
+                                         ({z: self._sin_beta, y: 1.0}, 0.0)):
                 row = np.zeros(3 * ROTOR_COUNT)
                 for index, value in coefficients.items():
                     row[index] = value
-                linear.append((row, offset))
-        A_lin = np.array([row for row, _ in linear])
-        b_lin = np.array([offset for _, offset in linear])
-        constraints = [{'type': 'ineq', 'fun': lambda u: A_lin @ u + b_lin,
-                        'jac': lambda u: A_lin}]
-        if math.isfinite(lim.thrust_max_n):
-            t_max_sq = lim.thrust_max_n ** 2
+                rows.append(row)
+                offsets.append(offset)
+        A_lin, b_lin = np.array(rows), np.array(offsets)
+        if not math.isfinite(self.limits.thrust_max_n):
+            return (lambda u: A_lin @ u + b_lin), (lambda u: A_lin)
+        t_max_sq = self.limits.thrust_max_n ** 2
 
-            def ball(u):
-                return t_max_sq - np.einsum('ij,ij->i', u.reshape(-1, 3), u.reshape(-1, 3))
+        def constraint(u):
+            vectors = u.reshape(-1, 3)
+            return np.concatenate((A_lin @ u + b_lin,
+                                   t_max_sq - np.einsum('ij,ij->i', vectors, vectors)))
 
-            def ball_jac(u):
-                jac = np.zeros((ROTOR_COUNT, 3 * ROTOR_COUNT))
-                for rotor in range(ROTOR_COUNT):
-                    jac[rotor, 3 * rotor:3 * rotor + 3] = -2.0 * u[3 * rotor:3 * rotor + 3]
-                return jac
-            constraints.append({'type': 'ineq', 'fun': ball, 'jac': ball_jac})
-        x0 = self._feasible_start(start, t_min)
-        result = minimize(lambda u: 0.5 * np.sum(weights * (W @ u - wrench) ** 2), x0,
-                          jac=lambda u: W.T @ (weights * (W @ u - wrench)),
-                          constraints=constraints,
-                          method='SLSQP', options={'maxiter': 200, 'ftol': 1e-12})
-        return result.x.reshape(ROTOR_COUNT, 3)
+        def constraint_jacobian(u):
+            ball = np.zeros((ROTOR_COUNT, 3 * ROTOR_COUNT))
+            for rotor in range(ROTOR_COUNT):
+                ball[rotor, 3 * rotor:3 * rotor + 3] = -2.0 * u[3 * rotor:3 * rotor + 3]
+            return np.vstack((A_lin, ball))
+        return constraint, constraint_jacobian
 
     def _feasible_start(self, start, t_min):
         """Every rotor upright at its unconstrained thrust magnitude (inside the limits)."""
