@@ -156,3 +156,27 @@ def test_a_bad_scenario_is_one_sentence(tmp_path, capsys):
     assert error.startswith("vr_uav_campaign: scenario 'nope' not found") and (
         error.count('\n') == 1)
     assert not Path(tmp_path / 'c').exists()
+
+
+def test_a_sweep_over_wind_scales_plots_and_finds_the_crossings(short_params, tmp_path):
+    out = tmp_path / 'sweep'
+    scales = ('0.5', '1', '1.5')
+    assert campaign.main(['--scenario', 'paper_6_3', '--controllers', 'arcfc', 'smc',
+                          '--seeds', '2', '--wind-scale', *scales, '--params-file',
+                          str(short_params), '--workers', '2', '--out', str(out)]) == 0
+    runs = json.loads((out / 'campaign.json').read_text())
+    means = {(c, s): np.mean([1000 * np.linalg.norm(m['rms_position_error_m']) for m in runs
+                              if m['controller'] == c and m['wind_scale'] == s])
+             for c in ('arcfc', 'smc') for s in (0.5, 1.0, 1.5)}
+    gap = [means[('arcfc', s)] - means[('smc', s)] for s in (0.5, 1.0, 1.5)]
+    expected = []
+    for (s0, g0), (s1, g1) in zip(zip((0.5, 1.0), gap[:2], strict=True),
+                                  zip((1.0, 1.5), gap[1:], strict=True), strict=True):
+        if g0 * g1 < 0.0:
+            expected.append(f'| RMS position error norm (mm) | arcfc = smc | '
+                            f'{s0 + (s1 - s0) * g0 / (g0 - g1):.3f} |')
+    text = (out / 'campaign.md').read_text()
+    rows = [line for line in text.splitlines() if line.startswith('| RMS position')]
+    assert rows == expected
+    head = (out / 'campaign_wind_sweep.png').read_bytes()[:24]
+    assert head[:8] == b'\x89PNG\r\n\x1a\n' and struct.unpack('>II', head[16:24]) >= (600, 400)

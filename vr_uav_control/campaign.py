@@ -32,7 +32,7 @@ from scipy import stats
 
 from vr_uav_control.batch import BatchLoop, batch_metrics
 from vr_uav_control.errors import ControlError
-from vr_uav_control.figures import campaign_boxplot
+from vr_uav_control.figures import campaign_boxplot, campaign_sweep
 from vr_uav_control.offline import resolve_parameters, run, run_arguments
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS, VEHICLE_KINDS
@@ -43,6 +43,9 @@ BAR_WIDTH = 30  # characters of the progress bar
 MAX_BATCH = 256  # default ceiling of runs per batch (bench/campaign_speed.py)
 BAG_CHOICES = ('none', 'all', 'worst')
 PLAN_FILE = 'plan.json'
+SWEEP_MIN_SCALES = 3   # wind scales from which campaign.md gets the sweep plot and crossings
+SWEEP_PANELS = {'position_mm': 'RMS position error norm (mm)',
+                'attitude_deg': 'RMS attitude error norm (deg)'}
 
 
 @dataclass(frozen=True)
@@ -302,6 +305,8 @@ def write_outputs(options, jobs, results):
             'seeds.', '',
             '![RMS position error norm](campaign_rms_position.png)', '',
             '![RMS attitude error norm](campaign_rms_attitude.png)', '']
+    if len(options.wind_scale) >= SWEEP_MIN_SCALES:
+        text += sweep_section(options, rows)
     (out / 'campaign.md').write_text('\n'.join(text), encoding='utf-8')
     labels = {(c, s): f'{c.upper()}\nw={s:g}' for c, s, _ in rows}
     for key, ylabel, file_name in (('position_mm', 'RMS position error norm (mm)',
@@ -311,6 +316,54 @@ def write_outputs(options, jobs, results):
         campaign_boxplot({labels[(c, s)]: stats[key] for c, s, stats in rows}, ylabel,
                          f'{options.scenario}: {ylabel.split(" (")[0]} over {seeds}',
                          out / file_name)
+
+
+def sweep_series(rows):
+    """{controller: (scales, {panel: (mean, 95 % CI low, high)})} of the error norms."""
+    series = {}
+    for controller, scale, cell in rows:
+        scales, panels = series.setdefault(controller, ([], {label: ([], [], []) for label in
+                                                            SWEEP_PANELS.values()}))
+        scales.append(scale)
+        for key, label in SWEEP_PANELS.items():
+            mean, low, high = panels[label]
+            mean.append(float(np.mean(cell[key])))
+            interval = confidence_interval(cell[key])
+            low.append(interval[0])
+            high.append(interval[1])
+    return series
+
+
+def crossings(series, label):
+    """[(controller a, controller b, wind scale)] where the two mean curves of `label` cross
+    (a sign change of their difference between grid points, linearly interpolated)."""
+    found = []
+    controllers = list(series)
+    for index, first in enumerate(controllers):
+        for second in controllers[index + 1:]:
+            scales = series[first][0]
+            gap = np.subtract(series[first][1][label][0], series[second][1][label][0])
+            for k in range(len(scales) - 1):
+                if gap[k] == 0.0:
+                    found.append((first, second, scales[k]))
+                elif gap[k] * gap[k + 1] < 0.0:
+                    found.append((first, second, scales[k] + (scales[k + 1] - scales[k])
+                                  * gap[k] / (gap[k] - gap[k + 1])))
+    return found
+
+
+def sweep_section(options, rows):
+    """campaign.md lines of a sweep over wind scales: the crossings and the plot."""
+    series = sweep_series(rows)
+    campaign_sweep(series, f'{options.scenario}: error norms vs wind scale (mean, 95 % CI)',
+                   options.out / 'campaign_wind_sweep.png')
+    lines = ['## Where the mean curves cross', '',
+             '| curve | controllers | wind scale |', '|---|---|---|']
+    for label in SWEEP_PANELS.values():
+        for first, second, scale in crossings(series, label):
+            lines.append(f'| {label} | {first} = {second} | {scale:.3f} |')
+    return [*lines, '', 'Linear interpolation between neighbouring grid scales.', '',
+            '![Error norms vs wind scale](campaign_wind_sweep.png)', '']
 
 
 def parse_arguments(argv):

@@ -412,3 +412,24 @@ def campaign_boxplot(groups, ylabel, title, path):
     ax.grid(True, which='both', linewidth=0.3)
     figure.savefig(path, format='png')
     return {label: np.asarray(groups[label]) for label in labels}
+
+
+def campaign_sweep(series, title, path):
+    """Mean and 95 % CI band of the error norms against the wind scale, one line per
+    controller: series = {controller: (scales (k,), {panel ylabel: (mean (k,), low (k,),
+    high (k,))})}, two panels (position, attitude) on log axes."""
+    panels = list(next(iter(series.values()))[1])
+    figure, axes = _figure(len(panels), 1, title)
+    for ax, ylabel in zip(axes, panels, strict=True):
+        for controller, (scales, values) in series.items():
+            mean, low, high = values[ylabel]
+            line, = ax.plot(scales, mean, label=controller.upper())
+            ax.fill_between(scales, low, high, color=line.get_color(), alpha=0.25,
+                            linewidth=0)
+        ax.set_yscale('log')
+        ax.set_ylabel(f'{ylabel} (log scale)')
+        ax.grid(True, which='both', linewidth=0.3)
+        ax.legend()
+    axes[-1].set_xlabel('wind scale')
+    figure.savefig(path, format='png')
+    return series
