@@ -37,14 +37,13 @@ from vr_uav_control.controllers import (
     smc_acceleration,
 )
 from vr_uav_control.errors import ControlError
-from vr_uav_control.flight_data import FlightLog, Series
-from vr_uav_control.flight_log import pose_rows, reference_rows
+from vr_uav_control.flight_data import FlightLog, Series, pose_rows, reference_rows
 from vr_uav_control.kinematics import generalized_state_lanes
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.metrics import compute_metrics, finite_or_none
 from vr_uav_control.model import body_wrench_values, inverse_dynamics_values, term_lanes
 from vr_uav_control.reference import reference_from_wire, reference_to_wire
-from vr_uav_msgs_py import conversions as conv
+from vr_uav_msgs_py.params_file import description
 from vr_uav_msgs_py.roster import SIMULATED_ROLES
 from vr_uav_sim.actuators import rotor_lag, servo
 from vr_uav_sim.lanes import LANES, matvec3_transposed, norm, rotation_values
@@ -452,7 +451,7 @@ def run_flight_log(loop: LockstepLoop, record: RunRecord, reference, namespace):
     reference_columns = {key: reference[:, i] for i, key in enumerate(
         ('x', 'y', 'z', *QUATERNION_KEYS, 'vx', 'vy', 'vz'))}
     descriptions = {node: json.loads(json.dumps(
-        conv.description(node, loop.params[node]), sort_keys=True))['parameters']
+        description(node, loop.params[node]), sort_keys=True))['parameters']
         for node in SIMULATED_ROLES}
     return FlightLog('(batched run: no bag)', namespace, descriptions,
                      pose=Series(stamps, pose_rows(odom)),

@@ -212,6 +212,9 @@ def _interrupt(signum, frame):
 def main(argv=None):
     args = graph_parser('vr_uav_bringup', __doc__.split('\n')[0]).parse_args(argv)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)   # the ament index of this prefix
+    # Explicitly: a shell starts a background job with SIGINT ignored, and Python then keeps
+    # it ignored; the bring-up must still stop its graph on SIGINT.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         metrics = run(args)

@@ -3,6 +3,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vr_uav_control.kinematics import euler_lanes
+from vr_uav_sim.lanes import LANES
+
 
 @dataclass(frozen=True)
 class Series:
@@ -45,3 +48,19 @@ class FlightLog:
             if name in params:
                 return params[name]
         return default
+
+
+def _euler(columns):
+    """(n, 3) roll, pitch, yaw of the quaternion columns (kinematics.euler_lanes on lanes)."""
+    return np.column_stack(euler_lanes(LANES, [np.asarray(columns[k], dtype=float)
+                                               for k in ('qw', 'qx', 'qy', 'qz')]))
+
+
+def pose_rows(columns):
+    """odom rows [x, y, z, roll, pitch, yaw] (n, 6) from columns x, y, z, qw, qx, qy, qz."""
+    return np.column_stack((columns['x'], columns['y'], columns['z'], _euler(columns)))
+
+
+def reference_rows(columns):
+    """reference rows (n, 9): pose_rows plus vx, vy, vz."""
+    return np.column_stack((pose_rows(columns), columns['vx'], columns['vy'], columns['vz']))

@@ -28,13 +28,11 @@ import json
 
 import numpy as np
 
-from vr_uav_control.flight_data import FlightLog, Series
-from vr_uav_control.kinematics import euler_lanes
+from vr_uav_control.flight_data import FlightLog, Series, pose_rows, reference_rows
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py.bag import BagReader, message_class
 from vr_uav_msgs_py.columnar import extract_valid
 from vr_uav_msgs_py.wire_guard import MALFORMED
-from vr_uav_sim.lanes import LANES
 
 MALFORMED_REASON = 'malformed'
 DUPLICATE_REASON = 'duplicate stamp'
@@ -64,22 +62,6 @@ _FINITE = (topics.ACTUATOR_CMD, topics.WIND_WRENCH)
 
 def _stamps(columns):
     return columns['sec'] * 1_000_000_000 + columns['nanosec']
-
-
-def _euler(columns):
-    """(n, 3) roll, pitch, yaw of the quaternion columns (kinematics.euler_lanes on lanes)."""
-    return np.column_stack(euler_lanes(LANES, [np.asarray(columns[k], dtype=float)
-                                               for k in ('qw', 'qx', 'qy', 'qz')]))
-
-
-def pose_rows(columns):
-    """odom rows [x, y, z, roll, pitch, yaw] (n, 6) from columns x, y, z, qw, qx, qy, qz."""
-    return np.column_stack((columns['x'], columns['y'], columns['z'], _euler(columns)))
-
-
-def reference_rows(columns):
-    """reference rows (n, 9): pose_rows plus vx, vy, vz."""
-    return np.column_stack((pose_rows(columns), columns['vx'], columns['vy'], columns['vz']))
 
 
 def _wrench(columns):

@@ -17,7 +17,12 @@ from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagWriter
 from vr_uav_msgs_py.errors import MsgsError
-from vr_uav_msgs_py.params_file import node_parameters, read_params_files, scenario_files
+from vr_uav_msgs_py.params_file import (
+    description,
+    node_parameters,
+    read_params_files,
+    scenario_files,
+)
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS, SIMULATED_ROLES, VEHICLE_KINDS
 
 
@@ -83,7 +88,7 @@ def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
     thrust_coeff = loop.plant.vehicle.thrust_coeff
     with BagWriter(Path(out_dir) / 'bag') as bag:
         for node in SIMULATED_ROLES:
-            document = conv.description(node, node_parameters(merged, node, namespace))
+            document = description(node, node_parameters(merged, node, namespace))
             bag.write_msg(resolve(namespace, topics.DESCRIPTION),
                           conv.description_to_msg(document), 0)
         for tick in loop.ticks():

@@ -20,7 +20,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from vr_uav_msgs_py.roster import PACKAGE
 from vr_uav_msgs_py.topics import BODY_FRAME, JOINT_NAMES, ROTOR_COUNT, WORLD_FRAME
 
 NS_PER_S = 1_000_000_000
@@ -285,13 +284,6 @@ def float64_array_to_msg(values):
 def float64_array_from_msg(msg):
     """float64 array (n,) of a std_msgs/Float64MultiArray's data."""
     return np.array(msg.data, dtype=np.float64)
-
-
-def description(node, params):
-    """The JSON object a node publishes on `description` (transient local): its role and its
-    resolved parameters."""
-    return {'node': node, 'package': PACKAGE,
-            'parameters': {name: params[name] for name in sorted(params)}}
 
 
 def description_to_msg(description):

@@ -311,3 +311,10 @@ def scenario_files(scenario):
         raise MsgsError(f'scenario {scenario!r} not found (no {path}); known scenarios: '
                         f'{", ".join(known)}')
     return [base / 'vr_uav.yaml', path]
+
+
+def description(node, params):
+    """The JSON object a node publishes on `description` (transient local): its role and its
+    resolved parameters."""
+    return {'node': node, 'package': PACKAGE,
+            'parameters': {name: params[name] for name in sorted(params)}}

@@ -22,6 +22,7 @@ from std_msgs.msg import String
 from vr_uav_msgs_py import cdr, rclpy_private, topics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.parameters import ROLE_SPECS
+from vr_uav_msgs_py.params_file import description
 from vr_uav_msgs_py.ros_params import (
     command_line_arguments,
     params_file_problem,
@@ -60,7 +61,7 @@ def publish_description(node, role, params):
     """Publish the node's description (role, resolved parameters) once, latched; keep the
     returned publisher alive."""
     publisher = node.create_publisher(String, topics.DESCRIPTION, topics.DESCRIPTION_QOS)
-    publisher.publish(conv.description_to_msg(conv.description(role, params)))
+    publisher.publish(conv.description_to_msg(description(role, params)))
     return publisher
 
 
