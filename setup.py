@@ -81,7 +81,10 @@ setup(
         'matplotlib>=3.9',
     ],
     extras_require={
-        'test': ['pytest>=8.0', 'hypothesis>=6.100', 'ruff>=0.5', 'rosbags>=0.10'],
+        # vr_uav_campaign --scheduler: the client and every worker host (test: a LocalCluster).
+        'dask': ['dask[distributed]>=2024.8'],
+        'test': ['pytest>=8.0', 'hypothesis>=6.100', 'ruff>=0.5', 'rosbags>=0.10',
+                 'dask[distributed]>=2024.8'],
     },
     zip_safe=True,
     maintainer='vr_uav maintainers',

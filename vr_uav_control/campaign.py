@@ -8,8 +8,12 @@ runner's `LockstepLoop`, same parameters as `vr_uav_offline` with --controller, 
 and --seed 0..N-1) in batches of --batch runs on --workers processes; each finished run
 writes OUT/runs/<controller>_w<scale>_s<seed>/metrics.json as its batch returns, plus bag/
 with --bags all (every run) or worst (the worst run of each cell), written by the offline
-runner itself. OUT/plan.json records what defines the runs: the same command on the same
---out resumes an interrupted campaign (only the missing runs run), a changed plan is refused.
+runner itself. With --scheduler ADDRESS the batches run on an existing Dask distributed
+cluster instead (the same tasks: each batch's merged parameters are resolved here and sent
+with it; the workers need only the same installed vr_uav, checked before the first batch).
+OUT/plan.json records what defines the runs: the same command on the same --out resumes an
+interrupted campaign (Ctrl-C, a killed process; only the missing runs run), a changed plan
+is refused.
 Then OUT/campaign.json (the runs' metrics objects, ordered by controller, wind scale, seed),
 OUT/campaign.md (per controller and wind scale: mean, its 95 % confidence interval, sample
 std and worst case of the RMS position and attitude error norms, per-axis means) and the box
@@ -17,13 +21,16 @@ plots OUT/campaign_rms_position.png and OUT/campaign_rms_attitude.png. The norms
 sqrt(sum of squared per-axis RMS), i.e. the RMS of the error vector's norm.
 """
 import argparse
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import concurrent.futures
 from dataclasses import dataclass
+import functools
 import hashlib
 import json
 import math
 import os
 from pathlib import Path
+import platform
+import signal
 import sys
 import time
 
@@ -43,6 +50,10 @@ BAR_WIDTH = 30  # characters of the progress bar
 MAX_BATCH = 256  # default ceiling of runs per batch (bench/campaign_speed.py)
 BAG_CHOICES = ('none', 'all', 'worst')
 PLAN_FILE = 'plan.json'
+PACKAGES = ('vr_uav_msgs_py', 'vr_uav_sim', 'vr_uav_control')  # whose sources a worker must share
+CONNECT_TIMEOUT_S = 10.0  # to reach the --scheduler
+WORKER_WAIT_S = 60.0  # for the cluster's first worker
+INTERRUPTED_EXIT = 130  # exit status after Ctrl-C (128 + SIGINT)
 
 
 @dataclass(frozen=True)
@@ -66,11 +77,39 @@ def offline_arguments(options, job, out_dir):
                          params_files=options.params_file)
 
 
+def merged_parameters(options, job):
+    """The job's merged parameters (plain data): the scenario and --params-file are read
+    here, on the client, so a worker host needs none of them."""
+    return resolve_parameters(offline_arguments(options, job, options.out))
+
+
+@functools.lru_cache(maxsize=1)
+def source_fingerprint():
+    """What must be equal on the client and every worker for equal results: the sha256 of
+    the three packages' sources, the numpy and the Python versions."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for package in PACKAGES:
+        for path in sorted((root / package).glob('*.py')):
+            digest.update(f'{package}/{path.name}'.encode() + b'\0' + path.read_bytes() + b'\0')
+    return (f'vr_uav source sha256 {digest.hexdigest()[:16]}, numpy {np.__version__}, '
+            f'Python {platform.python_version()}')
+
+
+def report_fingerprint():
+    """Worker: this process's source_fingerprint (sent by reference: the worker's own)."""
+    return source_fingerprint()
+
+
 def run_batch(task):
-    """Worker: the jobs of one batch through the batched engine; returns their metrics."""
-    options, jobs = task
-    merged = [resolve_parameters(offline_arguments(options, job, options.out)) for job in jobs]
-    batch = BatchLoop(merged, DEFAULT_NAMESPACE)
+    """Worker: (client fingerprint, merged parameters of each run) through the batched
+    engine; returns their metrics. Refused if this worker's sources differ from the
+    client's."""
+    fingerprint, merged_runs = task
+    if source_fingerprint() != fingerprint:
+        raise ControlError(f'this worker runs {source_fingerprint()}, the client '
+                           f'{fingerprint}; install the same vr_uav on every worker')
+    batch = BatchLoop(merged_runs, DEFAULT_NAMESPACE)
     return batch_metrics(batch, batch.run(), DEFAULT_NAMESPACE)
 
 
@@ -186,40 +225,153 @@ def _clock(seconds):
     return f'{minutes}m{seconds:02d}s'
 
 
-def execute(options, jobs, workers):
-    """Run the missing jobs in batches on `workers` processes; {job: metrics}. Each finished
-    run's metrics.json is written as its batch returns, so an interrupted campaign resumes
-    where it stopped. The first failure cancels the batches not started yet and is raised,
-    naming its first run."""
+def _ignore_interrupts():
+    """Local worker initializer: Ctrl-C is the client's to handle (it stops the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class LocalExecutor:
+    """Batches on local worker processes."""
+
+    def __init__(self, workers):
+        self._workers = workers
+        self._pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers,
+                                                            initializer=_ignore_interrupts)
+
+    def check(self, fingerprint):
+        """The workers are forked or spawned from this process's sources: nothing to check."""
+
+    def slots(self):
+        """Batches that run at once."""
+        return self._workers
+
+    def submit(self, task):
+        return self._pool.submit(run_batch, task)
+
+    def as_completed(self, futures):
+        return concurrent.futures.as_completed(futures)
+
+    def stop(self, futures):
+        """Drop the batches not finished: cancel the queued ones, end the running ones."""
+        for future in futures:
+            future.cancel()
+        processes = list((getattr(self._pool, '_processes', None) or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+
+    def close(self):
+        self._pool.shutdown(wait=True)
+
+
+class DaskExecutor:
+    """Batches as tasks on an existing Dask distributed cluster (dask imported only here)."""
+
+    def __init__(self, address):
+        try:
+            import distributed
+        except ImportError:
+            raise ControlError('--scheduler needs dask.distributed, not installed here: '
+                               "pip install 'vr_uav_control[dask]' (or pip install "
+                               "'dask[distributed]')") from None
+        self._distributed = distributed
+        try:
+            self._client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
+                                              set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as error:
+            raise ControlError(f'--scheduler {address}: no Dask scheduler reached within '
+                               f'{CONNECT_TIMEOUT_S:g} s ({error})') from None
+        self._address = address
+
+    def check(self, fingerprint):
+        """Refuse a cluster without workers or with a worker whose sources differ."""
+        try:
+            self._client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except TimeoutError:
+            raise ControlError(f'--scheduler {self._address}: no worker joined within '
+                               f'{WORKER_WAIT_S:g} s (start dask worker {self._address} on '
+                               'the worker hosts)') from None
+        reported = self._client.run(report_fingerprint, on_error='return')
+        for worker, theirs in sorted(reported.items()):
+            if isinstance(theirs, BaseException):
+                raise ControlError(f'Dask worker {worker} cannot run vr_uav ({theirs!r}); '
+                                   'install the same vr_uav on every worker')
+            if theirs != fingerprint:
+                raise ControlError(f'Dask worker {worker} runs {theirs}, this client '
+                                   f'{fingerprint}; results must be identical: install the '
+                                   'same vr_uav on every worker')
+
+    def slots(self):
+        """Batches that run at once: the worker threads of the cluster now."""
+        return max(1, sum(self._client.nthreads().values()))
+
+    def submit(self, task):
+        # pure=False: a unique key per batch, never shared with another client's task.
+        return self._client.submit(run_batch, task, pure=False)
+
+    def as_completed(self, futures):
+        return self._distributed.as_completed(list(futures))
+
+    def stop(self, futures):
+        """Cancel the batches not finished (a running one ends on its worker, unused)."""
+        self._client.cancel(list(futures))
+
+    def close(self):
+        self._client.close()
+
+
+def make_executor(options):
+    if options.scheduler:
+        return DaskExecutor(options.scheduler)
+    return LocalExecutor(options.workers)
+
+
+def execute(options, jobs):
+    """Run the missing jobs in batches on the executor's workers; {job: metrics}. Each
+    finished run's metrics.json is written as its batch returns, so an interrupted campaign
+    resumes where it stopped. The first failure cancels the batches not finished and is
+    raised, naming its first run; so does Ctrl-C (KeyboardInterrupt)."""
     results = finished_results(options, jobs)
     missing = [job for job in jobs if job not in results]
     progress = Progress(len(jobs), done=len(results))
     if missing:
-        size = options.batch or default_batch_size(len(missing), workers)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            pending = {pool.submit(run_batch, (options, batch)): batch
-                       for batch in batches(missing, size)}
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    batch = pending.pop(future)
-                    error = future.exception()
-                    if error is not None:
-                        pool.shutdown(cancel_futures=True)
-                        if isinstance(error, ValueError):  # ControlError, SimError, MsgsError
-                            raise ControlError(f'run {batch[0].name}: {error}') from error
-                        raise error
-                    for job, metrics in zip(batch, future.result(), strict=True):
-                        if options.bags == 'all':
-                            metrics = run_with_bag(options, job)
-                        _write_atomic(run_folder(options, job) / 'metrics.json',
-                                      json.dumps(metrics, indent=2, sort_keys=True) + '\n')
-                        results[job] = metrics
-                        progress.advance()
+        executor = make_executor(options)
+        try:
+            _run_missing(options, executor, missing, results, progress)
+        finally:
+            executor.close()
     if options.bags == 'worst':
         for job in worst_runs(jobs, results):
             run_with_bag(options, job)
     return results
+
+
+def _run_missing(options, executor, missing, results, progress):
+    fingerprint = source_fingerprint()
+    executor.check(fingerprint)
+    size = options.batch or default_batch_size(len(missing), executor.slots())
+    pending = {}
+    try:
+        for batch in batches(missing, size):
+            merged = [merged_parameters(options, job) for job in batch]
+            pending[executor.submit((fingerprint, merged))] = batch
+        for future in executor.as_completed(list(pending)):
+            batch = pending.pop(future)
+            error = future.exception()
+            if error is not None:
+                if isinstance(error, ValueError):  # ControlError, SimError, MsgsError
+                    raise ControlError(f'run {batch[0].name}: {error}') from error
+                raise error
+            for job, metrics in zip(batch, future.result(), strict=True):
+                if options.bags == 'all':
+                    metrics = run_with_bag(options, job)
+                _write_atomic(run_folder(options, job) / 'metrics.json',
+                              json.dumps(metrics, indent=2, sort_keys=True) + '\n')
+                results[job] = metrics
+                progress.advance()
+    except BaseException:
+        executor.stop(pending)
+        raise
 
 
 def worst_runs(jobs, results):
@@ -325,7 +477,11 @@ def parse_arguments(argv):
     parser.add_argument('--params-file', action='append', default=[], metavar='YAML',
                         help='extra ros__parameters file applied last (repeatable)')
     parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
-                        help='local worker processes (default: the CPU count)')
+                        help='local worker processes (default: the CPU count; not used with '
+                             '--scheduler)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='run the batches on this Dask distributed scheduler (e.g. '
+                             'tcp://host:8786) instead of local processes')
     parser.add_argument('--batch', type=int, metavar='N',
                         help=f'runs per batch of the batched engine (default: the missing '
                              f'runs spread over the workers, at most {MAX_BATCH})')
@@ -335,6 +491,8 @@ def parse_arguments(argv):
                              'scale')
     parser.add_argument('--out', required=True, type=Path, help='campaign folder')
     options = parser.parse_args(argv)
+    if options.scheduler is not None and not options.scheduler.strip():
+        parser.error('--scheduler needs an address, e.g. tcp://host:8786')
     if options.seeds < 1 or options.workers < 1 or (options.batch is not None
                                                     and options.batch < 1):
         parser.error('--seeds, --workers and --batch must be >= 1')
@@ -343,13 +501,20 @@ def parse_arguments(argv):
 
 def main(argv=None):
     options = parse_arguments(argv)
+    jobs = []
     try:
         jobs = plan(options)
-        results = execute(options, jobs, options.workers)
+        results = execute(options, jobs)
         write_outputs(options, jobs, results)
     except (ControlError, SimError, MsgsError) as error:
         print(f'vr_uav_campaign: {error}', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        on_disk = len(finished_results(options, jobs))
+        end_bar = '\n' if sys.stderr.isatty() else ''
+        print(f'{end_bar}vr_uav_campaign: interrupted; {on_disk} of {len(jobs)} runs are on disk in '
+              f'{options.out}, the same command resumes the campaign', file=sys.stderr)
+        return INTERRUPTED_EXIT
     print(f'{options.out}/campaign.md, campaign.json and box plots written ({len(jobs)} runs)')
     return 0
 
