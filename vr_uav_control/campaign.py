@@ -275,6 +275,10 @@ class DaskExecutor:
                                "pip install 'vr_uav_control[dask]' (or pip install "
                                "'dask[distributed]')") from None
         self._distributed = distributed
+        # The functions by their importable name (pickled by reference, never as __main__'s
+        # when run with python -m): the worker runs its own installed copy.
+        from vr_uav_control import campaign
+        self._module = campaign
         try:
             self._client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
                                               set_as_default=False)
@@ -291,7 +295,7 @@ class DaskExecutor:
             raise ControlError(f'--scheduler {self._address}: no worker joined within '
                                f'{WORKER_WAIT_S:g} s (start dask worker {self._address} on '
                                'the worker hosts)') from None
-        reported = self._client.run(report_fingerprint, on_error='return')
+        reported = self._client.run(self._module.report_fingerprint, on_error='return')
         for worker, theirs in sorted(reported.items()):
             if isinstance(theirs, BaseException):
                 raise ControlError(f'Dask worker {worker} cannot run vr_uav ({theirs!r}); '
@@ -307,10 +311,10 @@ class DaskExecutor:
 
     def submit(self, task):
         # pure=False: a unique key per batch, never shared with another client's task.
-        return self._client.submit(run_batch, task, pure=False)
+        return self._client.submit(self._module.run_batch, task, pure=False)
 
     def as_completed(self, futures):
-        return self._distributed.as_completed(list(futures))
+        return self._distributed.as_completed(list(futures), loop=self._client.loop)
 
     def stop(self, futures):
         """Cancel the batches not finished (a running one ends on its worker, unused)."""
@@ -512,8 +516,8 @@ def main(argv=None):
     except KeyboardInterrupt:
         on_disk = len(finished_results(options, jobs))
         end_bar = '\n' if sys.stderr.isatty() else ''
-        print(f'{end_bar}vr_uav_campaign: interrupted; {on_disk} of {len(jobs)} runs are on disk in '
-              f'{options.out}, the same command resumes the campaign', file=sys.stderr)
+        print(f'{end_bar}vr_uav_campaign: interrupted; {on_disk} of {len(jobs)} runs are on '
+              f'disk in {options.out}, the same command resumes the campaign', file=sys.stderr)
         return INTERRUPTED_EXIT
     print(f'{options.out}/campaign.md, campaign.json and box plots written ({len(jobs)} runs)')
     return 0
