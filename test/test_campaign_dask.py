@@ -9,13 +9,12 @@ import sys
 import threading
 import time
 
+import distributed
 import numpy as np
 import psutil
 import pytest
 
 from vr_uav_control import campaign
-
-distributed = pytest.importorskip('distributed')
 
 CONTROLLERS = ('arcfc', 'smc')
 SEEDS = 2
@@ -224,3 +223,27 @@ def test_a_lost_worker_is_rescheduled(cluster, local_campaign, short_params, tmp
     assert not thread.is_alive() and codes == [0]
     assert _gone(pid)
     assert (out / 'campaign.json').read_bytes() == (local_campaign / 'campaign.json').read_bytes()
+
+
+@pytest.mark.parametrize('where', ['dask', 'local'])
+def test_a_failed_batch_stops_the_campaign_naming_its_run(where, request, short_params,
+                                                          tmp_path, monkeypatch, capsys):
+    """One run's parameters (resolved here, on the client) are bad: its batch fails on the
+    worker, the campaign stops with one sentence naming the run and writes no summary."""
+    resolve = campaign.merged_parameters
+
+    def one_bad(options, job):
+        merged = resolve(options, job)
+        if job.name == 'smc_w1_s1':
+            merged['/**']['duration_s'] = -1.0
+        return merged
+
+    monkeypatch.setattr(campaign, 'merged_parameters', one_bad)
+    out = tmp_path / 'failed'
+    workers = (['--scheduler', request.getfixturevalue('cluster')[0].scheduler_address]
+               if where == 'dask' else ['--workers', '2'])
+    assert campaign.main(_argv(out, short_params, *workers, '--batch', '1')) == 2
+    error = capsys.readouterr().err.splitlines()[-1]
+    assert error == 'vr_uav_campaign: run smc_w1_s1: duration_s must be > 0.0 (got -1.0)'
+    assert not (out / 'runs' / 'smc_w1_s1' / 'metrics.json').exists()
+    assert not (out / 'campaign.json').exists()
