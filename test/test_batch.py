@@ -33,7 +33,9 @@ RUNS = {
     'smc_wind3_saturating': _merged('paper_6_3', controller='smc', wind_scale=3.0, seed=4),
     'realistic_arcfc': _merged('paper_6_3_realistic', controller='arcfc', seed=3),
     'realistic_smc': _merged('paper_6_3_realistic', controller='smc'),
-    'quav': _merged('paper_6_2', vehicle='quav'),
+    # Sec. 6.2's QUAV, its tilt flown within the 5 s (collective thrust at 15, 25 deg).
+    'quav': _merged('paper_6_2', vehicle='quav', extra={'/**/setpoint': {
+        'mission.start_s': [0.0, 1.0], 'mission.end_s': [1.0, 3.0]}}),
     'vr_uav_other_gains': _merged('paper_6_2', extra={
         '/**/controller': {'gains.nu': 7.0, 'gains.K': [6.0, 6.0, 6.0, 10.0, 10.0, 10.0],
                            'gains.sigma1': 300.0}}),
@@ -98,6 +100,8 @@ def test_the_runs_cover_what_they_claim(batched):
     assert batch.is_smc.sum() == 2 and batch.is_arcfc.sum() == 3   # paper_6_2 flies cfc
     assert not batch.perfect.all() and batch.delay_steps.max() == 4 and batch.drag is not None
     assert records['arcfc_seed1'].eta_hat.max() > records['arcfc_seed1'].eta_hat[0]
+    quav = records['quav'].position_m   # tilted QUAV: altitude held, drifting horizontally
+    assert np.hypot(*quav[-1, :2]) > 1.0 and abs(quav[-1, 2] - 5.0) < 0.01
     noisy = records['noise_only_tight_tilt'].position_m
     assert np.std(np.diff(noisy[-200:, 0])) > 1e-3   # 1 cm noise shows tick to tick
 

@@ -150,6 +150,35 @@ def test_arcfc_robust_term_pushes_against_the_error():
                                atol=1e-12)
 
 
+def test_quav_flies_the_collective_thrust_that_gives_the_vertical_force_asked():
+    """The QUAV baseline: body force (0, 0, T) with (R F_B)_z = the law's F_E,z (its
+    world-vertical force), the law's torques unchanged, the horizontal force given up."""
+    tilted = np.array([1.0, -2.0, 5.0, math.radians(15.0), math.radians(25.0), 0.3])
+    rates = np.array([0.4, -0.2, 0.1, 0.05, -0.1, 0.02])
+    for kind in ('arcfc', 'cfc', 'smc'):
+        vr_uav = Controller(kind, MODEL, BASE_GAINS, 0.004)
+        quav = Controller(kind, MODEL, BASE_GAINS, 0.004, vehicle_kind='quav')
+        asked = vr_uav.update(tilted, rates, HOLD)
+        flown = quav.update(tilted, rates, HOLD)
+        rotation = kinematics.rotation_from_euler(tilted[3:])
+        world = rotation @ flown.force_body_n
+        assert flown.force_body_n[:2].tolist() == [0.0, 0.0]
+        assert world[2] == pytest.approx(asked.generalized_input[2], rel=1e-12)
+        assert flown.force_body_n[2] == pytest.approx(
+            asked.generalized_input[2] / (math.cos(tilted[3]) * math.cos(tilted[4])), rel=1e-12)
+        # The horizontal force it gets is the tilt's T (R[0,2], R[1,2]), not the one asked.
+        assert np.hypot(*(world[:2] - asked.generalized_input[:2])) > 10.0
+        np.testing.assert_array_equal(flown.torque_body_nm, asked.torque_body_nm)
+        np.testing.assert_array_equal(flown.generalized_input, asked.generalized_input)
+    # Past 84 deg of tilt (R[2,2] < 0.1) the thrust stops growing: 10 x the vertical force.
+    on_edge = Controller('cfc', MODEL, BASE_GAINS, 0.004, vehicle_kind='quav')
+    edge = np.array([0.0, 0.0, 5.0, math.radians(89.0), 0.0, 0.0])
+    output = on_edge.update(edge, np.zeros(6), HOLD)
+    assert output.force_body_n[2] == pytest.approx(10.0 * output.generalized_input[2])
+    with pytest.raises(ControlError, match='vehicle_kind must be one of vr_uav, quav'):
+        Controller('cfc', MODEL, BASE_GAINS, 0.004, vehicle_kind='hexa')
+
+
 @pytest.mark.parametrize('field, value, needle', [
     ('nu', math.nan, 'gains.nu must be finite'),
     ('sigma1', -1.0, 'gains.sigma1 must be > 0'),

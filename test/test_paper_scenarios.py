@@ -8,6 +8,8 @@ import sys
 import numpy as np
 import pytest
 
+from vr_uav_control.flight_log import load_flight
+
 RUNS = {
     'vr_6_2': ['--scenario', 'paper_6_2', '--vehicle', 'vr_uav'],
     'quav_6_2': ['--scenario', 'paper_6_2', '--vehicle', 'quav'],
@@ -46,6 +48,22 @@ def test_6_2_vr_uav_holds_position_while_the_quav_drifts(runs):
     assert vr['controller'] == 'cfc'
     assert vr['max_horizontal_drift_m'] < 0.005
     assert quav['max_horizontal_drift_m'] > 1.0
+
+
+def test_6_2_quav_holds_its_altitude_while_it_drifts(runs):
+    """The fair baseline: a conventional quadrotor's collective thrust keeps the altitude at
+    the commanded attitude (no fall), and it drifts horizontally (Fig. 7), from its bag."""
+    quav = metrics(runs, 'quav_6_2')
+    assert quav['rms_position_error_m'][2] <= 0.5
+    assert quav['max_horizontal_drift_m'] > 1.0
+    log = load_flight(runs['quav_6_2'] / 'bag')
+    assert np.array_equal(log.pose.stamp_ns, log.reference.stamp_ns)
+    pose, reference = log.pose.values, log.reference.values   # x, y, z, roll, pitch, yaw
+    assert np.sqrt(np.mean((pose[:, 2] - reference[:, 2]) ** 2)) <= 0.5
+    assert pose[:, 2].min() >= -0.5 and pose[-1, 2] == pytest.approx(5.0, abs=0.5)
+    assert np.hypot(*(pose[-1, :2] - reference[-1, :2])) > 1.0
+    roll, pitch = np.degrees(pose[-1, 3:5])   # it flies the commanded attitude
+    assert roll == pytest.approx(15.0, abs=0.5) and pitch == pytest.approx(25.0, abs=0.5)
 
 
 def test_6_3_arcfc_errors_are_a_quarter_of_cfc_on_every_axis(runs):

@@ -10,8 +10,8 @@ equations of the scalar cores (`vr_uav_sim.lanes`) on arrays of shape (N,):
   graph passes it) and the reference guard (it only reads the reference stream), and the
   sensor noise draws (the same Generator calls, drawn ahead);
 - the closed loop is vectorized: sensors (delay, noise), Euler kinematics, the supervisor's
-  checks, the three control laws, the pseudo-inverse and QUAV allocation, actuator dynamics,
-  RK4 with drag and the time-varying truth;
+  checks, the three control laws (and the QUAV's collective thrust), the pseudo-inverse and
+  QUAV allocation, actuator dynamics, RK4 with drag and the time-varying truth;
 - a tick where the pseudo-inverse answer of a run breaks a limit is solved for that run alone
   by its own `Allocator.allocate_limited` (the scalar solver, same inputs).
 
@@ -32,6 +32,7 @@ from vr_uav_control.allocator import (
 from vr_uav_control.controllers import (
     LawConstants,
     adapted_eta,
+    collective_thrust_force,
     constraint_following_acceleration,
     servo_terms,
     smc_acceleration,
@@ -168,6 +169,7 @@ class BatchLoop:
         kinds = [c.controller.kind for c in controllers]
         self.is_arcfc = np.array([kind == 'arcfc' for kind in kinds])
         self.is_smc = np.array([kind == 'smc' for kind in kinds])
+        self.quav_control = np.array([c.controller.vehicle_kind == 'quav' for c in controllers])
         models = [c.controller.model.constants() for c in controllers]
         self.model = (stack([m[0] for m in models]),
                       _lanes_of(np.array([m[1] for m in models])),
@@ -255,6 +257,9 @@ class BatchLoop:
         adapted = np.where(self.is_arcfc,
                            adapted_eta(LANES, law, constraint_error, eta, saturated), eta)
         force, torque = body_wrench_values(command, rotation, torque_map)
+        if self.quav_control.any():   # Controller.update: the QUAV's collective thrust
+            force = [np.where(self.quav_control, quav, value) for quav, value in
+                     zip(collective_thrust_force(LANES, command, rotation), force, strict=True)]
         force, torque = np.array(force), np.array(torque)
         # The supervisor (safety.SupervisedController): odom, reference, divergence.
         odom_ok = np.isfinite(np.array(q)).all(axis=0) & np.isfinite(np.array(q_dot)).all(axis=0)

@@ -5,6 +5,11 @@ c = qd_ddot - K (q_dot - qd_dot) (Eq. 16) and lambda = A q_dot - b (Eq. 17). Wit
 pseudo-inverse form of P1 (Eq. 20) reduces to M c + C q_dot + G + W_bar and
 Q = M A^T (A A^T)^-1 P^-1 to M P^-1; `general_constraint_force` keeps the full form so a test
 can show the two agree. The uncertainty bound is Pi = eta ||A|| with ||A|| = 1 (Eq. 60).
+
+The QUAV baseline (`vehicle_kind: quav`, Sec. 6.2) flies as a conventional quadrotor: its
+thrust is locked to body z, so the force the law asks is turned into a collective thrust
+along body z whose world-vertical part is the law's vertical force (`collective_thrust_force`);
+the horizontal part is dropped (no tilting rotors to make it), the torques are kept.
 """
 from dataclasses import dataclass, fields
 import math
@@ -19,13 +24,17 @@ from vr_uav_control.model import (
     inverse_dynamics_values,
     term_lanes,
 )
-from vr_uav_msgs_py.roster import CONTROLLER_KINDS
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS, VEHICLE_KINDS
 from vr_uav_sim.lanes import SCALAR, norm
 from vr_uav_sim.vehicle import build_dataclass
 
 SIX = 6
 MAY_BE_ZERO = frozenset({'smc_phi'})   # Phi = 0 is pure switching SMC; every other gain > 0
 _IS_ANGLE = (False, False, False, True, True, True)   # q = [p, w]: the Euler part wraps
+# QUAV collective thrust: the floor of R[2,2] = cos(roll) cos(pitch) it divides by (ours).
+# Past ~84 deg of tilt (or inverted) the thrust stops growing, at 10 x the vertical demand;
+# the allocator clips each rotor to its limits anyway.
+QUAV_MIN_TILT_COS = 0.1
 
 
 @dataclass(frozen=True)
@@ -116,13 +125,18 @@ def general_robust_gain(mass_matrix, A, P):
 class Controller:
     """One of ARCFC, CFC or SMC over the nominal model; call `update` once per control tick."""
 
-    def __init__(self, kind, model: NominalModel, gains: ControllerGains, control_dt_s):
+    def __init__(self, kind, model: NominalModel, gains: ControllerGains, control_dt_s,
+                 vehicle_kind='vr_uav'):
         if kind not in CONTROLLER_KINDS:
             raise ControlError(f'controller must be one of {", ".join(CONTROLLER_KINDS)} '
                                f'(got {kind!r})')
+        if vehicle_kind not in VEHICLE_KINDS:
+            raise ControlError(f'vehicle_kind must be one of {", ".join(VEHICLE_KINDS)} '
+                               f'(got {vehicle_kind!r})')
         if not (math.isfinite(control_dt_s) and control_dt_s > 0.0):
             raise ControlError(f'control period must be > 0 s (got {control_dt_s!r})')
         self.kind = kind
+        self.vehicle_kind = vehicle_kind
         self.model = model
         self.control_dt_s = float(control_dt_s)
         self.set_gains(gains)
@@ -161,6 +175,8 @@ class Controller:
         if self.kind == 'arcfc':
             self.eta_hat = adapted_eta(SCALAR, law, constraint_error, self.eta_hat, saturated)
         force_body, torque_body = body_wrench_values(command, rotation, torque_map)
+        if self.vehicle_kind == 'quav':
+            force_body = collective_thrust_force(SCALAR, command, rotation)
         return ControlOutput(np.array(force_body), np.array(torque_body), np.array(command),
                              np.array(constraint_error), eta_used)
 
@@ -203,6 +219,16 @@ def servo_terms(q, q_dot, reference_q, reference_q_dot, reference_q_ddot, K):
         constraint_error.append(e_dot + k * e)
         c.append(desired_acceleration - k * e_dot)
     return error, error_rate, constraint_error, c
+
+
+def collective_thrust_force(ops, generalized_input, rotation):
+    """The QUAV's body force (0, 0, T), 3 numbers, for H_L (6) and R_B^E (9, row-major): the
+    collective thrust T along body z whose world-vertical part T R[2,2] is the law's vertical
+    force F_E,z = H_L[2] (R[2,2] floored at QUAV_MIN_TILT_COS). A conventional quadrotor holds
+    altitude this way while its attitude is commanded, and drifts with the horizontal part
+    T (R[0,2], R[1,2]), which it cannot choose."""
+    thrust = generalized_input[2] / ops.maximum(rotation[8], QUAV_MIN_TILT_COS)
+    return 0.0, 0.0, thrust
 
 
 def constraint_following_acceleration(ops, law: LawConstants, adaptive, c, constraint_error,

@@ -41,7 +41,8 @@ def _required(params, name):
 def build_controller(params):
     kind = params.get('controller', 'arcfc')
     gains = ControllerGains.from_mapping(nest(params, 'gains'))
-    return Controller(kind, NominalModel(vehicle(params)), gains, timing(params).control_dt_s)
+    return Controller(kind, NominalModel(vehicle(params)), gains, timing(params).control_dt_s,
+                      params.get('vehicle_kind', 'vr_uav'))
 
 
 def build_supervised_controller(params):

@@ -176,7 +176,7 @@ GAINS = _rows('gains.', (
     read_only=False)
 
 CONTROLLER = (
-    SCENARIO, NICE, MODE, WAIT_FOR_RECORDER, *TIMING, *VEHICLE,
+    SCENARIO, NICE, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *TIMING, *VEHICLE,
     ParamSpec('controller', STRING, '', 'control law', choices=CONTROLLER_KINDS),
     ParamSpec('odom_timeout_s', DOUBLE, 's', 'realtime: wall time without odom before the '
               'hover-hold failsafe', low=0.001),

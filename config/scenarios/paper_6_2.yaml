@@ -1,6 +1,8 @@
 # Section 6.2, structural validation: nominal truth, no wind, CFC (P1 + P2).
 # p: (0,0,0) -> (0,0,5) m over 0-8 s, then w: 0 -> (15, 25, 0) deg over 8-12 s (the paper
-# gives no attitude transition time: ours). Run with vehicle_kind vr_uav and quav.
+# gives no attitude transition time: ours). Run with vehicle_kind vr_uav and quav: the QUAV
+# flies as a conventional quadrotor (collective thrust holds the altitude, the attitude is
+# flown as commanded, the horizontal force is lost: it drifts; README Sec. 6.2).
 /**:
   ros__parameters:
     scenario: paper_6_2
@@ -32,5 +34,3 @@
 /**/controller:
   ros__parameters:
     controller: cfc             # Sec. 6.2: "reduces to the nominal CFC part"
-    divergence:
-      force_n: 0.0              # N; 0 = off: the QUAV baseline is meant to fail here (18 kN demanded; README Reliability)
