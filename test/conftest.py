@@ -89,3 +89,11 @@ def thread_nice_values(pid):
         fields = (task / 'stat').read_text(encoding='ascii').rsplit(')', 1)[1].split()
         values[int(task.name)] = int(fields[16])
     return values
+
+
+@pytest.fixture(scope='module')
+def short_params(tmp_path_factory):
+    """A params file shortening any scenario to 2 s (campaign tests)."""
+    path = tmp_path_factory.mktemp('params') / 'short.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    duration_s: 2.0\n', encoding='utf-8')
+    return path

@@ -17,13 +17,6 @@ CONTROLLERS = ('arcfc', 'smc')
 SEEDS = 2
 
 
-@pytest.fixture(scope='module')
-def short_params(tmp_path_factory):
-    path = tmp_path_factory.mktemp('params') / 'short.yaml'
-    path.write_text('/**:\n  ros__parameters:\n    duration_s: 2.0\n', encoding='utf-8')
-    return path
-
-
 def _argv(out, params, *extra):
     return ['--scenario', 'paper_6_3', '--controllers', *CONTROLLERS, '--seeds', str(SEEDS),
             '--wind-scale', '1', '--params-file', str(params), '--workers', '2',
