@@ -2,6 +2,7 @@
 guarded raw subscriptions, sliced EventsExecutor spin), Diagnostics, the lockstep graph's
 expected endpoints, the description publisher and the Jazzy main(). It knows no physics.
 """
+import faulthandler
 import os
 import signal
 import sys
@@ -43,6 +44,7 @@ LOCKSTEP_QOS = QoSProfile(history=topics.LOCKSTEP_QOS.history, depth=topics.LOCK
 SIM_CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
 SPIN_SLICE_S = 0.1     # wall time of one executor slice (shutdown is seen this often), s
+STOP_STACKS_AFTER_S = 20.0   # a stop still running this long (wall) dumps all stacks, s
 WRITER_CHECK_S = 1.0   # wall time between two looks for foreign writers, s
 
 
@@ -279,6 +281,9 @@ class RoleNode(Node):
             executor.shutdown()     # waits for a running callback; unhooks every entity
         if STOP.requested:
             self.get_logger().info(f'stopping on {STOP.first.name}')
+            # A stop that hangs (README Known limitations: seen twice, never reproduced) prints
+            # every thread's stack on stderr instead of leaving nothing to read.
+            faulthandler.dump_traceback_later(STOP_STACKS_AFTER_S, exit=False)
 
 
 class StopSignals:
