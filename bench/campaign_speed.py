@@ -7,7 +7,8 @@ metrics computed, no bag:
   campaign run cost before the engine);
 - the batch-size scan: runs/min of one process for batches of 1, 8, 32, 128, 512;
 - 1 and 2 local workers (vr_uav_campaign's own execute) at the default batch size;
-- the memory per run: peak RSS growth of a batch over its size;
+- the memory per run: the peak RSS of a fresh process running a batch of 512 less one of
+  64, over the 448 runs between;
 - with --saturating-scales (default 1 and 2: SMC loses the vehicle at 2 and the allocator's
   limited solver, SLSQP per run and tick, dominates) the default batch on one process again.
 Median of --repeats runs for the scalar cost and each batch size; prints figures and writes
@@ -17,13 +18,14 @@ the batch-size curve to --png. Not a test: no assertion on time.
 """
 import argparse
 from pathlib import Path
-import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
 import matplotlib  # noqa: E402
 
@@ -70,6 +72,18 @@ def batch_seconds(merged):
     return time.perf_counter() - start
 
 
+def peak_rss_kib(size, scales):
+    """Peak RSS (KiB) of a fresh process that runs one batch of `size` runs and its metrics."""
+    code = ('import resource, sys; sys.path.insert(0, sys.argv[1]); '
+            'sys.argv = sys.argv[:1] + sys.argv[2:]; '
+            'from bench.campaign_speed import batch_seconds, merged_runs; '
+            f'batch_seconds(merged_runs({size}, {tuple(scales)!r}, first_seed=1000)); '
+            'print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)')
+    result = subprocess.run([sys.executable, '-c', code, str(ROOT)], capture_output=True,
+                            text=True, check=True)
+    return int(result.stdout.split()[-1])
+
+
 def worker_runs_per_minute(workers, count, scales):
     with tempfile.TemporaryDirectory() as folder:
         options = campaign.parse_arguments([
@@ -79,7 +93,7 @@ def worker_runs_per_minute(workers, count, scales):
             '--out', str(Path(folder) / 'c')])
         jobs = campaign.plan(options)
         start = time.perf_counter()
-        campaign.execute(options, jobs, workers)
+        campaign.execute(options, jobs)
         return len(jobs) / (time.perf_counter() - start) * 60.0
 
 
@@ -103,20 +117,16 @@ def main():
         rates[size] = size / seconds * 60.0
         print(f'batch {size:4d}: {seconds:7.2f} s, {rates[size]:7.1f} runs/min, '
               f'{rates[size] * scalar / 60.0:5.1f} x the scalar per-run cost')
-    before_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    merged = merged_runs(512, scales, first_seed=1000)
-    batch = BatchLoop(merged, DEFAULT_NAMESPACE)
-    batch.run()
-    after_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(f'memory: peak RSS grew {(after_kib - before_kib) / 1024:.0f} MiB for 512 runs '
-          f'({(after_kib - before_kib) / 512:.0f} KiB per run)')
+    small, large = peak_rss_kib(64, scales), peak_rss_kib(512, scales)
+    print(f'memory: peak RSS {small / 1024:.0f} MiB for a batch of 64, {large / 1024:.0f} MiB '
+          f'for 512: {(large - small) / (512 - 64):.0f} KiB per run')
     for workers in (1, 2):
         print(f'{workers} worker(s), default batch: '
               f'{worker_runs_per_minute(workers, 384, scales):.0f} runs/min (384 runs)')
     saturating = tuple(options.saturating_scales)
-    merged = merged_runs(96, saturating)
+    merged = merged_runs(24, saturating)
     seconds = batch_seconds(merged)
-    print(f'wind scales {saturating}, batch 96, one process: {96 / seconds * 60.0:.1f} runs/min')
+    print(f'wind scales {saturating}, batch 24, one process: {24 / seconds * 60.0:.1f} runs/min')
     figure, axes = plt.subplots(figsize=(6.4, 4.0))
     axes.plot(list(rates), list(rates.values()), 'o-')
     axes.axhline(60.0 / scalar, color='grey', linestyle='--', label='scalar loop')
