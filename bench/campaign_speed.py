@@ -73,12 +73,13 @@ def batch_seconds(merged):
 
 
 def peak_rss_kib(size, scales):
-    """Peak RSS (KiB) of a fresh process that runs one batch of `size` runs and its metrics."""
-    code = ('import resource, sys; sys.path.insert(0, sys.argv[1]); '
-            'sys.argv = sys.argv[:1] + sys.argv[2:]; '
+    """Peak RSS (KiB) of a fresh process that runs one batch of `size` runs and its metrics
+    (VmHWM: getrusage's ru_maxrss keeps the parent's peak across fork and exec)."""
+    code = ('import sys; sys.path.insert(0, sys.argv[1]); '
             'from bench.campaign_speed import batch_seconds, merged_runs; '
             f'batch_seconds(merged_runs({size}, {tuple(scales)!r}, first_seed=1000)); '
-            'print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)')
+            "print([line.split()[1] for line in open('/proc/self/status') "
+            "if line.startswith('VmHWM')][0])")
     result = subprocess.run([sys.executable, '-c', code, str(ROOT)], capture_output=True,
                             text=True, check=True)
     return int(result.stdout.split()[-1])
