@@ -17,7 +17,7 @@ from vr_uav_control.kinematics import quaternion_from_euler
 from vr_uav_control.metrics import compute_metrics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.bag import BagReader, BagWriter
-from vr_uav_msgs_py.conversions import description
+from vr_uav_msgs_py.params_file import description
 from vr_uav_msgs_py.topics import JOINT_NAMES, SPIN_JOINTS
 
 RATE_HZ = 100.0
