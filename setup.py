@@ -29,6 +29,8 @@ CLI_TOOLS = {
     'vr_uav_bringup': 'vr_uav_control.bringup:main',
     'vr_uav_analyze': 'vr_uav_control.analyze:main',
     'vr_uav_campaign': 'vr_uav_control.campaign:main',
+    'vr_uav_tune': 'vr_uav_control.tune:main',
+    'vr_uav_compare': 'vr_uav_control.compare:main',
     'vr_uav_bag_recover': 'vr_uav_msgs_py.recover:main',
 }
 
@@ -66,6 +68,8 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml') + glob('config/*.json'))),
         ('share/' + PACKAGE + '/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
+        ('share/' + PACKAGE + '/config/gains', sorted(glob('config/gains/*.yaml'))),
+        ('share/' + PACKAGE + '/config/tuning', sorted(glob('config/tuning/*.yaml'))),
         ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.py'))),
         ('lib/' + PACKAGE, _ros_exec_wrappers()),
     ],

@@ -154,7 +154,7 @@ def test_recorder_p_outranks_its_section(context, child_env, tmp_path):
 
 
 @pytest.mark.parametrize(('exe', 'rules', 'sentence'), [
-    ('arcfc_node', ['gains.nu:=-1.0'], 'gains.nu must be >= 0.0 1/s (got -1.0)'),
+    ('arcfc_node', ['gains.nu:=-1.0'], 'gains.nu must be within [0.0, 100.0] 1/s (got -1.0)'),
     ('allocator_node', ['actuators.tilt_max_deg:=120.0'],
      'actuators.tilt_max_deg must be within [0.0, 90.0] deg (got 120.0)'),
     ('arcfc_node', ['controller:gains.nu:=7.0'],

@@ -184,6 +184,8 @@ def test_quav_flies_the_collective_thrust_that_gives_the_vertical_force_asked():
     ('sigma1', -1.0, 'gains.sigma1 must be > 0'),
     ('K', (1.0, 2.0), 'gains.K must have 6 entries'),
     ('xi', 0.0, 'gains.xi must be > 0'),
+    ('xi', 1.5, r'gains.xi must be within \[0.0, 1.0\] 1 \(got 1.5\)'),
+    ('K', (2.0, 2.0, 2.0, 5.0, 60.0, 5.0), r'gains.K\[4\] must be within \[0.0, 50.0\] 1/s'),
 ])
 def test_bad_gains_name_the_parameter(field, value, needle):
     with pytest.raises(ControlError, match=needle):

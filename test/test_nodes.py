@@ -155,9 +155,10 @@ BAD_GAINS = '/**/controller:\n  ros__parameters:\n    gains:\n      K: [1.0, 2.0
 
 
 @pytest.mark.parametrize(('exe', 'arguments', 'sentence'), [
-    ('arcfc_node', ['-p', 'gains.nu:=-1.0'], 'gains.nu must be >= 0.0 1/s (got -1.0)'),
+    ('arcfc_node', ['-p', 'gains.nu:=-1.0'],
+     'gains.nu must be within [0.0, 100.0] 1/s (got -1.0)'),
     ('arcfc_node', ['-p', 'gains.nu:=.nan'],
-     'gains.nu must be a finite number >= 0.0 1/s (got nan)'),
+     'gains.nu must be a finite number within [0.0, 100.0] 1/s (got nan)'),
     ('arcfc_node', ['-p', 'gains.nu:=0.0'], 'gains.nu must be > 0 (got 0.0)'),
     ('arcfc_node', ['--params-file', str(BASE), '--params-file', 'BAD_GAINS'],
      'gains.K must have 6 entries (got 2)'),

@@ -17,6 +17,13 @@ equations of the scalar cores (`vr_uav_sim.lanes`) on arrays of shape (N,):
 
 So lane i is bit-for-bit the scalar run i (test/test_batch.py). Every run of a batch must
 share the timing (control rate, plant step, duration).
+
+Early stop (the tuner only; campaigns and vr_uav_compare run every run to its end):
+`run(stop_position_error_m=B, stop_saturated_ticks=S)` retires a lane at the first tick whose
+odometry is farther than B m from the reference position (or non-finite), or at which it has
+been saturated on S ticks: from that tick on it gets no limited solves (the costly part of a
+lost run) and its record rows are NaN; `RunRecord.stopped_tick` says where. Rows before the
+stop are the full run's, bit for bit, and the other lanes are unchanged (test/test_tune.py).
 """
 from dataclasses import dataclass
 import json
@@ -72,13 +79,24 @@ def _lanes_of(array):
 class RunRecord:
     """What a run's metrics read, per tick (the bag topics flight_log turns into a FlightLog):
     odom position (n, 3) and quaternion (n, 4), commanded thrust (n, 4), eta_hat (n,) and the
-    unallocated wrench (n, 6)."""
+    unallocated wrench (n, 6); engine-only: `failsafe` (n,) ticks the supervisor sent
+    hover-hold, `stopped_tick` the tick an early stop retired the run at (None: ran to the
+    end; its rows from there on are NaN)."""
 
     position_m: np.ndarray
     quaternion_wxyz: np.ndarray
     thrust_n: np.ndarray
     eta_hat: np.ndarray
     unallocated: np.ndarray
+    failsafe: np.ndarray = None
+    stopped_tick: int | None = None
+
+    def head(self, ticks):
+        """The record of the first `ticks` ticks."""
+        return RunRecord(self.position_m[:ticks], self.quaternion_wxyz[:ticks],
+                         self.thrust_n[:ticks], self.eta_hat[:ticks], self.unallocated[:ticks],
+                         None if self.failsafe is None else self.failsafe[:ticks],
+                         self.stopped_tick)
 
 
 class BatchLoop:
@@ -191,29 +209,55 @@ class BatchLoop:
 
     # --- the loop ---------------------------------------------------------------------
 
-    def run(self):
-        """Advance every run to the end; returns one RunRecord per run."""
+    def run(self, stop_position_error_m=None, stop_saturated_ticks=None):
+        """Advance every run to the end (or to its early stop, module docstring); returns
+        one RunRecord per run."""
         ticks = self.timing.tick_count
         record = {name: np.zeros((ticks, width, self.size)) for name, width in (
             ('position', 3), ('quaternion', 4), ('thrust', 4), ('unallocated', 6))}
         record['eta_hat'] = np.zeros((ticks, self.size))
+        record['failsafe'] = np.zeros((ticks, self.size), dtype=bool)
         saturated = np.zeros(self.size, dtype=bool)
+        self._active = np.ones(self.size, dtype=bool)
+        stopped = np.full(self.size, -1)
+        saturated_ticks = np.zeros(self.size, dtype=int)
         with np.errstate(all='ignore'):
             for index in range(ticks):
                 position, quaternion, velocity, rate = self._measure(index)
+                retire = np.zeros(self.size, dtype=bool)
+                if stop_position_error_m is not None:   # NaN odometry is retired too
+                    error = norm(list(position - self.reference_rows[index, 0:3]), LANES)
+                    retire |= ~(error <= stop_position_error_m)
+                if stop_saturated_ticks is not None:
+                    retire |= saturated_ticks >= stop_saturated_ticks
+                retire &= self._active
+                if retire.any():
+                    stopped[retire] = index
+                    self._active = self._active & ~retire
+                    if not self._active.any():
+                        break
                 record['position'][index] = position
                 record['quaternion'][index] = quaternion
                 force, torque, eta_out = self._control(index, position, quaternion, velocity,
                                                        rate, saturated)
                 record['eta_hat'][index] = eta_out
+                record['failsafe'][index] = self.failsafe
                 thrust, alpha, beta, unallocated = self._allocate(force, torque)
                 record['thrust'][index] = thrust
                 record['unallocated'][index] = unallocated
                 saturated = _saturated(unallocated)
+                saturated_ticks += saturated
                 self._advance(index, thrust, alpha, beta)
-        return [RunRecord(record['position'][:, :, lane], record['quaternion'][:, :, lane],
-                          record['thrust'][:, :, lane], record['eta_hat'][:, lane],
-                          record['unallocated'][:, :, lane]) for lane in range(self.size)]
+        records = []
+        for lane in range(self.size):
+            stop = int(stopped[lane]) if stopped[lane] >= 0 else None
+            rows = [record[name][:, :, lane] for name in ('position', 'quaternion', 'thrust')]
+            rows += [record['eta_hat'][:, lane], record['unallocated'][:, :, lane]]
+            if stop is not None:
+                for values in rows:
+                    values[stop:] = np.nan
+            records.append(RunRecord(*rows, record['failsafe'][:, lane], stop))
+        return records
 
     def _measure(self, index):
         """The odometry every run's controller reads at tick `index` (SensorModel.measure)."""
@@ -273,6 +317,7 @@ class BatchLoop:
         self.eta_hat = eta_next
         force = np.where(healthy, force, np.array(self.failsafe_force))
         torque = np.where(healthy, torque, 0.0)
+        self.failsafe = ~healthy   # the tick's hover-hold lanes (RunRecord.failsafe)
         return force, torque, published
 
     def _allocate(self, force, torque):
@@ -292,7 +337,7 @@ class BatchLoop:
             alpha = np.where(self.is_quav, 0.0, alpha)
             beta = np.where(self.is_quav, 0.0, beta)
             unallocated = np.where(self.is_quav, np.array(quav_unallocated), unallocated)
-        for lane in np.flatnonzero(~within & ~self.is_quav):
+        for lane in np.flatnonzero(~within & ~self.is_quav & self._active):
             limited = self.allocators[lane].allocate_limited(
                 np.array([value[lane] for value in wrench]), np.array([v[lane] for v in u]))
             thrust[:, lane], alpha[:, lane], beta[:, lane] = (
@@ -320,6 +365,7 @@ class BatchLoop:
                 self._push()
 
     _steps = 0
+    _active = True   # lanes not retired by an early stop (run)
 
     def _actuators(self, thrust_cmd, alpha_cmd, beta_cmd):
         """ActuatorModel.step on (N, 4) arrays; returns the realized (thrust, alpha, beta)."""
@@ -449,7 +495,9 @@ def run_flight_log(loop: LockstepLoop, record: RunRecord, reference, namespace):
     """The FlightLog the run's bag would give (flight_log.load_flight), from its record and
     reference wire rows (ticks, 10): the same rows, descriptions and conversions, no bag."""
     timing = loop.timing
-    stamps = np.arange(timing.tick_count, dtype=np.int64) * timing.period_ns
+    ticks = len(record.position_m)   # a RunRecord.head: its first ticks only
+    stamps = np.arange(ticks, dtype=np.int64) * timing.period_ns
+    reference = reference[:ticks]
     odom = {'x': record.position_m[:, 0], 'y': record.position_m[:, 1],
             'z': record.position_m[:, 2],
             **{key: record.quaternion_wxyz[:, i] for i, key in enumerate(QUATERNION_KEYS)}}

@@ -248,8 +248,9 @@ class LocalExecutor:
         """Batches that run at once."""
         return self._workers
 
-    def submit(self, task):
-        return self._pool.submit(run_batch, task)
+    def submit(self, task, function=None):
+        """function(task) on a worker (default: run_batch); a module-level function."""
+        return self._pool.submit(function or run_batch, task)
 
     def as_completed(self, futures):
         return concurrent.futures.as_completed(futures)
@@ -312,9 +313,11 @@ class DaskExecutor:
         """Batches that run at once: the worker threads of the cluster now."""
         return max(1, sum(self._client.nthreads().values()))
 
-    def submit(self, task):
+    def submit(self, task, function=None):
         # pure=False: a unique key per batch, never shared with another client's task.
-        return self._client.submit(self._module.run_batch, task, pure=False)
+        # `function` (default run_batch) must be taken from its importable module, never
+        # from __main__, so that it pickles by reference.
+        return self._client.submit(function or self._module.run_batch, task, pure=False)
 
     def as_completed(self, futures):
         return self._distributed.as_completed(list(futures), loop=self._client.loop)

@@ -24,12 +24,14 @@ from vr_uav_control.model import (
     inverse_dynamics_values,
     term_lanes,
 )
+from vr_uav_msgs_py.parameters import GAINS
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS, VEHICLE_KINDS
 from vr_uav_sim.lanes import SCALAR, norm
 from vr_uav_sim.vehicle import build_dataclass
 
 SIX = 6
 MAY_BE_ZERO = frozenset({'smc_phi'})   # Phi = 0 is pure switching SMC; every other gain > 0
+GAIN_SPECS = {spec.name.removeprefix('gains.'): spec for spec in GAINS}   # ranges per entry
 _IS_ANGLE = (False, False, False, True, True, True)   # q = [p, w]: the Euler part wraps
 # QUAV collective thrust: the floor of R[2,2] = cos(roll) cos(pitch) it divides by (ours).
 # Past ~84 deg of tilt (or inverted) the thrust stops growing, at 10 x the vertical demand;
@@ -60,7 +62,7 @@ class ControllerGains:
             values = value if isinstance(value, tuple) else (value,)
             if isinstance(value, tuple) and len(values) != SIX:
                 raise ControlError(f'gains.{field.name} must have 6 entries (got {len(values)})')
-            for number in values:
+            for entry, number in enumerate(values):
                 if not math.isfinite(float(number)):
                     raise ControlError(f'gains.{field.name} must be finite (got {number!r})')
                 if field.name in MAY_BE_ZERO:
@@ -68,6 +70,11 @@ class ControllerGains:
                         raise ControlError(f'gains.{field.name} must be >= 0 (got {number!r})')
                 elif not number > 0.0:
                     raise ControlError(f'gains.{field.name} must be > 0 (got {number!r})')
+                spec = GAIN_SPECS[field.name]
+                if spec.high is not None and number > spec.high:
+                    where = f'[{entry}]' if isinstance(value, tuple) else ''
+                    raise ControlError(f'gains.{field.name}{where} must be {spec.limit()} '
+                                       f'(got {number!r})')
         if self.eta_hat0 > self.eta_hat_max:
             raise ControlError(f'gains.eta_hat0 must be <= eta_hat_max ({self.eta_hat_max}) '
                                f'(got {self.eta_hat0})')

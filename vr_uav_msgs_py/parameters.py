@@ -161,18 +161,21 @@ WIND = (
 )
 
 # Gains may change at run time (the controller re-validates them in its on-set callback).
+# Ranges (ours) bound every entry of an array gain too (ControllerGains checks them; rcl's
+# descriptor range covers scalars only). vr_uav_tune searches the tuned ones log-scaled over
+# [high / 1e4, high]: four decades below the ceiling, inside the declared range.
 GAINS = _rows('gains.', (
-    ('K', DOUBLES, '1/s', 'servo-constraint gain, 6 entries (Eq. 15)', None, None),
-    ('nu', DOUBLE, '1/s', 'P2 gain (Eq. 23)', 0.0, None),
-    ('P', DOUBLES, '1', 'diagonal of P > 0, 6 entries (Eq. 21)', None, None),
-    ('sigma1', DOUBLE, '1', 'adaptation gain (Eq. 61)', 0.0, None),
-    ('sigma2', DOUBLE, '1/s', 'adaptation leakage (Eq. 61)', 0.0, None),
-    ('xi', DOUBLE, '1', 'boundary layer of gamma (Eq. 31)', 0.0, None),
+    ('K', DOUBLES, '1/s', 'servo-constraint gain, 6 entries (Eq. 15)', 0.0, 50.0),
+    ('nu', DOUBLE, '1/s', 'P2 gain (Eq. 23)', 0.0, 100.0),
+    ('P', DOUBLES, '1', 'diagonal of P > 0, 6 entries (Eq. 21)', 0.0, 100.0),
+    ('sigma1', DOUBLE, '1', 'adaptation gain (Eq. 61)', 0.0, 1000.0),
+    ('sigma2', DOUBLE, '1/s', 'adaptation leakage (Eq. 61)', 0.0, 10.0),
+    ('xi', DOUBLE, '1', 'boundary layer of gamma (Eq. 31)', 0.0, 1.0),
     ('eta_hat0', DOUBLE, '1', 'initial eta_hat (Eq. 61)', 0.0, None),
     ('eta_hat_max', DOUBLE, '1', 'clamp on eta_hat (anti-windup)', 0.0, None),
-    ('smc_gamma', DOUBLES, '1/s', 'SMC Gamma, 6 entries (Sec. 6.3)', None, None),
-    ('smc_xi', DOUBLES, '1', 'SMC switching gain Xi, 6 entries (Sec. 6.3)', None, None),
-    ('smc_phi', DOUBLES, '1/s', 'SMC Phi, 6 entries (Sec. 6.3)', None, None)),
+    ('smc_gamma', DOUBLES, '1/s', 'SMC Gamma, 6 entries (Sec. 6.3)', 0.0, 100.0),
+    ('smc_xi', DOUBLES, '1', 'SMC switching gain Xi, 6 entries (Sec. 6.3)', 0.0, 100.0),
+    ('smc_phi', DOUBLES, '1/s', 'SMC Phi, 6 entries (Sec. 6.3)', 0.0, 100.0)),
     read_only=False)
 
 CONTROLLER = (

@@ -1,0 +1,566 @@
+"""`vr_uav_tune`: search a controller's gains over a training set of runs.
+
+    vr_uav_tune --controller arcfc --budget 200 --out tuning/arcfc [--train FILE.yaml]
+        [--seed S] [--workers N | --scheduler ADDRESS]
+
+The optimizer is scipy's differential evolution (`vectorized=True`, `updating='deferred'`):
+each generation's candidates are evaluated together, every candidate on every training run,
+as lanes of the batched engine (`vr_uav_control.batch`) in batches over local worker
+processes or a Dask cluster (the campaign's executors). The knobs of each controller
+(`SEARCH`) are searched log-scaled over [high / 1e4, high] of their parameter's declared
+range (vr_uav_msgs_py.parameters.GAINS); the first member of the initial population is the
+base config's gains (so the result is never worse than them on the training set), the
+others a Latin hypercube. --budget is the number of candidate evaluations (population x
+generations <= budget).
+
+The objective (README "Tuning"): the mean over the training runs of
+
+    J = e_p / 1 cm + e_a / 1 deg + h / 0.5 N + 20 s + 100 f + [stopped] (100 + 100 d)
+
+e_p, e_a: RMS position / attitude error norms; h: thrust HF RMS (mean of the four rotors);
+s: saturated fraction of the run's ticks; f: failsafe (hover-hold) fraction; d: the fraction
+of ticks after an early stop. A run is stopped (BatchLoop.run's early stop, the tuner only)
+when its position error exceeds STOP_POSITION_ERROR_M or it has been saturated on
+STOP_SATURATED_FRACTION of its ticks: it counts as diverged.
+
+Writes OUT/plan.json, OUT/evaluations.jsonl (one line per candidate and training run, as
+batches return: the same command on the same --out resumes an interrupted tuning, replaying
+the search from the cache), then OUT/gains.yaml (a ros__parameters file for --params-file,
+vr_uav_bringup and ros2 run), OUT/tuning.json (every evaluation, the best, the objective's
+terms) and OUT/convergence.png.
+"""
+import argparse
+import copy
+from dataclasses import dataclass
+import json
+import math
+from pathlib import Path
+import shlex
+import sys
+
+import numpy as np
+from scipy.optimize import differential_evolution
+from scipy.stats import qmc
+import yaml
+
+from vr_uav_control.batch import BatchLoop, run_flight_log
+from vr_uav_control.campaign import (
+    INTERRUPTED_EXIT,
+    Progress,
+    _write_atomic,
+    make_executor,
+    source_fingerprint,
+)
+from vr_uav_control.errors import ControlError
+from vr_uav_control.metrics import compute_metrics
+from vr_uav_control.offline import resolve_parameters, run_arguments
+from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.parameters import GAINS
+from vr_uav_msgs_py.params_file import config_dir
+from vr_uav_msgs_py.roster import CONTROLLER_KINDS
+from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
+from vr_uav_sim.errors import SimError
+
+CONTROLLER_SECTION = '/**/controller'
+LOG_DECADES = 4.0               # a knob is searched over [high / 10^4, high]
+MAX_BATCH = 256                 # lanes per batch at most
+STOP_POSITION_ERROR_M = 1.0     # m, early stop: position error beyond this = diverged
+STOP_SATURATED_FRACTION = 0.10  # early stop: saturated on this share of the run's ticks
+PLAN_FILE = 'plan.json'
+CACHE_FILE = 'evaluations.jsonl'
+
+
+@dataclass(frozen=True)
+class Weights:
+    """The objective's scales and penalties (module docstring; README "Tuning")."""
+
+    position_m: float = 0.01      # m of RMS position error norm that counts 1
+    attitude_deg: float = 1.0     # deg of RMS attitude error norm that counts 1
+    thrust_hf_n: float = 0.5      # N of thrust HF RMS that counts 1
+    saturated: float = 20.0       # per unit of saturated fraction
+    failsafe: float = 100.0       # per unit of failsafe fraction
+    stopped: float = 100.0        # once, for a run stopped early (diverged)
+    diverged: float = 100.0       # per unit of the fraction of ticks after the stop
+
+
+WEIGHTS = Weights()
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One searched number: parameter `gains.<parameter>`, the array entries it sets (None:
+    a scalar gain)."""
+
+    name: str
+    parameter: str
+    entries: tuple | None = None
+
+    @property
+    def spec(self):
+        return next(spec for spec in GAINS if spec.name == f'gains.{self.parameter}')
+
+    def bounds(self):
+        """(low, high) of log10 of the value: [high / 10^LOG_DECADES, high]."""
+        high = self.spec.high
+        return math.log10(high) - LOG_DECADES, math.log10(high)
+
+
+POSITION, ATTITUDE = (0, 1, 2), (3, 4, 5)
+SEARCH = {
+    'arcfc': (Knob('K_position', 'K', POSITION), Knob('K_attitude', 'K', ATTITUDE),
+              Knob('nu', 'nu'), Knob('P_attitude', 'P', ATTITUDE), Knob('sigma1', 'sigma1'),
+              Knob('sigma2', 'sigma2'), Knob('xi', 'xi')),
+    'cfc': (Knob('K_position', 'K', POSITION), Knob('K_attitude', 'K', ATTITUDE),
+            Knob('nu', 'nu'), Knob('P_attitude', 'P', ATTITUDE)),
+    'smc': (Knob('gamma_position', 'smc_gamma', POSITION),
+            Knob('gamma_attitude', 'smc_gamma', ATTITUDE),
+            Knob('xi_position', 'smc_xi', POSITION), Knob('xi_attitude', 'smc_xi', ATTITUDE),
+            Knob('phi_position', 'smc_phi', POSITION),
+            Knob('phi_attitude', 'smc_phi', ATTITUDE)),
+}
+
+
+# --- run sets (training and test files) ------------------------------------------------
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a set: scenario, wind scale, seed, extra params files, vehicle."""
+
+    scenario: str
+    wind_scale: float
+    seed: int
+    params_files: tuple = ()
+    vehicle: str | None = None
+
+    @property
+    def name(self):
+        extra = ''.join(f'_{Path(path).stem}' for path in self.params_files)
+        vehicle = f'_{self.vehicle}' if self.vehicle else ''
+        return f'{self.scenario}{extra}{vehicle}_w{self.wind_scale:g}_s{self.seed}'
+
+    @property
+    def cell(self):
+        """The run without its seed (a Monte-Carlo cell)."""
+        return self.name.rsplit('_s', 1)[0]
+
+    def key(self):
+        return (self.scenario, self.wind_scale, self.seed, self.params_files, self.vehicle)
+
+    def merged(self, controller, params_files=(), overrides=None):
+        """Merged parameters of this run flown by `controller`, with extra files and gain
+        overrides {'gains.K': [...], ...} applied last."""
+        merged = resolve_parameters(run_arguments(
+            self.scenario, '/unused', controller=controller, vehicle=self.vehicle,
+            wind_scale=float(self.wind_scale), seed=int(self.seed),
+            params_files=[*self.params_files, *params_files]))
+        if overrides:
+            merged.setdefault(CONTROLLER_SECTION, {}).update(overrides)
+        return merged
+
+
+def default_set_file(name):
+    """config/tuning/<name>.yaml of the installed package."""
+    return config_dir() / 'tuning' / f'{name}.yaml'
+
+
+def load_run_set(path, seed_count=None):
+    """[RunSpec] of a run-set YAML: `runs:` a list of groups {scenario, wind_scales (default
+    [1.0]), seeds (a list, or {first, count}), params_files (relative to the file), vehicle};
+    `seed_count` replaces every {first, count} group's count. ControlError naming the
+    problem."""
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except (OSError, yaml.YAMLError) as error:
+        raise ControlError(f'run set {path} cannot be read ({error})') from None
+    groups = document.get('runs') if isinstance(document, dict) else None
+    if not isinstance(groups, list) or not groups:
+        raise ControlError(f'run set {path} must hold a non-empty list `runs:` of groups')
+    runs = []
+    for index, group in enumerate(groups):
+        if not isinstance(group, dict) or 'scenario' not in group or 'seeds' not in group:
+            raise ControlError(f'run set {path}: group {index} needs `scenario` and `seeds`')
+        seeds = group['seeds']
+        if isinstance(seeds, dict):
+            count = seed_count if seed_count is not None else seeds.get('count')
+            seeds = range(int(seeds['first']), int(seeds['first']) + int(count))
+        files = tuple(str((path.parent / name).resolve())
+                      for name in group.get('params_files', ()))
+        for scale in group.get('wind_scales', [1.0]):
+            for seed in seeds:
+                runs.append(RunSpec(str(group['scenario']), float(scale), int(seed), files,
+                                    group.get('vehicle')))
+    if len({run.key() for run in runs}) != len(runs):
+        raise ControlError(f'run set {path} lists a run twice')
+    return runs
+
+
+# --- the objective -----------------------------------------------------------------------
+
+def run_terms(loop, record, reference_rows, namespace=DEFAULT_NAMESPACE):
+    """The objective's terms of one run (RunRecord of a possibly stopped run): errors and
+    thrust smoothness over the ticks it flew; fractions of all the run's ticks."""
+    ticks = loop.timing.tick_count
+    flown = ticks if record.stopped_tick is None else record.stopped_tick
+    terms = {'stopped_tick': record.stopped_tick,
+             'diverged_fraction': (ticks - flown) / ticks,
+             'failsafe_fraction': float(np.sum(record.failsafe[:flown])) / ticks}
+    if flown >= 2:
+        metrics = compute_metrics(run_flight_log(loop, record.head(flown), reference_rows,
+                                                 namespace))
+        terms.update(
+            position_m=float(np.linalg.norm(metrics['rms_position_error_m'])),
+            attitude_deg=float(np.linalg.norm(metrics['rms_attitude_error_deg'])),
+            thrust_hf_n=float(np.mean(metrics['thrust_hf_rms_n'])),
+            saturated_fraction=metrics['saturated_fraction'] * flown / ticks)
+    else:   # stopped at once: the bound stands for the error
+        terms.update(position_m=STOP_POSITION_ERROR_M, attitude_deg=0.0, thrust_hf_n=0.0,
+                     saturated_fraction=0.0)
+    for key in ('position_m', 'attitude_deg', 'thrust_hf_n'):
+        if not math.isfinite(terms[key]):
+            terms[key] = STOP_POSITION_ERROR_M / WEIGHTS.position_m if key == 'position_m' \
+                else 1e3
+    return terms
+
+
+def run_objective(terms, weights=WEIGHTS):
+    """J of one run from its terms (module docstring)."""
+    value = (terms['position_m'] / weights.position_m
+             + terms['attitude_deg'] / weights.attitude_deg
+             + terms['thrust_hf_n'] / weights.thrust_hf_n
+             + weights.saturated * terms['saturated_fraction']
+             + weights.failsafe * terms['failsafe_fraction'])
+    if terms['stopped_tick'] is not None:
+        value += weights.stopped + weights.diverged * terms['diverged_fraction']
+    return float(value)
+
+
+def evaluate_batch(task):
+    """Worker: (client fingerprint, merged parameters of each lane, early-stop options)
+    through the batched engine; returns each lane's objective terms."""
+    fingerprint, merged_runs, stop = task
+    if source_fingerprint() != fingerprint:
+        raise ControlError(f'this worker runs {source_fingerprint()}, the client '
+                           f'{fingerprint}; install the same vr_uav on every worker')
+    batch = BatchLoop(merged_runs, DEFAULT_NAMESPACE)
+    records = batch.run(**stop)
+    return [run_terms(loop, record, batch.reference_rows[:, :, lane])
+            for lane, (loop, record) in enumerate(zip(batch.loops, records, strict=True))]
+
+
+def stop_options(loop_ticks):
+    return {'stop_position_error_m': STOP_POSITION_ERROR_M,
+            'stop_saturated_ticks': max(1, int(STOP_SATURATED_FRACTION * loop_ticks))}
+
+
+# --- candidates ----------------------------------------------------------------------------
+
+def base_gains(controller, run):
+    """{'gains.X': value} of the base config (+ the run's files) for `controller`."""
+    section = run.merged(controller)[CONTROLLER_SECTION]
+    return {spec.name: section[spec.name] for spec in GAINS if spec.name in section}
+
+
+def candidate_overrides(knobs, x, base):
+    """{'gains.X': value} of candidate x (log10 of each knob) over the base gains."""
+    overrides = {}
+    for knob, exponent in zip(knobs, x, strict=True):
+        name = f'gains.{knob.parameter}'
+        value = float(10.0 ** float(exponent))
+        if knob.entries is None:
+            overrides[name] = value
+        else:
+            entries = list(overrides.get(name, base[name]))
+            for entry in knob.entries:
+                entries[entry] = value
+            overrides[name] = entries
+    return overrides
+
+
+def default_point(knobs, base):
+    """log10 of the base gains per knob (first entry), clipped into the bounds."""
+    point = []
+    for knob in knobs:
+        value = base[f'gains.{knob.parameter}']
+        value = value if knob.entries is None else value[knob.entries[0]]
+        low, high = knob.bounds()
+        point.append(min(max(math.log10(value), low), high))
+    return np.array(point)
+
+
+def population_size(budget, dimensions):
+    """Candidates per generation: 10 per dimension, at most budget / 10 (so that a budget
+    buys about ten generations), at least 5."""
+    return max(5, min(10 * dimensions, budget // 10))
+
+
+def initial_population(knobs, size, start, seed):
+    """(size, d): row 0 the start point, the others a Latin hypercube of the bounds."""
+    bounds = np.array([knob.bounds() for knob in knobs])
+    sample = qmc.LatinHypercube(d=len(knobs), seed=np.random.default_rng(seed)).random(size)
+    population = bounds[:, 0] + sample * (bounds[:, 1] - bounds[:, 0])
+    population[0] = start
+    return population
+
+
+def candidate_key(overrides):
+    return json.dumps(overrides, sort_keys=True)
+
+
+# --- the search ----------------------------------------------------------------------------
+
+class Tuner:
+    """The objective DE calls (vectorized), its cache on disk and its record."""
+
+    def __init__(self, options, runs, knobs, base):
+        self.options = options
+        self.runs = runs
+        self.knobs = knobs
+        self.base = base
+        self.cache = load_cache(options.out / CACHE_FILE)
+        self.evaluations = []
+        self.executor = None
+        self.fingerprint = source_fingerprint()
+        self.progress = None
+        self.stop = None
+        self._merged = {}   # run name -> its merged parameters (read once)
+
+    def merged(self, run, overrides):
+        if run.name not in self._merged:
+            self._merged[run.name] = run.merged(self.options.controller)
+        merged = copy.deepcopy(self._merged[run.name])
+        merged.setdefault(CONTROLLER_SECTION, {}).update(overrides)
+        return merged
+
+    def __call__(self, population):
+        """population (d, S) -> J (S,); every candidate on every training run."""
+        candidates = [candidate_overrides(self.knobs, x, self.base) for x in population.T]
+        keys = [candidate_key(c) for c in candidates]
+        missing = [(key, candidate, run) for run in self.runs
+                   for key, candidate in zip(keys, candidates, strict=True)
+                   if (key, run.name) not in self.cache]
+        missing = list({(key, run.name): (key, c, run) for key, c, run in missing}.values())
+        if missing:
+            self._evaluate(missing)
+        values = []
+        generation = 0 if not self.evaluations else self.evaluations[-1]['generation'] + 1
+        for x, key, candidate in zip(population.T, keys, candidates, strict=True):
+            per_run = {run.name: self.cache[(key, run.name)] for run in self.runs}
+            value = float(np.mean([run_objective(t) for t in per_run.values()]))
+            means = {term: float(np.mean([t[term] for t in per_run.values()]))
+                     for term in ('position_m', 'attitude_deg', 'thrust_hf_n',
+                                  'saturated_fraction', 'failsafe_fraction',
+                                  'diverged_fraction')}
+            means['stopped_runs'] = sum(t['stopped_tick'] is not None
+                                        for t in per_run.values())
+            self.evaluations.append({'index': len(self.evaluations), 'generation': generation,
+                                     'x_log10': [float(v) for v in x], 'gains': candidate,
+                                     'objective': value, 'terms': means, 'runs': per_run})
+            values.append(value)
+        return np.array(values)
+
+    def _evaluate(self, missing):
+        if self.executor is None:
+            self.executor = make_executor(self.options)
+            self.executor.check(self.fingerprint)
+        if self.stop is None:
+            ticks = BatchLoop([self.runs[0].merged(self.options.controller)],
+                              DEFAULT_NAMESPACE).timing.tick_count
+            self.stop = stop_options(ticks)
+        size = max(1, min(MAX_BATCH, math.ceil(len(missing) / self.executor.slots())))
+        from vr_uav_control import tune  # by its importable name (Dask pickles by reference)
+        pending = {}
+        try:
+            for start in range(0, len(missing), size):
+                chunk = missing[start:start + size]
+                merged = [self.merged(run, candidate) for _, candidate, run in chunk]
+                task = (self.fingerprint, merged, self.stop)
+                pending[self.executor.submit(task, tune.evaluate_batch)] = chunk
+            for future in self.executor.as_completed(list(pending)):
+                chunk = pending.pop(future)
+                error = future.exception()
+                if error is not None:
+                    if isinstance(error, ValueError):
+                        raise ControlError(f'run {chunk[0][2].name}: {error}') from error
+                    raise error
+                lines = []
+                for (key, _, run), terms in zip(chunk, future.result(), strict=True):
+                    self.cache[(key, run.name)] = terms
+                    lines.append(json.dumps({'key': key, 'run': run.name, 'terms': terms},
+                                            sort_keys=True))
+                    self.progress.advance()
+                with open(self.options.out / CACHE_FILE, 'a', encoding='utf-8') as handle:
+                    handle.write('\n'.join(lines) + '\n')
+        except BaseException:
+            self.executor.stop(pending)
+            raise
+
+    def close(self):
+        if self.executor is not None:
+            self.executor.close()
+
+
+def load_cache(path):
+    """{(candidate key, run name): terms} of the lines on disk (a cut last line is
+    ignored)."""
+    cache = {}
+    if path.is_file():
+        for line in path.read_text(encoding='utf-8').splitlines():
+            try:
+                entry = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            cache[(entry['key'], entry['run'])] = entry['terms']
+    return cache
+
+
+def plan_document(options, runs):
+    return {'controller': options.controller, 'budget': options.budget, 'seed': options.seed,
+            'training_runs': [run.name for run in runs],
+            'search': [knob.name for knob in SEARCH[options.controller]],
+            'weights': WEIGHTS.__dict__,
+            'stop': {'position_error_m': STOP_POSITION_ERROR_M,
+                     'saturated_fraction': STOP_SATURATED_FRACTION}}
+
+
+def check_plan(options, document):
+    path = options.out / PLAN_FILE
+    if path.exists():
+        previous = json.loads(path.read_text(encoding='utf-8'))
+        changed = [key for key in document if previous.get(key) != document[key]]
+        if changed:
+            raise ControlError(f'{options.out} holds a tuning with another plan '
+                               f'({changed[0]} was {previous.get(changed[0])!r}, now '
+                               f'{document[changed[0]]!r}); rerun its command to resume it, '
+                               'or choose another --out')
+    elif options.out.exists() and any(options.out.iterdir()):
+        raise ControlError(f'{options.out} exists and holds no tuning plan ({PLAN_FILE}); '
+                           'choose another --out')
+    else:
+        options.out.mkdir(parents=True, exist_ok=True)
+        _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
+
+
+def tune(options):
+    """Run the search; returns the tuning document (also written to OUT)."""
+    runs = load_run_set(options.train)
+    knobs = SEARCH[options.controller]
+    base = base_gains(options.controller, runs[0])
+    check_plan(options, plan_document(options, runs))
+    size = population_size(options.budget, len(knobs))
+    if options.budget < size:
+        raise ControlError(f'--budget must be >= {size} (one generation of {len(knobs)} '
+                           f'knobs); got {options.budget}')
+    generations = options.budget // size     # the initial population counts as one
+    tuner = Tuner(options, runs, knobs, base)
+    tuner.progress = Progress(size * generations * len(runs),
+                              done=min(len(tuner.cache), size * generations * len(runs)))
+    start = default_point(knobs, base)
+    try:
+        result = differential_evolution(
+            tuner, [knob.bounds() for knob in knobs], maxiter=generations - 1,
+            init=initial_population(knobs, size, start, options.seed),
+            rng=np.random.default_rng(options.seed), tol=0.0, atol=0.0, polish=False,
+            vectorized=True, updating='deferred')
+    finally:
+        tuner.close()
+    best = min(tuner.evaluations, key=lambda e: (e['objective'], e['index']))
+    document = {
+        'command': options.command, 'controller': options.controller,
+        'budget': options.budget, 'seed': options.seed, 'population': size,
+        'generations': generations, 'evaluations_run': len(tuner.evaluations),
+        'optimizer': f'scipy.optimize.differential_evolution (best1bin, deferred, '
+                     f'vectorized; {result.nit} iterations after the initial population)',
+        'training_set': str(options.train),
+        'training_runs': [run.name for run in runs],
+        'objective': {'definition': __doc__.split('The objective')[1].split('\n\n')[1].strip(),
+                      'weights': WEIGHTS.__dict__,
+                      'stop': {'position_error_m': STOP_POSITION_ERROR_M,
+                               'saturated_fraction': STOP_SATURATED_FRACTION}},
+        'search_space': [{'knob': knob.name, 'parameter': f'gains.{knob.parameter}',
+                          'entries': knob.entries, 'log10_bounds': list(knob.bounds()),
+                          'declared_range': [knob.spec.low, knob.spec.high]}
+                         for knob in knobs],
+        'default': tuner.evaluations[0], 'best': best, 'evaluations': tuner.evaluations}
+    out = options.out
+    (out / 'tuning.json').write_text(json.dumps(document, indent=1, sort_keys=True) + '\n',
+                                     encoding='utf-8')
+    (out / 'gains.yaml').write_text(gains_yaml(options, best, tuner.evaluations[0]),
+                                    encoding='utf-8')
+    convergence_plot(tuner.evaluations, options.controller, out / 'convergence.png')
+    return document
+
+
+def gains_yaml(options, best, default):
+    """The ros__parameters file of the best candidate."""
+    lines = [f'# {options.controller.upper()} gains tuned by vr_uav_tune (README "Tuning"):',
+             f'#   {options.command}',
+             f'# objective on the training set: {best["objective"]:.4f} (the base config\'s '
+             f'gains: {default["objective"]:.4f}),',
+             f'# evaluation {best["index"]} of {options.budget}. Use with --controller '
+             f'{options.controller}: --params-file THIS.yaml',
+             CONTROLLER_SECTION + ':', '  ros__parameters:', '    gains:']
+    for name, value in sorted(best['gains'].items()):
+        text = '[' + ', '.join(repr(float(v)) for v in value) + ']' if isinstance(
+            value, list) else repr(float(value))
+        lines.append(f'      {name.removeprefix("gains.")}: {text}')
+    return '\n'.join(lines) + '\n'
+
+
+def convergence_plot(evaluations, controller, path):
+    from matplotlib.figure import Figure
+    figure = Figure(figsize=(8, 4.5), dpi=100)
+    ax = figure.add_subplot(1, 1, 1)
+    values = np.array([e['objective'] for e in evaluations])
+    ax.scatter(np.arange(len(values)), values, s=8, color='0.6', label='each candidate')
+    ax.plot(np.minimum.accumulate(values), color='C0', label='best so far')
+    ax.axhline(values[0], color='C3', linestyle='--', label="base config's gains")
+    ax.set_yscale('log')
+    ax.set_xlabel('evaluation (candidate on the whole training set)')
+    ax.set_ylabel('objective J (log scale)')
+    ax.set_title(f'vr_uav_tune {controller}: convergence')
+    ax.grid(True, which='both', linewidth=0.3)
+    ax.legend()
+    figure.savefig(path, format='png')
+
+
+def parse_arguments(argv):
+    parser = argparse.ArgumentParser(prog='vr_uav_tune', description=__doc__.split('\n')[0])
+    parser.add_argument('--controller', choices=CONTROLLER_KINDS, required=True)
+    parser.add_argument('--budget', type=int, required=True, metavar='N',
+                        help='candidate evaluations (each on the whole training set)')
+    parser.add_argument('--out', type=Path, required=True)
+    parser.add_argument('--train', type=Path, metavar='FILE.yaml',
+                        help='training run set (default: config/tuning/train.yaml)')
+    parser.add_argument('--seed', type=int, default=0, help="the optimizer's seed")
+    parser.add_argument('--workers', type=int, default=2, help='local worker processes')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='run the batches on this Dask distributed scheduler')
+    options = parser.parse_args(argv)
+    if options.workers < 1 or options.budget < 1:
+        parser.error('--workers and --budget must be >= 1')
+    options.command = shlex.join(['vr_uav_tune', *(argv if argv is not None
+                                                   else sys.argv[1:])])
+    return options
+
+
+def main(argv=None):
+    options = parse_arguments(argv)
+    try:
+        if options.train is None:
+            options.train = default_set_file('train')
+        tune(options)
+    except (ControlError, SimError, MsgsError) as error:
+        print(f'vr_uav_tune: {error}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        done = len(load_cache(options.out / CACHE_FILE))
+        print(f'\nvr_uav_tune: interrupted; {done} run evaluations are on disk in '
+              f'{options.out}, the same command resumes the tuning', file=sys.stderr)
+        return INTERRUPTED_EXIT
+    print(f'{options.out}/gains.yaml, tuning.json and convergence.png written')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
