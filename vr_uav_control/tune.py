@@ -36,6 +36,7 @@ import json
 import math
 from pathlib import Path
 import shlex
+import signal
 import sys
 
 import numpy as np
@@ -65,7 +66,7 @@ CONTROLLER_SECTION = '/**/controller'
 LOG_DECADES = 4.0               # a knob is searched over [high / 10^4, high]
 MAX_BATCH = 256                 # lanes per batch at most
 STOP_POSITION_ERROR_M = 1.0     # m, early stop: position error beyond this = diverged
-STOP_SATURATED_FRACTION = 0.10  # early stop: saturated on this share of the run's ticks
+STOP_SATURATED_FRACTION = 0.02  # early stop: saturated on this share of the run's ticks
 PLAN_FILE = 'plan.json'
 CACHE_FILE = 'evaluations.jsonl'
 
@@ -266,7 +267,7 @@ def candidate_overrides(knobs, x, base):
     overrides = {}
     for knob, exponent in zip(knobs, x, strict=True):
         name = f'gains.{knob.parameter}'
-        value = float(10.0 ** float(exponent))
+        value = float(f'{10.0 ** float(exponent):.12g}')   # 12 digits: log10(5) -> 5.0
         if knob.entries is None:
             overrides[name] = value
         else:
@@ -546,6 +547,9 @@ def parse_arguments(argv):
 
 def main(argv=None):
     options = parse_arguments(argv)
+    # Ctrl-C (or kill -INT) interrupts even when started as a background job of a shell,
+    # which starts it with SIGINT ignored.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         if options.train is None:
             options.train = default_set_file('train')
