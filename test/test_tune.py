@@ -195,3 +195,40 @@ def test_compare_refuses_a_test_run_of_the_training_set(tiny_set, tmp_path, caps
             '--set', 'a=cfc']
     assert compare.main(argv) == 2
     assert 'is also a training run' in capsys.readouterr().err
+
+
+def test_compare_reports_the_statistics_of_its_runs(tiny, tmp_path):
+    out, _, _ = tiny
+    folder = tmp_path / 'sets'
+    folder.mkdir()
+    (folder / 'short.yaml').write_text('/**:\n  ros__parameters:\n    duration_s: 2.0   # the wind (and its seed) from 1 s\n',
+                                       encoding='utf-8')
+    (folder / 'test.yaml').write_text(yaml.safe_dump({'runs': [
+        {'scenario': 'paper_6_3', 'wind_scales': [1.5], 'seeds': {'first': 100, 'count': 9},
+         'params_files': ['short.yaml']}]}), encoding='utf-8')
+    report = tmp_path / 'report'
+    argv = ['--out', str(report), '--test', str(folder / 'test.yaml'), '--seeds', '3',
+            '--set', 'cfc_default=cfc', '--set', f'cfc_tuned=cfc:{out / "gains.yaml"}',
+            '--workers', '1']
+    assert compare.main(argv) == 0
+    document = json.loads((report / 'compare.json').read_text(encoding='utf-8'))
+    assert len(document['runs']) == 6   # --seeds 3 replaced the file's 9
+    cell = 'paper_6_3_short_w1.5'
+    for label in ('cfc_default', 'cfc_tuned'):
+        runs = [json.loads(path.read_text(encoding='utf-8'))
+                for path in sorted((report / 'runs' / label).glob('*.json'))]
+        assert [r['seed'] for r in runs] == [100, 101, 102]
+        position = [1000 * np.linalg.norm(r['rms_position_error_m']) for r in runs]
+        stats = document['statistics'][cell][label]['position_mm']
+        assert stats['mean'] == pytest.approx(np.mean(position), rel=1e-12)
+        assert stats['low'] < stats['mean'] < stats['high']
+        assert all(r['failsafe_ticks'] == 0 for r in runs)
+    default, tuned = (document['statistics'][cell][k]['position_mm']['mean']
+                      for k in ('cfc_default', 'cfc_tuned'))
+    assert default != tuned    # the tuned file was flown
+    text = (report / 'compare.md').read_text(encoding='utf-8')
+    assert f'## {cell}' in text and f'{default:.2f} [' in text
+    assert (report / 'compare_position_mm.png').stat().st_size > 10_000
+    stamps = {p: p.stat().st_mtime_ns for p in (report / 'runs').rglob('*.json')}
+    assert compare.main(argv) == 0    # resumed: nothing rerun
+    assert stamps == {p: p.stat().st_mtime_ns for p in (report / 'runs').rglob('*.json')}
