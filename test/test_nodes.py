@@ -27,8 +27,7 @@ from vr_uav_control.reference import reference_from_wire
 from vr_uav_control.scenario import build_controller
 from vr_uav_msgs_py import cdr, parameters, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py.conversions import description
-from vr_uav_msgs_py.params_file import node_parameters, read_params_files
+from vr_uav_msgs_py.params_file import description, node_parameters, read_params_files
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, SIM_CLOCK_QOS, RoleNode
 
 BASE = Path(__file__).resolve().parent.parent / 'config' / 'vr_uav.yaml'

@@ -201,7 +201,8 @@ def test_compare_reports_the_statistics_of_its_runs(tiny, tmp_path):
     out, _, _ = tiny
     folder = tmp_path / 'sets'
     folder.mkdir()
-    (folder / 'short.yaml').write_text('/**:\n  ros__parameters:\n    duration_s: 2.0   # the wind (and its seed) from 1 s\n',
+    # 2 s: the wind (and with it the seed) acts from 1 s on
+    (folder / 'short.yaml').write_text('/**:\n  ros__parameters:\n    duration_s: 2.0\n',
                                        encoding='utf-8')
     (folder / 'test.yaml').write_text(yaml.safe_dump({'runs': [
         {'scenario': 'paper_6_3', 'wind_scales': [1.5], 'seeds': {'first': 100, 'count': 9},
