@@ -233,3 +233,9 @@ def test_compare_reports_the_statistics_of_its_runs(tiny, tmp_path):
     stamps = {p: p.stat().st_mtime_ns for p in (report / 'runs').rglob('*.json')}
     assert compare.main(argv) == 0    # resumed: nothing rerun
     assert stamps == {p: p.stat().st_mtime_ns for p in (report / 'runs').rglob('*.json')}
+    # more gain sets on the same OUT: the finished ones are kept, the new one runs
+    assert compare.main([*argv, '--set', 'smc=smc']) == 0
+    assert stamps == {p: p.stat().st_mtime_ns for p in (report / 'runs').rglob('*.json')
+                      if 'smc' not in p.parts}
+    document = json.loads((report / 'compare.json').read_text(encoding='utf-8'))
+    assert set(document['statistics'][cell]) == {'cfc_default', 'cfc_tuned', 'smc'}

@@ -11,9 +11,10 @@ early stop), on local processes or a Dask cluster (the campaign's executors). A 
 is also a training run (config/tuning/train.yaml or --train) is refused.
 
 Writes OUT/plan.json and OUT/runs/<set>/<run>.json as batches return (the same command
-resumes), then OUT/compare.json (every run, the statistics), OUT/compare.md (per test cell:
-mean and 95 % CI of the accuracy, smoothness, saturation and failsafe metrics per gain set,
-tuned vs default, the best set per metric) and OUT/compare_<metric>.png.
+resumes; a command with more gain sets on the same OUT keeps the others' runs), then
+OUT/compare.json (every run, the statistics), OUT/compare.md (per test cell: mean and
+95 % CI of the accuracy, smoothness, saturation and failsafe metrics per gain set, tuned vs
+default, the best set per metric) and OUT/compare_<metric>.png.
 `failsafe_ticks` (ticks the supervisor flew hover-hold) comes from the engine's record: the
 bag-based metrics.json has no such key.
 """
@@ -133,11 +134,18 @@ def plan(options, sets, runs, train):
     path = options.out / PLAN_FILE
     if path.exists():
         previous = json.loads(path.read_text(encoding='utf-8'))
-        if previous != document:
-            key = next(k for k in document if previous.get(k) != document[k])
-            raise ControlError(f'{options.out} holds a comparison with another plan ({key} '
-                               'differs); rerun its command to resume it, or choose another '
-                               '--out')
+        before = {entry['label']: entry for entry in previous['sets']}
+        changed = [entry['label'] for entry in document['sets']
+                   if entry['label'] in before and before[entry['label']] != entry]
+        if previous['runs'] != document['runs'] or changed:
+            what = f'gain set {changed[0]}' if changed else 'the test runs'
+            raise ControlError(f'{options.out} holds a comparison with another plan ({what} '
+                               'differs); rerun its command to resume it, add gain sets, or '
+                               'choose another --out')
+        # A comparison may grow by gain sets: the finished runs of the others are kept.
+        labels = {entry['label'] for entry in document['sets']}
+        document['sets'] += [entry for entry in previous['sets'] if entry['label'] not in labels]
+        _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
     elif options.out.exists() and any(options.out.iterdir()):
         raise ControlError(f'{options.out} exists and holds no comparison plan ({PLAN_FILE}); '
                            'choose another --out')
