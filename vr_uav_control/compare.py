@@ -40,7 +40,7 @@ from vr_uav_control.campaign import (
     source_fingerprint,
 )
 from vr_uav_control.errors import ControlError
-from vr_uav_control.tune import default_set_file, load_run_set
+from vr_uav_control.tune import default_set_file, load_run_set, run_objective
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.params_file import config_dir
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS
@@ -92,7 +92,21 @@ def metric_table():
          lambda r: float(np.mean(r['thrust_total_variation_n_per_s']))),
         ('saturated', 'saturated fraction', 4, lambda r: float(r['saturated_fraction'])),
         ('failsafe_ticks', 'failsafe ticks', 1, lambda r: float(r['failsafe_ticks'])),
+        ('objective', 'tuning objective J', 3, held_out_objective),
     )
+
+
+def held_out_objective(result):
+    """vr_uav_tune's J of one full run (no early stop) from its results."""
+    ticks = round(result['duration_s'] * result['control_rate_hz'])
+    if result['rms_position_error_m'] is None or None in result['rms_position_error_m']:
+        return math.inf
+    return run_objective({
+        'position_m': float(np.linalg.norm(result['rms_position_error_m'])),
+        'attitude_deg': float(np.linalg.norm(result['rms_attitude_error_deg'])),
+        'thrust_hf_n': float(np.mean(result['thrust_hf_rms_n'])),
+        'saturated_fraction': result['saturated_fraction'],
+        'failsafe_fraction': result['failsafe_ticks'] / ticks, 'stopped_tick': None})
 
 
 def compare_batch(task):
@@ -297,6 +311,9 @@ def report(sets, table):
         for key, _, _, _ in metrics:
             ranked = sorted(per_set, key=lambda label: per_set[label][key]['mean'])
             first, second = per_set[ranked[0]][key], per_set[ranked[1]][key]
+            if first['mean'] == second['mean']:
+                words.append('tie')
+                continue
             apart = ' (CI apart)' if verdict(first, second) == 'a' else ''
             words.append(f'{ranked[0]}{apart}')
         lines.append(f'| {cell} | ' + ' | '.join(words) + ' |')
