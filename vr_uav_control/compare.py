@@ -14,7 +14,8 @@ Writes OUT/plan.json and OUT/runs/<set>/<run>.json as batches return (the same c
 resumes; a command with more gain sets on the same OUT keeps the others' runs), then
 OUT/compare.json (every run, the statistics), OUT/compare.md (per test cell: mean and
 95 % CI of the accuracy, smoothness, saturation and failsafe metrics per gain set, tuned vs
-default, the best set per metric) and OUT/compare_<metric>.png.
+default, the best set per metric; also vr_uav_tune's objective J of each full run) and
+OUT/compare_<metric>.png.
 `failsafe_ticks` (ticks the supervisor flew hover-hold) comes from the engine's record: the
 bag-based metrics.json has no such key.
 """
