@@ -151,23 +151,29 @@ def plan(options):
     jobs = [Job(controller, float(scale), seed) for controller in options.controllers
             for scale in options.wind_scale for seed in range(options.seeds)]
     resolve_parameters(offline_arguments(options, jobs[0], options.out))
-    document = plan_document(options)
-    path = options.out / PLAN_FILE
+    claim_out(options.out, plan_document(options), 'campaign')
+    return jobs
+
+
+def claim_out(out, document, what):
+    """Make `out` the folder of this plan: a new folder gets OUT/plan.json; a folder with the
+    same plan is resumed; ControlError if it holds another plan (naming the first key that
+    differs) or files but no plan (`what`: campaign, tuning)."""
+    path = out / PLAN_FILE
     if path.exists():
         previous = json.loads(path.read_text(encoding='utf-8'))
         changed = [key for key in document if previous.get(key) != document[key]]
         if changed:
             key = changed[0]
-            raise ControlError(f'{options.out} holds a campaign with another plan ({key} was '
+            raise ControlError(f'{out} holds a {what} with another plan ({key} was '
                                f'{previous.get(key)!r}, now {document[key]!r}); rerun its '
                                'command to resume it, or choose another --out')
-    elif options.out.exists() and any(options.out.iterdir()):
-        raise ControlError(f'{options.out} exists and holds no campaign plan ({PLAN_FILE}); '
-                           'a campaign never writes into another folder, choose another --out')
+    elif out.exists() and any(out.iterdir()):
+        raise ControlError(f'{out} exists and holds no {what} plan ({PLAN_FILE}); a {what} '
+                           'never writes into another folder, choose another --out')
     else:
-        options.out.mkdir(parents=True, exist_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
         _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
-    return jobs
 
 
 def finished_results(options, jobs):

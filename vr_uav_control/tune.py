@@ -48,7 +48,7 @@ from vr_uav_control.batch import BatchLoop, run_flight_log
 from vr_uav_control.campaign import (
     INTERRUPTED_EXIT,
     Progress,
-    _write_atomic,
+    claim_out,
     make_executor,
     source_fingerprint,
 )
@@ -425,21 +425,8 @@ def plan_document(options, runs):
 
 
 def check_plan(options, document):
-    path = options.out / PLAN_FILE
-    if path.exists():
-        previous = json.loads(path.read_text(encoding='utf-8'))
-        changed = [key for key in document if previous.get(key) != document[key]]
-        if changed:
-            raise ControlError(f'{options.out} holds a tuning with another plan '
-                               f'({changed[0]} was {previous.get(changed[0])!r}, now '
-                               f'{document[changed[0]]!r}); rerun its command to resume it, '
-                               'or choose another --out')
-    elif options.out.exists() and any(options.out.iterdir()):
-        raise ControlError(f'{options.out} exists and holds no tuning plan ({PLAN_FILE}); '
-                           'choose another --out')
-    else:
-        options.out.mkdir(parents=True, exist_ok=True)
-        _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
+    """OUT/plan.json of this tuning (campaign.claim_out: new, resumed, or refused)."""
+    claim_out(options.out, document, 'tuning')
 
 
 def tune(options):
