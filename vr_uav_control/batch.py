@@ -127,7 +127,9 @@ class BatchLoop:
         self.reference_rows = np.zeros((ticks, 10, self.size))   # wire position, q, velocity
         self.flown = np.zeros((ticks, 18, self.size))       # q, q_dot, q_ddot flown
         self.unguided = np.zeros((ticks, self.size), dtype=bool)   # no reference accepted yet
-        self.noise = np.zeros((ticks, NOISE_DRAWS, self.size))
+        # Noise draws only when some sensor is noisy (12 floats a tick a run otherwise unused).
+        noisy = any(not loop.sensors.perfect for loop in self.loops)
+        self.noise = np.zeros((ticks, NOISE_DRAWS, self.size)) if noisy else None
         for lane, loop in enumerate(self.loops):
             self.wind[:, :, lane] = _cached(_wind_key(loop), wind_rows, loop)
             rows, flown, unguided = _cached(_reference_key(loop), reference_inputs,
@@ -176,6 +178,7 @@ class BatchLoop:
         self.history = np.zeros((depth, 13, self.size))     # ring of true samples
         self.history[0] = np.array([_sample_values(s._history[0]) for s in sensors]).T
         self.pushes = 1
+        self._steps = 0   # plant steps taken (t = steps x plant_dt_s, as Plant.time_s)
 
     def _stack_control(self):
         controllers = [loop.controller for loop in self.loops]
@@ -364,7 +367,6 @@ class BatchLoop:
             if record_every_step or step == self.timing.substeps - 1:
                 self._push()
 
-    _steps = 0
     _active = True   # lanes not retired by an early stop (run)
 
     def _actuators(self, thrust_cmd, alpha_cmd, beta_cmd):

@@ -64,6 +64,9 @@ class Plant:
         self._constant_truth = profile.constant
         self._truth_time = None
         self._truth = self._truth_values(0.0)
+        constant = self._truth
+        # The truth RK4 reads at t: fixed for a nominal plant (looked up once, not per step).
+        self._truth_at = (lambda _t_s: constant) if self._constant_truth else self._truth_values
 
     @property
     def time_s(self):
@@ -118,8 +121,7 @@ class Plant:
                           thrust_n.tolist(), alpha.tolist(), beta.tolist())
 
     def _rk4(self, rotor_sums, disturbance):
-        truth = (lambda _: self._truth) if self._constant_truth else self._truth_values
-        self._x = rk4_step(SCALAR, self._x, self.time_s, self.dt_s, truth, rotor_sums,
+        self._x = rk4_step(SCALAR, self._x, self.time_s, self.dt_s, self._truth_at, rotor_sums,
                            disturbance, self._drag_terms, self._gravity_mps2)
         self.step_index += 1
 
