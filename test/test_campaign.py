@@ -173,3 +173,18 @@ def test_a_sweep_over_wind_scales_plots_and_finds_the_crossings(short_params, tm
     assert rows == expected
     head = (out / 'campaign_wind_sweep.png').read_bytes()[:24]
     assert head[:8] == b'\x89PNG\r\n\x1a\n' and struct.unpack('>II', head[16:24]) >= (600, 400)
+
+
+def test_crossings_interpolates_sign_changes_of_the_mean_difference():
+    """The sweep test above may see no crossing in 2 s runs; this pins the interpolation."""
+    label = 'RMS position error norm (mm)'
+
+    def curve(scales, means):
+        return (scales, {label: (means, means, means)})
+
+    series = {'arcfc': curve([0.5, 1.0, 1.5, 2.0], [1.0, 3.0, 3.0, 5.0]),
+              'smc': curve([0.5, 1.0, 1.5, 2.0], [2.0, 1.0, 3.0, 4.0])}
+    # gap = arcfc - smc = -1, 2, 0, 1: a crossing at 0.5 + 0.5 * 1/3 and a touch at 1.5.
+    found = campaign.crossings(series, label)
+    assert [(a, b) for a, b, _ in found] == [('arcfc', 'smc'), ('arcfc', 'smc')]
+    assert np.allclose([s for _, _, s in found], [0.5 + 0.5 / 3.0, 1.5])

@@ -138,7 +138,7 @@ class BatchLoop:
             self.flown[:, :, lane] = flown
             self.unguided[:, lane] = unguided
             if not loop.sensors.perfect:
-                self.noise[:, :, lane] = noise_draws(loop)
+                self.noise[:, :, lane] = loop.sensors.noise_draws(ticks)
 
     def _stack_plant(self):
         plants = [loop.plant for loop in self.loops]
@@ -151,8 +151,8 @@ class BatchLoop:
         self.truth_terms = [
             [stack([getattr(term, name) for term in terms]) for name in
              ('base', 'amplitude', 'frequency_radps', 'phase_rad')]
-            for terms in zip(*(p._truth_terms for p in plants), strict=True)]
-        drag = [p._drag_terms for p in plants]
+            for terms in zip(*(p.uncertainty.terms() for p in plants), strict=True)]
+        drag = [p.drag_values for p in plants]
         self.drag_enabled = np.array([terms is not None for terms in drag])
         zero = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         coefficients = np.array([(terms or zero)[0] for terms in drag])
@@ -163,20 +163,20 @@ class BatchLoop:
         self.thrust_limits = (stack([a.params.thrust_min_n for a in actuators])[:, None],
                               stack([a.params.thrust_max_n for a in actuators])[:, None])
         self.tilt_max = stack([a.params.tilt_max_rad for a in actuators])[:, None]
-        self.rotor_blend = stack([a._rotor_blend for a in actuators])[:, None]
-        self.tilt_blend = stack([a._tilt_blend for a in actuators])[:, None]
-        self.tilt_step_max = stack([a._tilt_step_max for a in actuators])[:, None]
-        self.ideal = np.array([a._ideal for a in actuators])[:, None]
+        self.rotor_blend = stack([a.rotor_blend for a in actuators])[:, None]
+        self.tilt_blend = stack([a.tilt_blend for a in actuators])[:, None]
+        self.tilt_step_max = stack([a.tilt_step_max_rad for a in actuators])[:, None]
+        self.ideal = np.array([a.params.ideal for a in actuators])[:, None]
         self.locked = np.array([a.locked_tilts for a in actuators])[:, None]
         self.all_ideal = bool(self.ideal.all())
         self.realized = [np.array([getattr(a, name) for a in actuators])
                          for name in ('thrust_n', 'alpha_rad', 'beta_rad')]
         sensors = [loop.sensors for loop in self.loops]
         self.perfect = np.array([s.perfect for s in sensors])
-        self.delay_steps = np.array([s._history.maxlen - 1 for s in sensors])
+        self.delay_steps = np.array([s.delay_steps for s in sensors])
         depth = int(self.delay_steps.max()) + 1
         self.history = np.zeros((depth, 13, self.size))     # ring of true samples
-        self.history[0] = np.array([_sample_values(s._history[0]) for s in sensors]).T
+        self.history[0] = np.array([_sample_values(s.oldest) for s in sensors]).T
         self.pushes = 1
         self._steps = 0   # plant steps taken (t = steps x plant_dt_s, as Plant.time_s)
 
@@ -435,8 +435,8 @@ def _reference_key(loop):
     trajectory = loop.trajectory
     segments = tuple((segment.start_s, segment.end_s, segment.coefficients.tobytes())
                      for segment in trajectory.segments)
-    return ('reference', _timing_key(loop), trajectory._hold.tobytes(), segments,
-            guard.max_step_m, guard.max_step_rad, guard._slew_m, guard._slew_rad)
+    return ('reference', _timing_key(loop), trajectory.hold_q.tobytes(), segments,
+            guard.max_step_m, guard.max_step_rad, guard.slew_m, guard.slew_rad)
 
 
 def wind_rows(loop):
@@ -467,17 +467,6 @@ def reference_inputs(loop):
         else:
             flown[index] = np.concatenate((accepted.q, accepted.q_dot, accepted.q_ddot))
     return rows, flown, unguided
-
-
-def noise_draws(loop):
-    """(ticks, 12): the sensor's noise draws of every tick, drawn ahead from its Generator.
-    SensorModel.measure draws normal(0, sigma, 3) for the attitude, position, velocity and
-    rate in turn; normal(0, s) is 0 + s * standard_normal on the same stream, bit for bit."""
-    p = loop.sensors.params
-    sigmas = np.repeat((p.attitude_noise_rad, p.position_noise_m, p.velocity_noise_mps,
-                        p.angular_rate_noise_radps), 3)
-    ticks = loop.timing.tick_count
-    return 0.0 + sigmas * loop.sensors._rng.standard_normal((ticks, NOISE_DRAWS))
 
 
 def _sample_values(sample):

@@ -131,18 +131,19 @@ def run_folder(options, job):
 
 def plan_document(options):
     """What defines the campaign's runs: a resumed campaign must have the same."""
-    files = [{'path': str(path), 'sha256': _digest(path)} for path in options.params_file]
+    files = [{'path': str(path), 'sha256': file_digest(path)} for path in options.params_file]
     return {'scenario': options.scenario, 'controllers': list(options.controllers),
             'seeds': options.seeds, 'wind_scale': [float(s) for s in options.wind_scale],
             'vehicle': options.vehicle, 'control_rate': options.control_rate,
             'params_files': files}
 
 
-def _digest(path):
+def file_digest(path, what='--params-file'):
+    """sha256 (hex) of a file a plan depends on; ControlError naming `what` if unreadable."""
     try:
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()
     except OSError as error:
-        raise ControlError(f'--params-file {path} cannot be read ({error.strerror})') from None
+        raise ControlError(f'{what} {path} cannot be read ({error.strerror})') from None
 
 
 def plan(options):
@@ -173,7 +174,7 @@ def claim_out(out, document, what):
                            'never writes into another folder, choose another --out')
     else:
         out.mkdir(parents=True, exist_ok=True)
-        _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
+        write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
 
 
 def finished_results(options, jobs):
@@ -186,7 +187,7 @@ def finished_results(options, jobs):
     return results
 
 
-def _write_atomic(path, text):
+def write_atomic(path, text):
     """Write via a temporary file and a rename: a killed campaign never leaves half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(path.name + '.partial')
@@ -382,7 +383,7 @@ def _run_missing(options, executor, missing, results, progress):
             for job, metrics in zip(batch, future.result(), strict=True):
                 if options.bags == 'all':
                     metrics = run_with_bag(options, job)
-                _write_atomic(run_folder(options, job) / 'metrics.json',
+                write_atomic(run_folder(options, job) / 'metrics.json',
                               json.dumps(metrics, indent=2, sort_keys=True) + '\n')
                 results[job] = metrics
                 progress.advance()

@@ -21,7 +21,6 @@ bag-based metrics.json has no such key.
 """
 import argparse
 from dataclasses import dataclass
-import hashlib
 import json
 import math
 from pathlib import Path
@@ -35,10 +34,11 @@ from vr_uav_control.campaign import (
     INTERRUPTED_EXIT,
     MAX_BATCH,
     Progress,
-    _write_atomic,
     confidence_interval,
+    file_digest,
     make_executor,
     source_fingerprint,
+    write_atomic,
 )
 from vr_uav_control.errors import ControlError
 from vr_uav_control.tune import default_set_file, load_run_set, run_objective
@@ -126,12 +126,7 @@ def compare_batch(task):
 
 
 def _digest(path):
-    if path is None:
-        return None
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except OSError as error:
-        raise ControlError(f'gains file {path} cannot be read ({error.strerror})') from None
+    return None if path is None else file_digest(path, 'gains file')
 
 
 def plan(options, sets, runs, train):
@@ -160,13 +155,13 @@ def plan(options, sets, runs, train):
         # A comparison may grow by gain sets: the finished runs of the others are kept.
         labels = {entry['label'] for entry in document['sets']}
         document['sets'] += [entry for entry in previous['sets'] if entry['label'] not in labels]
-        _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
+        write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
     elif options.out.exists() and any(options.out.iterdir()):
         raise ControlError(f'{options.out} exists and holds no comparison plan ({PLAN_FILE}); '
                            'choose another --out')
     else:
         options.out.mkdir(parents=True, exist_ok=True)
-        _write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
+        write_atomic(path, json.dumps(document, indent=2, sort_keys=True) + '\n')
     return [(s, run) for s in sets for run in runs]
 
 
@@ -210,7 +205,7 @@ def execute(options, jobs):
             for (gain_set, run), result in zip(chunk, future.result(), strict=True):
                 result['gain_set'] = gain_set.label
                 result['run'] = run.name
-                _write_atomic(result_path(options, gain_set, run),
+                write_atomic(result_path(options, gain_set, run),
                               json.dumps(result, indent=1, sort_keys=True) + '\n')
                 results[(gain_set.label, run.name)] = result
                 progress.advance()

@@ -166,13 +166,14 @@ class Controller:
         """
         law = self.law
         q_values, q_dot_values = q.tolist(), q_dot.tolist()
+        reference_q_ddot = _floats(reference.q_ddot)
         error, error_rate, constraint_error, c = servo_terms(
             q_values, q_dot_values, _floats(reference.q), _floats(reference.q_dot),
-            _floats(reference.q_ddot), law.K)
+            reference_q_ddot, law.K)
         mass, inertia, bias, rotation, torque_map = term_lanes(
             SCALAR, *self.model.constants(), q_values[3:], q_dot_values[3:])
         if self.kind == 'smc':
-            acceleration = smc_acceleration(SCALAR, law, _floats(reference.q_ddot), error,
+            acceleration = smc_acceleration(SCALAR, law, reference_q_ddot, error,
                                             error_rate)
         else:
             acceleration = constraint_following_acceleration(

@@ -67,7 +67,7 @@ class Trajectory:
     """Piecewise-quintic reference; holds the last pose after the last segment."""
 
     def __init__(self, initial_q):
-        self._hold = np.asarray(initial_q, dtype=float)
+        self.hold_q = np.asarray(initial_q, dtype=float)
         self.segments = []
 
     def add_segment(self, start_s, end_s, target_q):
@@ -96,7 +96,7 @@ class Trajectory:
         for segment in reversed(self.segments):
             if t_s >= segment.start_s:
                 return segment.evaluate(t_s)
-        return self._hold, np.zeros(6), np.zeros(6)
+        return self.hold_q, np.zeros(6), np.zeros(6)
 
     def sample(self, t_s):
         q, q_dot, q_ddot = self._state(t_s)

@@ -95,8 +95,8 @@ class ReferenceGuard:
                  control_dt_s):
         self.max_step_m = max_step_m
         self.max_step_rad = max_step_rad
-        self._slew_m = recovery_speed_mps * control_dt_s
-        self._slew_rad = recovery_rate_radps * control_dt_s
+        self.slew_m = recovery_speed_mps * control_dt_s
+        self.slew_rad = recovery_rate_radps * control_dt_s
         self._accepted = None
 
     def check(self, reference: Reference):
@@ -118,9 +118,9 @@ class ReferenceGuard:
         """`held` moved toward `target` by at most one tick of the recovery rates."""
         offset = target[:3] - held[:3]
         distance = float(np.linalg.norm(offset))
-        if distance > self._slew_m:
-            offset *= self._slew_m / distance
-        turn = np.clip(wrap_angle(target[3:] - held[3:]), -self._slew_rad, self._slew_rad)
+        if distance > self.slew_m:
+            offset *= self.slew_m / distance
+        turn = np.clip(wrap_angle(target[3:] - held[3:]), -self.slew_rad, self.slew_rad)
         return np.concatenate((held[:3] + offset, held[3:] + turn))
 
     def _reason(self, reference):

@@ -75,11 +75,12 @@ class ActuatorModel:
                          f'(got {vehicle_kind!r})')
         self.params = params
         self.locked_tilts = vehicle_kind == 'quav'
-        self._rotor_blend = (1.0 if params.rotor_time_constant_s == 0.0
-                             else -math.expm1(-dt_s / params.rotor_time_constant_s))
-        self._tilt_blend = (1.0 if math.isinf(params.tilt_bandwidth_hz)
-                            else -math.expm1(-2.0 * math.pi * params.tilt_bandwidth_hz * dt_s))
-        self._tilt_step_max = params.tilt_rate_limit_radps * dt_s
+        # Per plant step: 1 - exp(-dt / tau) (1), 1 - exp(-2 pi f dt) (1), slew limit (rad).
+        self.rotor_blend = (1.0 if params.rotor_time_constant_s == 0.0
+                            else -math.expm1(-dt_s / params.rotor_time_constant_s))
+        self.tilt_blend = (1.0 if math.isinf(params.tilt_bandwidth_hz)
+                           else -math.expm1(-2.0 * math.pi * params.tilt_bandwidth_hz * dt_s))
+        self.tilt_step_max_rad = params.tilt_rate_limit_radps * dt_s
         self.thrust_n = np.full(ROTOR_COUNT, float(initial_thrust_n))
         self.alpha_rad = np.zeros(ROTOR_COUNT)
         self.beta_rad = np.zeros(ROTOR_COUNT)
@@ -97,7 +98,7 @@ class ActuatorModel:
                 self.alpha_rad = _limit(alpha_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
                 self.beta_rad = _limit(beta_cmd_rad, -limits.tilt_max_rad, limits.tilt_max_rad)
             return self.thrust_n, self.alpha_rad, self.beta_rad
-        self.thrust_n = rotor_lag(self.thrust_n, thrust_target, self._rotor_blend)
+        self.thrust_n = rotor_lag(self.thrust_n, thrust_target, self.rotor_blend)
         if not self.locked_tilts:
             self.alpha_rad, rate_alpha = self._servo(self.alpha_rad, alpha_cmd_rad)
             self.beta_rad, rate_beta = self._servo(self.beta_rad, beta_cmd_rad)
@@ -105,8 +106,8 @@ class ActuatorModel:
         return self.thrust_n, self.alpha_rad, self.beta_rad
 
     def _servo(self, angle, command):
-        return servo(angle, command, self.params.tilt_max_rad, self._tilt_blend,
-                     self._tilt_step_max, self._dt_s)
+        return servo(angle, command, self.params.tilt_max_rad, self.tilt_blend,
+                     self.tilt_step_max_rad, self._dt_s)
 
 
 def rotor_lag(thrust_n, target_n, blend):

@@ -56,11 +56,10 @@ class Plant:
         self._rotor_positions_list = vehicle.rotor_positions_body_m.tolist()
         self._signs = REACTION_SIGNS.tolist()
         self._inv_nominal_sf = 1.0 / vehicle.thrust_coeff
-        self._drag_terms = drag_terms(self.drag) if self.drag.enabled else None
+        self.drag_values = drag_terms(self.drag) if self.drag.enabled else None   # derivative's
         self._gravity_mps2 = vehicle.gravity_mps2
         profile = self.uncertainty
-        self._truth_terms = (profile.mass_kg, profile.jxx, profile.jyy, profile.jzz,
-                             profile.thrust_coeff, profile.torque_coeff)
+        self._truth_terms = profile.terms()
         self._constant_truth = profile.constant
         self._truth_time = None
         self._truth = self._truth_values(0.0)
@@ -122,7 +121,7 @@ class Plant:
 
     def _rk4(self, rotor_sums, disturbance):
         self._x = rk4_step(SCALAR, self._x, self.time_s, self.dt_s, self._truth_at, rotor_sums,
-                           disturbance, self._drag_terms, self._gravity_mps2)
+                           disturbance, self.drag_values, self._gravity_mps2)
         self.step_index += 1
 
     def _truth_values(self, t_s):

@@ -52,13 +52,29 @@ class SensorModel:
                            f'(got {params.delay_s})')
         self.params = params
         self._perfect = params.perfect   # params are frozen: evaluate the property once
-        self._history = deque(maxlen=int(round(steps)) + 1)
+        self.delay_steps = int(round(steps))   # plant steps between a sample and its use
+        self._history = deque(maxlen=self.delay_steps + 1)
         self._rng = np.random.default_rng(seed)
 
     @property
     def perfect(self):
         """True when measure() returns the true sample unchanged (no delay, no noise)."""
         return self._perfect
+
+    @property
+    def oldest(self):
+        """The oldest true sample held (what a noiseless measure() returns)."""
+        return self._history[0]
+
+    def noise_draws(self, count):
+        """(count, 12): the noise of the next `count` measure() calls, drawn ahead from the same
+        Generator: attitude (rad), position (m), velocity (m/s), rate (rad/s), 3 each per call,
+        in measure()'s order; normal(0, s) is 0 + s * standard_normal on the same stream, bit
+        for bit. For the batched engine (vr_uav_control.batch); the model is spent after it."""
+        p = self.params
+        sigmas = np.repeat((p.attitude_noise_rad, p.position_noise_m, p.velocity_noise_mps,
+                            p.angular_rate_noise_radps), 3)
+        return 0.0 + sigmas * self._rng.standard_normal((count, 12))
 
     def push(self, sample: Measurement):
         """Record the true state after each plant step (and once at t = 0)."""

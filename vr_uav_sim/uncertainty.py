@@ -50,9 +50,10 @@ class UncertaintyProfile:
 
     @property
     def constant(self):
-        return all(term.amplitude == 0.0 for term in self._terms())
+        return all(term.amplitude == 0.0 for term in self.terms())
 
-    def _terms(self):
+    def terms(self):
+        """(m, Jxx, Jyy, Jzz, s_f, s_m): the order the plant reads the truth in."""
         return (self.mass_kg, self.jxx, self.jyy, self.jzz, self.thrust_coeff, self.torque_coeff)
 
     def at(self, t_s):

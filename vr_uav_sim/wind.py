@@ -188,23 +188,26 @@ class PaperWindProfile:
         envelope = self.envelope(t_s)
         if envelope == 0.0:
             return _NO_WIND
-        wrench = self.rows(np.array([t_s]))[0]
-        return WindSample(wrench[:3], wrench[3:6], _ZERO3)
+        wrench = self._wrench(np.array([t_s]), np.array([envelope]))[0]
+        return WindSample(wrench[:3], wrench[3:], _ZERO3)
 
     def rows(self, times_s) -> np.ndarray:
         """(T, 9) force, torque (world) and air velocity (zero) at each time (s): the numbers
         `sample` gives, for many times at once (the batched engine's open-loop input)."""
         times = np.asarray(times_s, dtype=float)
         envelope = np.array([self.envelope(t) for t in times.tolist()])
+        return np.column_stack((self._wrench(times, envelope), np.zeros((len(times), 3))))
+
+    def _wrench(self, times, envelope):
+        """(T, 6) force and torque (world) at the times (s) with their envelopes (Fig. 9)."""
         sines = np.sin(self._omega * times[:, None] + self._phase).reshape(-1, 6,
                                                                           _SINES_PER_CHANNEL)
         mix = self._mix
         oscillation = sines[:, :, 0] * mix[:, 0]
         for index in range(1, _SINES_PER_CHANNEL):   # summed left to right, channel by channel
             oscillation = oscillation + sines[:, :, index] * mix[:, index]
-        wrench = np.where(envelope[:, None] == 0.0, 0.0,
-                          envelope[:, None] * (self._peak + oscillation))
-        return np.column_stack((wrench, np.zeros((len(times), 3))))
+        return np.where(envelope[:, None] == 0.0, 0.0,
+                        envelope[:, None] * (self._peak + oscillation))
 
 
 # --- Dryden turbulence (MIL-F-8785C, low altitude) ---------------------------------------
