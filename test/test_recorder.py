@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import topics
+from vr_uav_msgs_py import recorder_node, topics
 from vr_uav_msgs_py.bag import BagReader
 from vr_uav_msgs_py.recording import (
     TAKEOVER_NS,
@@ -37,6 +37,7 @@ from vr_uav_msgs_py.recording import (
     header_stamp_ns,
     is_stamped,
 )
+from vr_uav_msgs_py.wire_guard import UNNAMED
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 NAMESPACE = '/vr_uav'
@@ -366,6 +367,40 @@ def test_a_second_writer_is_said_and_counts_no_false_loss(context, start_recorde
     # The foreign stream: its acknowledged first message and the TICKS // 100 later ones.
     assert (f'; more than one writer stream: {ODOM} #1-#{TICKS + 1}: {TICKS + 1} taken, 0 lost, '
             f'#1-#{TICKS // 100 + 1}: {TICKS // 100 + 1} taken, 0 lost') in stderr
+
+
+def test_a_new_writer_stream_is_said_once_its_publishers_are_named(context, tmp_path,
+                                                                     monkeypatch):
+    """rmw learns a remote node's name after its endpoints (a CI run said 'an unnamed writer'
+    for the test's two named writers): the sentence waits until every publisher is named, or
+    NAME_WAIT_S, then calls one still unnamed an unnamed writer."""
+    monkeypatch.setattr(recorder_node, 'NAME_WAIT_S', 0.5)
+    node = recorder_node.RecorderNode(
+        ['recorder', '--ros-args', '-p', f'bag_path:={tmp_path / "bag"}', '-p',
+         f'topics:=[{ODOM}]'], context=context)
+    said = []
+    monkeypatch.setattr(node._diagnostics, 'report', lambda level, sentence: said.append(
+        sentence))
+    answers = iter([[UNNAMED, '/vr_uav/plant'], ['/vr_uav/plant', '/elsewhere/intruder']])
+    monkeypatch.setattr(node, '_publisher_names', lambda topic: next(answers))
+    try:
+        channel, = node._channels
+        node._report_new_stream(channel, 1, 40)
+        assert said == []
+        node._say_new_streams()
+        assert len(said) == 1 and said[0].startswith(f'{ODOM}: message #1 is not above the '
+                                                     'newest #40 taken')
+        assert 'publishers now: /elsewhere/intruder, /vr_uav/plant)' in said[0]
+        monkeypatch.setattr(node, '_publisher_names', lambda topic: [UNNAMED])
+        node._report_new_stream(channel, 1, 80)
+        assert len(said) == 1
+        started_s = time.monotonic()
+        node._say_new_streams(wait_s=5.0)
+        assert time.monotonic() - started_s >= 0.5 - recorder_node.POLL_S
+        assert len(said) == 2 and f'publishers now: {UNNAMED})' in said[1]
+    finally:
+        node.close_bag()
+        node.destroy_node()
 
 
 @pytest.mark.parametrize('nice', [19, 0])

@@ -20,8 +20,11 @@ is one ERROR sentence (log and /diagnostics 'recorder: messages'); the closing l
 totals. rclpy gives no writer GID with a message, only its publication sequence number (each
 writer counts from 1), so the numbers are attributed to writer streams (WriterStreams): a
 second writer on a lockstep topic (a foreign node, or a restarted one) is said (WARN, with the
-topic's publishers at that moment) instead of counting the distance between two writers'
-numbers as lost messages, and losses are given per stream.
+topic's publishers) instead of counting the distance between two writers' numbers as lost
+messages, and losses are given per stream. rmw learns a remote node's name a little after its
+endpoints, so while a publisher is still unnamed the sentence waits, up to NAME_WAIT_S of wall
+time (the record loop looks every POLL_S; the bag is closed only after it is said); a writer
+still unnamed then is called an unnamed writer.
 
 Log time = sim time, and each topic's message class and subscription QoS: the rules are in
 vr_uav_msgs_py.recording (a stamped message at its own stamp, a header-less one at the newest
@@ -40,6 +43,7 @@ metadata.yaml. `vr_uav_bag_recover BAG_DIR OUT_DIR` rebuilds a bag from those ch
 """
 from contextlib import ExitStack
 import functools
+import math
 from pathlib import Path
 import sys
 import time
@@ -77,7 +81,7 @@ from vr_uav_msgs_py.ros_params import (
     refuse_stray_rules,
     ros_arguments_sentence,
 )
-from vr_uav_msgs_py.wire_guard import WriterStreams, writer_name
+from vr_uav_msgs_py.wire_guard import UNNAMED, WriterStreams, writer_name
 
 NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
@@ -90,6 +94,12 @@ POLL_S = 0.1  # s, how often the record loop looks at the stop request and serve
 # came meanwhile at once, instead of waking (and taking a core from the lockstep chain) for
 # each of the graph's 11 messages per tick. Reader history holds what waits meanwhile.
 BATCH_S = 0.005
+# s, longest wait for rmw to learn the names of a topic's publishers before a second writer
+# stream is said (under load the name came ~1 s after the endpoint in the CI run that
+# printed 'an unnamed writer' for both of the test's named writers)
+NAME_WAIT_S = 5.0
+
+
 def _descriptor(description, **limits):
     return ParameterDescriptor(description=description, read_only=True, **limits)
 
@@ -139,10 +149,12 @@ class TakenByRecordLoop(CallbackGroup):
 class RecorderNode(Node):
     """Raw subscriptions to the recorded topics, written into one BagWriter."""
 
-    def __init__(self, argv=None):
+    def __init__(self, argv=None, context=None):
         """argv: the process's command line; its `-p` rules outrank every params file, as
-        for the other nodes (ros_params.command_line_arguments)."""
-        super().__init__(NODE_NAME, cli_args=command_line_arguments(argv or []))
+        for the other nodes (ros_params.command_line_arguments). context: rclpy's default
+        one unless given."""
+        super().__init__(NODE_NAME, cli_args=command_line_arguments(argv or []),
+                         context=context)
         refuse_stray_rules(self, NODE_NAME, RECORDER_PARAMETERS, argv or [])
         self._declare_parameters()
         self._writer = self._open_bag()
@@ -158,6 +170,7 @@ class RecorderNode(Node):
         self._channels = [self._subscribe(topic, msg_class)
                           for topic, msg_class in self._topic_classes.items()]
         self._closed = False
+        self._unsaid_streams = []  # (monotonic s, channel, sequence, newest, stream count)
         self._description = publish_description(self, NODE_NAME, {
             name: self.get_parameter(name).value
             for name in (*RECORDER_PARAMETERS, 'use_sim_time')})
@@ -238,18 +251,47 @@ class RecorderNode(Node):
         return self._published_ns, stream
 
     def _report_new_stream(self, channel, sequence, newest):
-        """A second (third, ...) writer stream on a lockstep topic: one WARN sentence (log and
-        /diagnostics) naming the topic's publishers now."""
-        count = len(channel.streams.streams)
-        writers = ', '.join(sorted(
-            writer_name(info.node_namespace, info.node_name)
-            for info in self.get_publishers_info_by_topic(channel.topic))) or 'none left'
-        sentence = (f'{channel.topic}: message #{sequence} is not above the newest #{newest} '
-                    f'taken, so another writer publishes this lockstep topic (writer stream '
-                    f'{count}; a second node or a restarted one; publishers now: {writers}); '
-                    'every message is recorded, and losses are counted per stream')
-        self.get_logger().warning(sentence)
-        self._diagnostics.report(Diagnostics.WARN, sentence)
+        """A second (third, ...) writer stream on a lockstep topic: said once its publishers
+        are named (_say_new_streams)."""
+        self._unsaid_streams.append(
+            (time.monotonic(), channel, sequence, newest, len(channel.streams.streams)))
+        self._say_new_streams()
+
+    def _say_new_streams(self, wait_s=0.0):
+        """Say each new writer stream whose topic's publishers rmw can all name, or that has
+        waited NAME_WAIT_S: one WARN sentence (log and /diagnostics) naming them. wait_s:
+        keep looking (every POLL_S) for up to that long, or until every one is said."""
+        deadline_s = time.monotonic() + wait_s
+        while self._unsaid_streams:
+            unsaid = []
+            for entry in self._unsaid_streams:
+                noticed_s, channel, sequence, newest, count = entry
+                names = self._publisher_names(channel.topic)
+                if names is None:   # the context is shut down: the graph cannot be asked
+                    names, noticed_s = ['unknown (the node has shut down)'], -math.inf
+                if UNNAMED in names and time.monotonic() - noticed_s < NAME_WAIT_S:
+                    unsaid.append(entry)
+                    continue
+                writers = ', '.join(sorted(names)) or 'none left'
+                sentence = (f'{channel.topic}: message #{sequence} is not above the newest '
+                            f'#{newest} taken, so another writer publishes this lockstep '
+                            f'topic (writer stream {count}; a second node or a restarted one; '
+                            f'publishers now: {writers}); every message is recorded, and '
+                            'losses are counted per stream')
+                self.get_logger().warning(sentence)
+                if self.context.ok():
+                    self._diagnostics.report(Diagnostics.WARN, sentence)
+            self._unsaid_streams = unsaid
+            if not unsaid or time.monotonic() >= deadline_s:
+                return
+            time.sleep(POLL_S)
+
+    def _publisher_names(self, topic):
+        """Names of `topic`'s publishers (writer_name), None once the context is shut down."""
+        if not self.context.ok():
+            return None
+        return [writer_name(info.node_namespace, info.node_name)
+                for info in self.get_publishers_info_by_topic(topic)]
 
     def _report_loss(self, channel, stream, lost, sequence):
         """One ERROR sentence (log and /diagnostics) at a topic's first loss; the totals are in
@@ -343,6 +385,7 @@ class RecorderNode(Node):
                 self._take_ready(wait_set, POLL_S)
                 if time.monotonic() - served_s >= POLL_S:
                     executor.spin_once(timeout_sec=0.0)
+                    self._say_new_streams()
                     served_s = time.monotonic()
             self._drain(wait_set, stop)
 
@@ -390,6 +433,7 @@ class RecorderNode(Node):
         if self._closed:
             return
         self._closed = True
+        self._say_new_streams(wait_s=NAME_WAIT_S)
         self._time_unpaced_by_clock()
         for clock in (self._headerless, *self._companion_clocks.values()):
             self._write_settled(clock.flush())
