@@ -22,6 +22,11 @@ import math
 import numpy as np
 from scipy.optimize import minimize
 
+try:  # scipy >= 1.16: the C SLSQP step that scipy's own driver loop calls
+    from scipy.optimize._slsqplib import slsqp as _slsqp_step
+except ImportError:  # pragma: no cover - older scipy: minimize() drives it
+    _slsqp_step = None
+
 from vr_uav_control.errors import ControlError
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.actuators import ActuatorParams
@@ -32,6 +37,8 @@ from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip,
 # attitude (torque) first, then vertical force, then lateral force.
 PRIORITY_WEIGHTS = np.array([1.0, 1.0, 10.0, 100.0, 100.0, 100.0])
 SATURATION_TOLERANCE = 1e-6  # |unallocated| (N, N m) above which the allocator is saturated
+SLSQP_MAXITER = 200  # iterations of the limited solve
+SLSQP_FTOL = 1e-12   # SLSQP's accuracy target of the limited solve
 
 
 @dataclass(frozen=True)
@@ -165,12 +172,24 @@ class Allocator:
         weights = PRIORITY_WEIGHTS ** 2
         constraint, constraint_jacobian = self._limit_constraints
         x0 = self._feasible_start(start, max(self.limits.thrust_min_n, 1e-3))
-        result = minimize(lambda u: 0.5 * np.sum(weights * (W @ u - wrench) ** 2), x0,
-                          jac=lambda u: W.T @ (weights * (W @ u - wrench)),
-                          constraints=[{'type': 'ineq', 'fun': constraint,
-                                        'jac': constraint_jacobian}],
-                          method='SLSQP', options={'maxiter': 200, 'ftol': 1e-12})
-        return result.x.reshape(ROTOR_COUNT, 3)
+
+        def objective(u):   # np.sum's own reduction, without its dispatch
+            return 0.5 * np.add.reduce(weights * (W @ u - wrench) ** 2)
+
+        def gradient(u):
+            return W.T @ (weights * (W @ u - wrench))
+        if _slsqp_step is None:
+            return minimize(objective, x0, jac=gradient,
+                            constraints=[{'type': 'ineq', 'fun': constraint,
+                                          'jac': constraint_jacobian}],
+                            method='SLSQP', options={'maxiter': SLSQP_MAXITER,
+                                                     'ftol': SLSQP_FTOL}).x.reshape(ROTOR_COUNT, 3)
+        return slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0,
+                                  self._constraint_count).reshape(ROTOR_COUNT, 3)
+
+    @functools.cached_property
+    def _constraint_count(self):
+        return 5 * ROTOR_COUNT + (ROTOR_COUNT if math.isfinite(self.limits.thrust_max_n) else 0)
 
     @functools.cached_property
     def _limit_constraints(self):
@@ -202,11 +221,15 @@ class Allocator:
             return np.concatenate((A_lin @ u + b_lin,
                                    t_max_sq - np.einsum('ij,ij->i', vectors, vectors)))
 
+        # d|u_i|^2/du: rotor i's row holds -2 u_i in its own three columns
+        template = np.vstack((A_lin, np.zeros((ROTOR_COUNT, 3 * ROTOR_COUNT))))
+        ball_rows = len(A_lin) + np.repeat(np.arange(ROTOR_COUNT), 3)
+        ball_columns = np.arange(3 * ROTOR_COUNT)
+
         def constraint_jacobian(u):
-            ball = np.zeros((ROTOR_COUNT, 3 * ROTOR_COUNT))
-            for rotor in range(ROTOR_COUNT):
-                ball[rotor, 3 * rotor:3 * rotor + 3] = -2.0 * u[3 * rotor:3 * rotor + 3]
-            return np.vstack((A_lin, ball))
+            jacobian = template.copy()
+            jacobian[ball_rows, ball_columns] = -2.0 * u
+            return jacobian
         return constraint, constraint_jacobian
 
     def _feasible_start(self, start, t_min):
@@ -215,6 +238,45 @@ class Allocator:
         hover[:, 2] = np.clip(np.linalg.norm(start.reshape(ROTOR_COUNT, 3), axis=1), t_min,
                               min(self.limits.thrust_max_n, 1e9))
         return hover.reshape(-1)
+
+
+def slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0, m,
+                       maxiter=None, ftol=None):
+    """x minimizing objective(x) subject to constraint(x) >= 0 (m values), from x0: the loop
+    of scipy's `_minimize_slsqp` (scipy 1.16+) for this one problem shape (no bounds, no
+    equality constraints, no callback), calling the same C step in the same order with the
+    same values, so the answer is bit for bit minimize(method='SLSQP')'s (test_allocator
+    checks it) without its per-call and per-iteration Python wrappers (~3x their cost).
+    maxiter, ftol: SLSQP_MAXITER, SLSQP_FTOL by default."""
+    maxiter = SLSQP_MAXITER if maxiter is None else maxiter
+    ftol = SLSQP_FTOL if ftol is None else ftol
+    x = np.array(x0, dtype=np.float64).reshape(-1)
+    n = len(x)
+    state = {'acc': ftol, 'alpha': 0.0, 'f0': 0.0, 'gs': 0.0, 'h1': 0.0, 'h2': 0.0,
+             'h3': 0.0, 'h4': 0.0, 't': 0.0, 't0': 0.0, 'tol': 10.0 * ftol, 'exact': 0,
+             'inconsistent': 0, 'reset': 0, 'iter': 0, 'itermax': int(maxiter), 'line': 0,
+             'm': m, 'meq': 0, 'mode': 0, 'n': n}
+    lower, upper = np.full(n, np.nan), np.full(n, np.nan)    # no bounds
+    indices = np.zeros(max(m + 2 * n + 2, 1), dtype=np.int32)
+    # scipy's worst-case workspace with meq = 0
+    buffer = np.zeros(max(n * (n + 1) // 2 + 3 * m * n + 9 * m + 8 * n * n + 35 * n + 28, 1))
+    mult = np.zeros(max(1, m + 2 * n + 2))
+    fx = objective(x.copy())
+    g = np.atleast_1d(gradient(x.copy()))
+    C = np.zeros((max(1, m), n), order='F')
+    d = np.zeros(max(1, m))
+    C[:m, :] = constraint_jacobian(x)
+    d[:m] = constraint(x)
+    while True:
+        _slsqp_step(state, fx, g, C, d, x, mult, lower, upper, buffer, indices)
+        if state['mode'] == 1:      # objective and constraints at the new x
+            fx = objective(x.copy())
+            d[:m] = constraint(x)
+        if state['mode'] == -1:     # gradients at the new x
+            g = np.atleast_1d(gradient(x.copy()))
+            C[:m, :] = constraint_jacobian(x)
+        if abs(state['mode']) != 1:
+            return x
 
 
 @dataclass(frozen=True)
