@@ -101,6 +101,13 @@ class Graph:
             assert code is None, (f'{role} exited with code {code}: {node.last_line()}\n'
                                   f'{self.log(role)[-3000:]}')
 
+    def log_tails(self, roles, lines=12):
+        """The last `lines` lines of each of `roles`' logs (all roles when empty), for a
+        failure's message: what the nodes said when a wait timed out."""
+        return ''.join(f'\n--- {role} log, last {lines} lines:\n'
+                       + '\n'.join(self.log(role).splitlines()[-lines:])
+                       for role in (roles or self.nodes))
+
     def close(self):
         """SIGKILL every process still running (a stopped one too)."""
         for node in self._started:
@@ -137,7 +144,8 @@ class Probe:
         while not condition():
             if graph is not None and running:
                 graph.check_running(*running)
-            assert time.monotonic() < deadline, f'timed out after {timeout_s} s: {what}'
+            assert time.monotonic() < deadline, (f'timed out after {timeout_s} s: {what}'
+                                                 + (graph.log_tails(running) if graph else ''))
             self.executor.spin_once(timeout_sec=0.02)
             for _ in range(CALLBACKS_PER_CHECK - 1):    # keep up with 250 Hz topics
                 self.executor.spin_once(timeout_sec=0.0)

@@ -120,6 +120,26 @@ def kill_wind_mid_run(graph, probe, diagnostics):
     return winds, before
 
 
+def since_the_kill(diagnostics, winds):
+    """statuses() -> the 'plant: inputs' statuses from the stall the kill caused on. A stall
+    at a tick before the newest one the dead node answered (half answered, if it died between
+    its two publishes) came from a pause of a loaded machine before the kill, whenever it
+    reached this probe (a run beside two busy loops and a campaign once had one at tick 101,
+    heard after the kill at t = 1.2 s). The first stall found is kept: a restarted node's
+    answers come later."""
+    first = []
+
+    def found():
+        every = statuses(diagnostics, 'plant: inputs')
+        if not first:
+            last_tick = max(stamp(msg) for msg in winds) // PERIOD_NS
+            first.extend(index for index, (level, message) in enumerate(every)
+                         if level == ERROR and parse_stall(message)[0] >= last_tick)
+            del first[1:]
+        return every[first[0]:] if first else []
+    return found
+
+
 def check_stalls(errors, policy):
     """The stall tick of the first of the plant's stall sentences `errors`; checks them.
 
@@ -148,9 +168,9 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
     # this probe under load
     timed_clocks = probe.record(topics.CLOCK, Clock, topics.LOCKSTEP_QOS, with_info=True)
     odoms = probe.record(absolute(topics.ODOM), Odometry, LOCKSTEP_QOS)
-    winds, before = kill_wind_mid_run(graph, probe, diagnostics)
+    winds, _ = kill_wind_mid_run(graph, probe, diagnostics)
     others = [role for role in ROLES if role != 'wind']
-    inputs = lambda: statuses(diagnostics, 'plant: inputs')[before:]  # noqa: E731
+    inputs = since_the_kill(diagnostics, winds)
 
     # Declared lost in one sentence, on the log and on /diagnostics (ERROR).
     def lost_topics():
@@ -163,25 +183,24 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
     stall_ns = stall_tick * PERIOD_NS
     wait_logged(probe, graph, 'plant', 'ERROR', errors[0])
 
-    # The ticks go on without wind: /clock and odom every tick, the vehicle moving.
+    # The ticks go on without wind (every tick, the vehicle moving: checked in the bag below).
     probe.spin_until(lambda: odoms and stamp(odoms[-1]) >= stall_ns + 250 * PERIOD_NS,
                      'odom advances 1 s past the stall', graph, others)
-    moved = [conv.odom_from_msg(msg)[1] for msg in odoms
-             if stamp(msg) in (stall_ns, stall_ns + 250 * PERIOD_NS)]
-    assert len(moved) == 2 and np.linalg.norm(moved[1] - moved[0]) > 0.01
     assert max(stamp(msg) for msg in winds) <= stall_ns
     # Paced at real time: one tick per control period of wall time, a rate ratio from the
     # /clock publication times (source timestamps) over the first second of paced ticks
-    # (pacing from the end of each step once ran at about half of it).
-    paced_ns = stall_ns + 250 * PERIOD_NS
+    # (pacing from the end of each step once ran at about half of it). A machine too loaded
+    # to run the graph at real time cannot pace it there: the floor is 0.7 of the lockstep
+    # rate it ran at before the stall, when that was below real time.
+    # The paced ticks start after the last stall (a kill between the node's two publishes
+    # stalls two ticks in a row, the second one for lockstep_timeout_s more).
+    paced_from_ns = max(parse_stall(message)[0] for message in errors) * PERIOD_NS + PERIOD_NS
+    paced_ns = paced_from_ns + 250 * PERIOD_NS
     probe.spin_until(lambda: timed_clocks and conv.clock_from_msg(timed_clocks[-1][0])
                      >= paced_ns, '/clock 1 s past the stall', graph, others)
-    paced = [(info['source_timestamp'] * 1e-9, conv.clock_from_msg(msg))
-             for msg, info in timed_clocks if stall_ns < conv.clock_from_msg(msg) <= paced_ns]
-    assert paced, f'no /clock stamped in ({stall_ns}, {paced_ns}] ns reached the probe'
-    (first_s, first_ns), (last_s, last_ns) = paced[0], paced[-1]
-    rate = (last_ns - first_ns) * 1e-9 / (last_s - first_s)
-    assert last_ns - first_ns >= 200 * PERIOD_NS and 0.7 <= rate <= 1.3, rate
+    lockstep_rate = clock_rate(timed_clocks, 0, stall_ns)
+    rate = clock_rate(timed_clocks, paced_from_ns, paced_ns)
+    assert 0.7 * min(1.0, lockstep_rate) <= rate <= 1.3, (rate, lockstep_rate)
 
     # The same command line again: the wind node rejoins at the plant's current tick.
     graph.start('wind')
@@ -211,20 +230,65 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
     back_s = [float(match.group(2)) for match in backs]
     assert not lost and back_s == sorted(back_s) and back_s[0] >= stall_ns * 1e-9 + 1.0
 
-    # Lockstep again: a wind/wrench answer for every tick from the rejoin on.
+    # Lockstep again: the plant steps a tick only with both wind inputs stamped at it (none
+    # is lost any more: no stall sentence after the resume) for 100 ticks and more; the
+    # restarted node answers the newest ones.
     rejoin_ns = round(back_s[-1] * 1e9 / PERIOD_NS) * PERIOD_NS
+    resumed = len(inputs())
     probe.spin_until(lambda: clocks and conv.clock_from_msg(clocks[-1]) >= rejoin_ns
                      + 100 * PERIOD_NS, '/clock 0.4 s past the rejoin', graph, ROLES)
-    last_ns = conv.clock_from_msg(clocks[-1])
-    probe.spin_until(lambda: winds and stamp(winds[-1]) >= last_ns, 'wind answers the clock',
-                     graph, ROLES)
-    assert set(range(rejoin_ns, last_ns + 1, PERIOD_NS)) <= {stamp(msg) for msg in winds}
-    # Every tick exactly once, through the loss and the rejoin.
-    clock_ns = [conv.clock_from_msg(msg) for msg in clocks]
+    probe.spin_until(lambda: winds and stamp(winds[-1]) >= rejoin_ns + 100 * PERIOD_NS,
+                     'the restarted wind node answers 0.4 s past the rejoin', graph, ROLES)
+    assert inputs()[resumed - 1:] == [(OK, backs[-1].group(0))], inputs()[resumed - 1:]
+    # Every tick exactly once, through the loss and the rejoin, odom at each, in the bag: the
+    # recorder takes every message or says what it lost, while this probe, a Python reader of
+    # four 250 Hz topics, once missed 25 wind/wrench of 100 ticks beside two busy loops.
+    # (DDS itself may lose some of the restarted wind node's burst of answers to the clock
+    # backlog on such a machine, which the recorder says: the plant's statuses are the
+    # check of the wind above.)
+    bag, recorder_log = stop_recorder_and_read(graph, probe, (topics.CLOCK,
+                                                              absolute(topics.ODOM)))
+    for topic in bag:
+        assert f'{topic}: ' not in ''.join(line for line in recorder_log.splitlines(True)
+                                           if 'never received' in line), recorder_log
+    clock_ns = [conv.clock_from_msg(msg) for msg in bag[topics.CLOCK]]
+    assert clock_ns[-1] >= rejoin_ns + 100 * PERIOD_NS
     assert clock_ns == list(range(0, clock_ns[-1] + 1, PERIOD_NS))
-    odom_ns = [stamp(msg) for msg in odoms]
+    odom_ns = [stamp(msg) for msg in bag[absolute(topics.ODOM)]]
+    # (the recorder's drain ends each topic's take on its own: one may hold later ticks)
     common = min(len(odom_ns), len(clock_ns))
-    assert common > 750 and odom_ns[:common] == clock_ns[:common]
+    assert odom_ns[:common] == clock_ns[:common]
+    odom = {stamp(msg): conv.odom_from_msg(msg)[1] for msg in bag[absolute(topics.ODOM)]}
+    # Flying on without wind: the vehicle moved over the paced second.
+    assert np.linalg.norm(odom[stall_ns + 250 * PERIOD_NS] - odom[stall_ns]) > 0.01
+
+
+def clock_rate(timed_clocks, from_ns, to_ns):
+    """Sim s per wall s of the /clock ticks stamped in [from_ns, to_ns], from the first and
+    last of them this probe received (their publication times: source timestamps)."""
+    ticks = [(info['source_timestamp'] * 1e-9, conv.clock_from_msg(msg))
+             for msg, info in timed_clocks if from_ns <= conv.clock_from_msg(msg) <= to_ns]
+    assert len(ticks) >= 2, f'fewer than two /clock stamped in [{from_ns}, {to_ns}] ns here'
+    (first_s, first_ns), (last_s, last_ns) = ticks[0], ticks[-1]
+    assert last_ns - first_ns >= 0.8 * (to_ns - from_ns), (first_ns, last_ns)
+    return (last_ns - first_ns) * 1e-9 / (last_s - first_s)
+
+
+def stop_recorder_and_read(graph, probe, topic_names):
+    """SIGINT the recorder, wait for its clean exit (the others fly on); return
+    ({topic: [message]} of `topic_names` in the bag, in log-time order; its log)."""
+    graph.signal('recorder', signal.SIGINT)
+    producers = [role for role in ROLES if role != 'recorder']
+    probe.spin_until(lambda: graph.returncode('recorder') is not None, 'the recorder exits',
+                     graph, producers)
+    assert graph.returncode('recorder') == 0, graph.log('recorder')
+    graph.nodes['recorder'].last_line()      # waits for the copy of its output to end
+    with AnyReader([graph.bag]) as reader:
+        connections = [c for c in reader.connections if c.topic in topic_names]
+        found = {topic: [] for topic in topic_names}
+        for connection, _, raw in reader.messages(connections):
+            found[connection.topic].append(reader.deserialize(raw, connection.msgtype))
+    return found, graph.log('recorder')
 
 
 def test_lockstep_abort_exits_1_naming_the_lost_wind_topics(harness):
