@@ -98,7 +98,7 @@ def test_the_lean_slsqp_loop_gives_minimize_s_answer_bit_for_bit(monkeypatch, th
     monkeypatch.setattr(allocator_module, '_slsqp_step', None)
     reference = [Allocator(VEHICLE, limits).allocate(w[:3], w[3:]) for w in wrenches]
     assert sum(allocation.saturated for allocation in reference) >= 30
-    for ours, theirs in zip(lean, reference):
+    for ours, theirs in zip(lean, reference, strict=True):
         for name in ('thrust_n', 'alpha_rad', 'beta_rad', 'unallocated'):
             np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name))
 
