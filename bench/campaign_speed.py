@@ -5,7 +5,7 @@ scales (--scales, default 0.5 and 1; the runs cycle over the six cells, seeds 0,
 metrics computed, no bag:
 - the scalar cost: LockstepLoop per run, no bag and no metrics (a lower bound of what a
   campaign run cost before the engine);
-- the batch-size scan: runs/min of one process for batches of 1, 8, 32, 128, 512;
+- the batch-size scan: runs/min of one process for batches of 1, 8, 32, 128, 512, 1024;
 - 1 and 2 local workers (vr_uav_campaign's own execute) at the default batch size;
 - the memory per run: the peak RSS of a fresh process running a batch of 512 less one of
   64, over the 448 runs between;
@@ -40,7 +40,7 @@ from vr_uav_control.offline import resolve_parameters, run_arguments  # noqa: E4
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE  # noqa: E402
 
 CONTROLLERS = ('arcfc', 'cfc', 'smc')
-SIZES = (1, 8, 32, 128, 512)
+SIZES = (1, 8, 32, 128, 512, 1024)
 
 
 def merged_runs(count, scales, first_seed=0):

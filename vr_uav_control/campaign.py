@@ -47,7 +47,7 @@ from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
 from vr_uav_sim.errors import SimError
 
 BAR_WIDTH = 30  # characters of the progress bar
-MAX_BATCH = 512  # default ceiling of runs per batch (bench/campaign_speed.py)
+MAX_BATCH = 1024  # default ceiling of runs per batch (bench/campaign_speed.py; ~2.4 GB)
 BAG_CHOICES = ('none', 'all', 'worst')
 PLAN_FILE = 'plan.json'
 SWEEP_MIN_SCALES = 3   # wind scales from which campaign.md gets the sweep plot and crossings
@@ -197,7 +197,7 @@ def write_atomic(path, text):
 
 def default_batch_size(missing, workers):
     """Runs per batch: enough to spread the missing runs over the workers, at most
-    MAX_BATCH (bench/campaign_speed.py: runs/min still rose from 128 to 512 lanes, at
+    MAX_BATCH (bench/campaign_speed.py: runs/min still rose from 512 to 1024 lanes, at
     ~2.3 MB per lane)."""
     return max(1, min(MAX_BATCH, math.ceil(missing / workers)))
 
