@@ -274,10 +274,10 @@ def clock_rate(timed_clocks, from_ns, to_ns):
     return (last_ns - first_ns) * 1e-9 / (last_s - first_s)
 
 
-def stop_recorder_and_read(graph, probe, topic_names):
-    """SIGINT the recorder, wait for its clean exit (the others fly on); return
+def stop_recorder_and_read(graph, probe, topic_names, signum=signal.SIGINT):
+    """Stop the recorder with `signum`, wait for its clean exit (the others fly on); return
     ({topic: [message]} of `topic_names` in the bag, in log-time order; its log)."""
-    graph.signal('recorder', signal.SIGINT)
+    graph.signal('recorder', signum)
     producers = [role for role in ROLES if role != 'recorder']
     probe.spin_until(lambda: graph.returncode('recorder') is not None, 'the recorder exits',
                      graph, producers)
@@ -457,16 +457,10 @@ def test_sigterm_mid_run_leaves_a_bag_holding_a_prefix_of_the_published_odom(har
     probe.spin_until(lambda: odoms and stamp(odoms[-1]) >= 100 * PERIOD_NS,
                      'odom reaches t = 0.4 s', graph, ROLES)
     before_stop = len(odoms)
-    graph.signal('recorder', signal.SIGTERM)
+    bag, recorder_log = stop_recorder_and_read(graph, probe, (absolute(topics.ODOM),),
+                                               signal.SIGTERM)
     producers = [role for role in ROLES if role != 'recorder']
-    probe.spin_until(lambda: graph.returncode('recorder') is not None, 'the recorder exits',
-                     graph, producers)
-    assert graph.returncode('recorder') == 0, graph.log('recorder')
-    graph.nodes['recorder'].last_line()      # waits for the copy of its output to end
-    with AnyReader([graph.bag]) as reader:
-        connections = [c for c in reader.connections if c.topic == absolute(topics.ODOM)]
-        recorded = [odom_row(reader.deserialize(raw, c.msgtype))
-                    for c, _, raw in reader.messages(connections)]
+    recorded = [odom_row(msg) for msg in bag[absolute(topics.ODOM)]]
     assert recorded, f'no {absolute(topics.ODOM)} in {graph.bag}'
     # The graph flies on without its recorder, past the end of the bag.
     probe.spin_until(lambda: stamp(odoms[-1]) > recorded[-1][0] + 100 * PERIOD_NS,
@@ -475,4 +469,4 @@ def test_sigterm_mid_run_leaves_a_bag_holding_a_prefix_of_the_published_odom(har
     assert published[0][0] == 0 and before_stop <= len(recorded) < len(published)
     assert recorded == published[:len(recorded)]
     assert re.search(rf'recorded \d+ messages into {re.escape(str(graph.bag))}: .*'
-                     rf'{absolute(topics.ODOM)} {len(recorded)}\b', graph.log('recorder'))
+                     rf'{absolute(topics.ODOM)} {len(recorded)}\b', recorder_log)
