@@ -34,8 +34,9 @@ long it is lost again (ERROR) and the ticks are paced on.
 
 Start gate: tick 0 waits until every lockstep topic has had its publishers and subscribers
 for GATE_SETTLE_S (ros_node.missing_endpoints; the recorder too if `wait_for_recorder`)
-and the plant's own odom and actuator_state writers have matched their readers (the other
-producers hold their first output the same way: ros_node.RoleNode.gate_outputs);
+and the plant's own odom and actuator_state writers have matched their readers and each of
+its three inputs has matched a writer (the other producers hold their first output the same
+way: ros_node.RoleNode.gate_outputs);
 `start_timeout_s` bounds the wait (0: forever), with a line every 5 s naming what is still
 missing. Lockstep topics are transient local (ros_node.LOCKSTEP_QOS), so a match that
 completes after tick 0 still delivers it.
@@ -126,9 +127,9 @@ class PlantNode(RoleNode):
         self._state_pub = self.create_publisher(JointState, topics.ACTUATOR_STATE, LOCKSTEP_QOS)
         self._description_pub = publish_description(self, self.ROLE, self.params)
         # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
-        for topic, (msg_class, decode) in DECODERS.items():
-            self.subscribe_raw(msg_class, topic, finite(decode, topic),
-                               self._receiver(topic))
+        self._inputs = {topic: self.subscribe_raw(msg_class, topic, finite(decode, topic),
+                                                  self._receiver(topic))
+                        for topic, (msg_class, decode) in DECODERS.items()}
         self._created_s = self._gate_report_s = self._started_s = time.monotonic()
         self._complete_since_s = None
         self._odom_sent_ns = 0
@@ -145,7 +146,11 @@ class PlantNode(RoleNode):
             f'{expected_readers(topic, with_recorder)} readers matched on {topic}'
             for topic, publisher in ((topics.ODOM, self._odom_pub),
                                      (topics.ACTUATOR_STATE, self._state_pub))
-            if publisher.get_subscription_count() < expected_readers(topic, with_recorder)]
+            if publisher.get_subscription_count() < expected_readers(topic, with_recorder)] + [
+            # matched, not only discovered: a realtime run goes at once, whoever is not
+            # matched yet misses its first ticks (a 2 s run under load once had no wind)
+            f'a writer matched on {topic}' for topic, subscription in self._inputs.items()
+            if subscription.get_publisher_count() < 1]
         now = time.monotonic()
         if not missing:
             if self._complete_since_s is None:
