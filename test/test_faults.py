@@ -127,16 +127,16 @@ def since_the_kill(diagnostics, winds):
     reached this probe (a run beside two busy loops and a campaign once had one at tick 101,
     heard after the kill at t = 1.2 s). The first stall found is kept: a restarted node's
     answers come later."""
-    first = []
+    first = None
 
     def found():
+        nonlocal first
         every = statuses(diagnostics, 'plant: inputs')
-        if not first:
+        if first is None:
             last_tick = max(stamp(msg) for msg in winds) // PERIOD_NS
-            first.extend(index for index, (level, message) in enumerate(every)
-                         if level == ERROR and parse_stall(message)[0] >= last_tick)
-            del first[1:]
-        return every[first[0]:] if first else []
+            first = next((index for index, (level, message) in enumerate(every)
+                          if level == ERROR and parse_stall(message)[0] >= last_tick), None)
+        return [] if first is None else every[first:]
     return found
 
 

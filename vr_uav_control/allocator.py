@@ -184,12 +184,8 @@ class Allocator:
                                           'jac': constraint_jacobian}],
                             method='SLSQP', options={'maxiter': SLSQP_MAXITER,
                                                      'ftol': SLSQP_FTOL}).x.reshape(ROTOR_COUNT, 3)
-        return slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0,
-                                  self._constraint_count).reshape(ROTOR_COUNT, 3)
-
-    @functools.cached_property
-    def _constraint_count(self):
-        return 5 * ROTOR_COUNT + (ROTOR_COUNT if math.isfinite(self.limits.thrust_max_n) else 0)
+        return slsqp_inequalities(objective, gradient, constraint, constraint_jacobian,
+                                  x0).reshape(ROTOR_COUNT, 3)
 
     @functools.cached_property
     def _limit_constraints(self):
@@ -240,9 +236,9 @@ class Allocator:
         return hover.reshape(-1)
 
 
-def slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0, m,
+def slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0,
                        maxiter=None, ftol=None):
-    """x minimizing objective(x) subject to constraint(x) >= 0 (m values), from x0: the loop
+    """x minimizing objective(x) subject to constraint(x) >= 0, from x0: the loop
     of scipy's `_minimize_slsqp` (scipy 1.16+) for this one problem shape (no bounds, no
     equality constraints, no callback), calling the same C step in the same order with the
     same values, so the answer is bit for bit minimize(method='SLSQP')'s (test_allocator
@@ -252,6 +248,8 @@ def slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0,
     ftol = SLSQP_FTOL if ftol is None else ftol
     x = np.array(x0, dtype=np.float64).reshape(-1)
     n = len(x)
+    first_values = constraint(x)
+    m = len(first_values)
     state = {'acc': ftol, 'alpha': 0.0, 'f0': 0.0, 'gs': 0.0, 'h1': 0.0, 'h2': 0.0,
              'h3': 0.0, 'h4': 0.0, 't': 0.0, 't0': 0.0, 'tol': 10.0 * ftol, 'exact': 0,
              'inconsistent': 0, 'reset': 0, 'iter': 0, 'itermax': int(maxiter), 'line': 0,
@@ -266,7 +264,7 @@ def slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0,
     C = np.zeros((max(1, m), n), order='F')
     d = np.zeros(max(1, m))
     C[:m, :] = constraint_jacobian(x)
-    d[:m] = constraint(x)
+    d[:m] = first_values
     while True:
         _slsqp_step(state, fx, g, C, d, x, mult, lower, upper, buffer, indices)
         if state['mode'] == 1:      # objective and constraints at the new x
