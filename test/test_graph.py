@@ -185,7 +185,9 @@ def test_realtime_mode_ends_by_itself(tmp_path):
     machine's load (a backlog left when the plant ends is dropped), so only the plant's own
     topics are counted exactly. Once the plant has stopped, the controller's and allocator's
     stale-input watchdogs command hover-hold until the bring-up stops them: those extra
-    wrench_cmd / actuator_cmd messages carry the last tick's stamp and m g."""
+    wrench_cmd / actuator_cmd messages carry the last tick's stamp and m g. The same happens
+    at stamp 0 when the plant waits more than odom_timeout_s for the first answers to tick 0
+    (the wall clock starts only then)."""
     short = tmp_path / 'short.yaml'
     short.write_text('/**:\n  ros__parameters:\n    duration_s: 2.0\n', encoding='utf-8')
     run_dir = tmp_path / 'realtime'
@@ -205,21 +207,27 @@ def test_realtime_mode_ends_by_itself(tmp_path):
     weight_n = 6.73 * 9.8     # Table 1 m g
     for topic in wanted:
         stamps = [conv.stamp_from_msg(msg.header) for _, msg in messages[topic]]
-        repeats = [msg for stamp, (_, msg) in zip(stamps, messages[topic], strict=True)
-                   if stamps.count(stamp) > 1]
+        repeated = {stamp for stamp in stamps if stamps.count(stamp) > 1}
         assert all(stamp <= last_ns for stamp in stamps) and 0 < len(set(stamps)) <= ticks
+        # the wall clock starts once tick 0 is answered: every producer answered it
+        assert 0 in stamps, topic
         if topic.endswith((topics.WRENCH_CMD, topics.ACTUATOR_CMD, topics.UNALLOCATED)):
-            # the watchdogs' hover-hold after the plant stopped, at the last clock
-            assert {stamp for stamp in stamps if stamps.count(stamp) > 1} <= {last_ns}
+            # the watchdogs' hover-hold while the plant waits at tick 0 or after it stopped
+            assert repeated <= {0, last_ns}
         else:
-            assert not repeats, topic
-        # one of the repeats is the last tick's own answer (a backlog can make it late)
-        if topic.endswith(topics.WRENCH_CMD):
-            forces = np.array([msg.wrench.force.z for msg in repeats])
-            assert np.sum(~np.isclose(forces, weight_n, rtol=1e-9)) <= 1
-        if topic.endswith(topics.ACTUATOR_CMD):
-            forces = np.array([float(np.sum(msg.effort[:4])) for msg in repeats])
-            assert np.sum(~np.isclose(forces, weight_n, rtol=1e-9)) <= 1
+            assert not repeated, topic
+        # at each repeated stamp one message is the tick's own answer (a backlog can make the
+        # last one late); the rest are hover-hold
+        for again in repeated:
+            at_stamp = [msg for stamp, (_, msg) in zip(stamps, messages[topic], strict=True)
+                        if stamp == again]
+            if topic.endswith(topics.WRENCH_CMD):
+                forces = np.array([msg.wrench.force.z for msg in at_stamp])
+            elif topic.endswith(topics.ACTUATOR_CMD):
+                forces = np.array([float(np.sum(msg.effort[:4])) for msg in at_stamp])
+            else:
+                continue
+            assert np.sum(~np.isclose(forces, weight_n, rtol=1e-9)) <= 1, (topic, again)
     assert 0.0 < json.loads((run_dir / 'metrics.json').read_text())['duration_s'] <= 2.0
 
 

@@ -325,6 +325,25 @@ def test_realtime_holds_the_newest_stamp_of_each_input():
         the_book.take(0.0)
 
 
+def test_unheard_names_the_inputs_that_have_sent_nothing_yet_in_input_order():
+    """The realtime start waits on it: a refused message counts as heard (the producer is
+    there), and a value taken does not make an input unheard again."""
+    for lockstep in (False, True):
+        the_book = book(lockstep=lockstep)
+        assert the_book.unheard == TOPICS
+        the_book.receive(WIND_VELOCITY, 0, value(WIND_VELOCITY, 0), 0.0)
+        assert the_book.unheard == (ACTUATOR_CMD, WIND_WRENCH)
+        # stamped ahead of tick 0: refused in lockstep, used in realtime; heard either way
+        receipt = the_book.receive(ACTUATOR_CMD, PERIOD_NS, value(ACTUATOR_CMD, 1), 0.0)
+        assert (receipt.refused is not None) == lockstep
+        assert the_book.unheard == (WIND_WRENCH,)
+        the_book.receive(WIND_WRENCH, 0, value(WIND_WRENCH, 0), 0.0)
+        assert the_book.unheard == ()
+        if not lockstep:
+            the_book.take_newest()
+            assert the_book.unheard == ()
+
+
 def test_an_unknown_policy_is_refused_in_one_sentence():
     with pytest.raises(SimError) as error:
         book(policy='ignore')

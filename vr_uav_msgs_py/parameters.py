@@ -119,7 +119,8 @@ PLANT = (
               low=0.001),
     ParamSpec('lost_input_policy', STRING, '', 'after lockstep_timeout_s: continue (substitute '
               'and pace at real time) or abort (exit 1)', choices=LOST_INPUT_POLICIES),
-    ParamSpec('start_timeout_s', DOUBLE, 's', 'wall time to wait for the graph; 0 = forever',
+    ParamSpec('start_timeout_s', DOUBLE, 's', 'wall time to wait for the graph (realtime: and '
+              'for the first answers to tick 0); 0 = forever',
               low=0.0, default=60.0),
     ParamSpec('latency_log_path', STRING, '',
               'file of per-tick odom -> actuator_cmd wall latencies (us); empty = off',

@@ -16,8 +16,9 @@ Lockstep, tick k at t_k = k * period:
     used and the ticks are paced at one per control period of now_s, on a fixed schedule
     (a lag of up to PACE_MAKE_UP_S is made up);
   - a lost or catching-up input rejoins when a message stamped t_k arrives.
-Realtime: `take_newest` hands out the newest stamp of each input received since the last
-tick, the values held before otherwise (`Input.initial` before any).
+Realtime: `unheard` names the inputs that have sent nothing yet (the plant holds the wall
+clock until tick 0 has been answered); `take_newest` hands out the newest stamp of each input
+received since the last tick, the values held before otherwise (`Input.initial` before any).
 """
 from dataclasses import dataclass
 import enum
@@ -140,6 +141,11 @@ class InputBook:
     def pacing(self):
         """True while an input is lost: the ticks go at one per control period of now_s."""
         return bool(self.lost)
+
+    @property
+    def unheard(self):
+        """Topics of the inputs that have not delivered a message yet, in `inputs` order."""
+        return tuple(item.topic for item in self.inputs if item.topic not in self._heard)
 
     def start(self, now_s):
         """Tick 0 has been published: the watchdog's wait starts."""

@@ -41,8 +41,13 @@ way: ros_node.RoleNode.gate_outputs);
 missing. Lockstep topics are transient local (ros_node.LOCKSTEP_QOS), so a match that
 completes after tick 0 still delivers it.
 
-Realtime (`mode: realtime`): a wall-clock timer at control_rate_hz publishes tick k and steps
-with the newest inputs received so far (zero-order hold; zero thrust and wind before any).
+Realtime (`mode: realtime`): after the same start gate the plant publishes tick 0 and waits
+until each input has answered (a matched producer can still be seconds from its first
+message under load, and a short run would fly on zero thrust and wind meanwhile), at most
+`start_timeout_s` (then the inputs still silent are named, ERROR; `abort` exits 1,
+`continue` starts holding zero thrust and wind for them); then it steps with those answers
+and a wall-clock timer at control_rate_hz publishes tick k and steps with the newest inputs
+received so far (zero-order hold). The real-time factor counts from that start.
 
 `latency_log_path` (off when empty) writes, per tick, the wall time in microseconds from the
 odom publish to the matching actuator_cmd arriving here.
@@ -176,7 +181,8 @@ class PlantNode(RoleNode):
         if self.timing.tick_count == 0:
             self._finish()
         elif not self.book.lockstep:
-            self._timer = self.wall_timer(self.timing.control_dt_s, self._realtime_tick)
+            self._publish_tick()
+            self._timer = self.wall_timer(GATE_PERIOD_S, self._await_first_answers)
         else:
             self._timer = self.wall_timer(min(1.0, self.params['lockstep_timeout_s'] / 4),
                                           self._watchdog)
@@ -248,6 +254,31 @@ class PlantNode(RoleNode):
         self._advance(*values)
         if not self.done.done():
             self._publish_tick()
+
+    def _await_first_answers(self):
+        """Realtime: the wall clock starts once every input has answered tick 0."""
+        unheard = self.book.unheard
+        now = time.monotonic()
+        timeout = self.params['start_timeout_s']
+        if unheard and not (timeout and now - self._started_s > timeout):
+            return
+        self._timer.cancel()
+        if unheard:
+            sentence = (f'no answer to tick 0 on {", ".join(unheard)} within start_timeout_s '
+                        f'= {timeout} s')
+            self._diagnostics.report(Diagnostics.ERROR, sentence)
+            if self.params['lost_input_policy'] == 'abort':
+                self._fail(sentence)
+                return
+            self.get_logger().error(f'{sentence}; starting with zero thrust and wind in its '
+                                    'place (lost_input_policy continue)')
+        else:
+            self.get_logger().info(f'every input answered tick 0 in {now - self._started_s:.3f}'
+                                   ' s: the wall clock starts')
+        self._started_s = now
+        self._advance(*self.book.take_newest())
+        if not self.done.done():
+            self._timer = self.wall_timer(self.timing.control_dt_s, self._realtime_tick)
 
     def _realtime_tick(self):
         self._publish_tick()
