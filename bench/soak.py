@@ -59,7 +59,8 @@ import numpy as np
 
 from vr_uav_control import bringup
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import BagReader, message_class
+from vr_uav_msgs_py.bag import BagReader
+from vr_uav_msgs_py.msg_definitions import message_class
 from vr_uav_msgs_py.params_file import node_parameters, read_params_files
 from vr_uav_msgs_py.recording import is_stamped
 from vr_uav_msgs_py.topics import LOCKSTEP_TOPICS

@@ -15,8 +15,9 @@ import yaml
 
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import BagReader, BagWriter, message_definition
+from vr_uav_msgs_py.bag import BagReader, BagWriter
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.msg_definitions import message_definition
 
 TICK_NS = 4_000_000  # 250 Hz
 TICKS = 60

@@ -14,7 +14,8 @@ from rosgraph_msgs.msg import Clock
 
 from vr_uav_msgs_py import bag_player, topics
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py.bag import BagReader, BagWriter, message_class, qos_to_dict
+from vr_uav_msgs_py.bag import BagReader, BagWriter, qos_to_dict
+from vr_uav_msgs_py.msg_definitions import message_class
 
 TICKS = 200                 # 2 s at 100 Hz
 TICK_NS = 10_000_000

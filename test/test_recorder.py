@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import recorder_node, topics
+from vr_uav_msgs_py import recorder_streams, topics
 from vr_uav_msgs_py.bag import BagReader
 from vr_uav_msgs_py.recording import (
     TAKEOVER_NS,
@@ -369,38 +369,61 @@ def test_a_second_writer_is_said_and_counts_no_false_loss(context, start_recorde
             f'#1-#{TICKS // 100 + 1}: {TICKS // 100 + 1} taken, 0 lost') in stderr
 
 
-def test_a_new_writer_stream_is_said_once_its_publishers_are_named(context, tmp_path,
-                                                                     monkeypatch):
+def test_a_new_writer_stream_is_said_once_its_publishers_are_named(monkeypatch):
     """rmw learns a remote node's name after its endpoints (a CI run said 'an unnamed writer'
     for the test's two named writers): the sentence waits until every publisher is named, or
     NAME_WAIT_S, then calls one still unnamed an unnamed writer."""
-    monkeypatch.setattr(recorder_node, 'NAME_WAIT_S', 0.5)
-    node = recorder_node.RecorderNode(
-        ['recorder', '--ros-args', '-p', f'bag_path:={tmp_path / "bag"}', '-p',
-         f'topics:=[{ODOM}]'], context=context)
-    said = []
-    monkeypatch.setattr(node._diagnostics, 'report', lambda level, sentence: said.append(
-        sentence))
+    monkeypatch.setattr(recorder_streams, 'NAME_WAIT_S', 0.5)
+    poll_s = 0.05
+    said, errors = [], []
     answers = iter([[UNNAMED, '/vr_uav/plant'], ['/vr_uav/plant', '/elsewhere/intruder']])
-    monkeypatch.setattr(node, '_publisher_names', lambda topic: next(answers))
-    try:
-        channel, = node._channels
-        node._report_new_stream(channel, 1, 40)
-        assert said == []
-        node._say_new_streams()
-        assert len(said) == 1 and said[0].startswith(f'{ODOM}: message #1 is not above the '
-                                                     'newest #40 taken')
-        assert 'publishers now: /elsewhere/intruder, /vr_uav/plant)' in said[0]
-        monkeypatch.setattr(node, '_publisher_names', lambda topic: [UNNAMED])
-        node._report_new_stream(channel, 1, 80)
-        assert len(said) == 1
-        started_s = time.monotonic()
-        node._say_new_streams(wait_s=5.0)
-        assert time.monotonic() - started_s >= 0.5 - recorder_node.POLL_S
-        assert len(said) == 2 and f'publishers now: {UNNAMED})' in said[1]
-    finally:
-        node.close_bag()
-        node.destroy_node()
+    names = {'now': lambda topic: next(answers)}
+    accounts = recorder_streams.StreamAccounts(said.append, errors.append,
+                                               lambda topic: names['now'](topic), poll_s)
+    channel = recorder_streams.Channel(ODOM, lockstep=True)
+    for sequence in range(1, 41):
+        accounts.take(channel, sequence)
+    accounts.take(channel, 1)       # a second writer's #1
+    assert said == []
+    accounts.say_new_streams()
+    assert len(said) == 1 and said[0].startswith(f'{ODOM}: message #1 is not above the '
+                                                 'newest #40 taken')
+    assert 'publishers now: /elsewhere/intruder, /vr_uav/plant)' in said[0]
+    names['now'] = lambda topic: [UNNAMED]
+    accounts.report_new_stream(channel, 1, 80)
+    assert len(said) == 1
+    started_s = time.monotonic()
+    accounts.say_new_streams(wait_s=5.0)
+    assert time.monotonic() - started_s >= 0.5 - poll_s
+    assert len(said) == 2 and f'publishers now: {UNNAMED})' in said[1]
+    # the graph can no longer be asked (context shut down): said at once
+    names['now'] = lambda topic: None
+    accounts.report_new_stream(channel, 1, 90)
+    assert len(said) == 3 and 'publishers now: unknown (the node has shut down))' in said[2]
+    assert errors == []
+
+
+def test_losses_are_said_once_per_topic_and_totalled_per_writer_stream():
+    """A gap in one writer's numbers is lost messages; another writer's restart from #1 is not."""
+    said, errors = [], []
+    accounts = recorder_streams.StreamAccounts(said.append, errors.append,
+                                               lambda topic: ['/vr_uav/plant'], 0.05)
+    channel = recorder_streams.Channel(ODOM, lockstep=True)
+    for sequence in (1, 2, 5, 6, 9):           # 2 lost before #5, 2 before #9
+        accounts.take(channel, sequence)
+    for sequence in (1, 2, 4):                 # a second stream: 1 lost before #4
+        accounts.take(channel, sequence)
+    assert channel.lost == 5 and len(errors) == 1
+    assert errors[0].startswith(f'{ODOM}: 2 messages published were never received (a gap '
+                                'in the publication sequence before #5)')
+    assert recorder_streams.loss_line([channel]) == (
+        f'the bag misses 5 published messages: {ODOM} 5 (stream 1 4, stream 2 1)')
+    assert recorder_streams.shared_streams([channel]) == (
+        f'; more than one writer stream: {ODOM} #1-#9: 5 taken, 4 lost, #1-#4: 3 taken, 1 lost')
+    quiet = recorder_streams.Channel('/vr_uav/odom2', lockstep=True)
+    accounts.take(quiet, 1)
+    assert recorder_streams.loss_line([quiet]) is None
+    assert recorder_streams.shared_streams([quiet]) == ''
 
 
 @pytest.mark.parametrize('nice', [19, 0])

@@ -30,8 +30,9 @@ import numpy as np
 
 from vr_uav_control.flight_data import FlightLog, Series, pose_rows, reference_rows
 from vr_uav_msgs_py import cdr, topics
-from vr_uav_msgs_py.bag import BagReader, message_class
+from vr_uav_msgs_py.bag import BagReader
 from vr_uav_msgs_py.columnar import extract_valid
+from vr_uav_msgs_py.msg_definitions import message_class
 from vr_uav_msgs_py.wire_guard import MALFORMED
 
 MALFORMED_REASON = 'malformed'

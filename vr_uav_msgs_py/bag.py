@@ -7,17 +7,12 @@ message encoding 'cdr' and metadata 'offered_qos_profiles' (YAML) and 'topic_typ
 (RIHS01); a 'rosbag2' metadata record; log time = publish time = sim time (ns).
 """
 from dataclasses import dataclass
-import functools
 import heapq
-import importlib
 import itertools
-import json
 import os
 from pathlib import Path
-import re
 import struct
 
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 import mcap
 from mcap.exceptions import InvalidMagic, McapError
 from mcap.reader import make_reader
@@ -27,6 +22,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 import yaml
 
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.msg_definitions import message_class, message_definition, type_hash
 from vr_uav_msgs_py.topics import qos_for
 from vr_uav_msgs_py.topics import type_name as class_type_name
 
@@ -39,81 +35,9 @@ MESSAGE_ENCODING = 'cdr'
 LIBRARY = f'vr_uav_msgs_py.bag (mcap-python {mcap.__version__})'
 NS_PER_S = 1_000_000_000
 
-# The three patterns below are rosbag2_cpp's (jazzy, local_message_definition_source.cpp).
-_TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/|srv/)?([a-zA-Z0-9_]+)$')
-_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
-_PRIMITIVES = frozenset((
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
-    'int32', 'uint32', 'int64', 'uint64', 'string'))
-_DELIMITER = '=' * 80 + '\n'
 # What the mcap library raises on damaged files; a corrupt length field can even ask for an
 # absurd allocation (MemoryError).
 _DAMAGED = (McapError, ValueError, EOFError, KeyError, struct.error, MemoryError)
-
-
-def _msg_file(msg_type):
-    """Path of the installed .msg of 'pkg/msg/Type' (or 'pkg/Type') in the ament index."""
-    match = _TYPE_NAME.match(msg_type)
-    if match is None:
-        raise MsgsError(f"message type '{msg_type}' is not of the form pkg/msg/Type")
-    package, name = match.groups()
-    try:
-        share = get_package_share_directory(package, print_warning=False)
-    except (PackageNotFoundError, ValueError, OSError):
-        raise MsgsError(f"package '{package}' of message type '{msg_type}' is not in the ament "
-                        'index (check AMENT_PREFIX_PATH)') from None
-    return Path(share, 'msg', f'{name}.msg')
-
-
-@functools.cache
-def _msg_text(msg_type):
-    path = _msg_file(msg_type)
-    try:
-        return path.read_text(encoding='utf-8')
-    except OSError:
-        raise MsgsError(f"{path} (the definition of '{msg_type}') cannot be read") from None
-
-
-def _dependencies(text, package):
-    """Sorted non-primitive field types of a .msg text, 'pkg/Type' (own package if bare)."""
-    found = set()
-    for match in _FIELD_TYPE.finditer(text):
-        field_type = match.group(1)
-        if field_type not in _PRIMITIVES:
-            found.add(field_type if '/' in field_type else f'{package}/{field_type}')
-    return sorted(found)
-
-
-@functools.cache
-def message_definition(msg_type):
-    """Full 'ros2msg' schema text of msg_type, byte for byte as rosbag2 (jazzy) builds it.
-
-    The root .msg text, then depth-first for each dependency not yet seen (sorted per level):
-    '\\n', a line of 80 '=', 'MSG: pkg/Type', and that type's .msg text, raw.
-    """
-    seen = set()
-
-    def expand(name):
-        text = _msg_text(name)
-        parts = [text]
-        for dependency in _dependencies(text, name.split('/')[0]):
-            if dependency not in seen:
-                seen.add(dependency)
-                parts += ['\n', _DELIMITER, f'MSG: {dependency}\n', expand(dependency)]
-        return ''.join(parts)
-
-    return expand(msg_type)
-
-
-@functools.cache
-def type_hash(msg_type):
-    """RIHS01 type hash of 'pkg/msg/Type' from the .json rosidl installs; '' if unavailable."""
-    path = _msg_file(msg_type).with_suffix('.json')
-    try:
-        hashes = json.loads(path.read_text(encoding='utf-8'))['type_hashes']
-    except (OSError, ValueError, KeyError):
-        return ''
-    return next((item['hash_string'] for item in hashes if item['type_name'] == msg_type), '')
 
 
 def _duration(duration):
@@ -397,15 +321,6 @@ def _read_summary(path):
             raise MsgsError(f"{path} stores topic '{channel.topic}' as "
                             f"'{channel.message_encoding}', not '{MESSAGE_ENCODING}'")
     return summary
-
-
-def message_class(msg_type):
-    """The rclpy message class of 'pkg/msg/Type'; MsgsError if it cannot be imported."""
-    package, _, name = msg_type.rpartition('/')
-    try:
-        return getattr(importlib.import_module(package.replace('/', '.')), name)
-    except (ImportError, AttributeError, ValueError):
-        raise MsgsError(f"message type '{msg_type}' cannot be imported") from None
 
 
 class BagReader:

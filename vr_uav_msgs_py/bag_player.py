@@ -42,8 +42,9 @@ import yaml
 
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
-from vr_uav_msgs_py.bag import METADATA_FILE, BagReader, message_class
+from vr_uav_msgs_py.bag import METADATA_FILE, BagReader
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.msg_definitions import message_class
 from vr_uav_msgs_py.ros_node import STOP
 
 NODE_NAME = 'bag_player'

@@ -13,18 +13,10 @@ under CPU load from other processes it was starved long enough to end its drain 
 messages still in flight (test_recorder's SIGINT/SIGTERM test lost the tail in 3 of 4 runs
 beside two busy loops, 0 of 3 at nice 0). So it is off by default.
 
-Loss is never silent: on a lockstep topic, a gap in the publication sequence numbers of one
-writer's messages means that writer published messages this reader never got (its 1000-deep
-writer history overran a recorder stopped or starved for that long). The first gap of a topic
-is one ERROR sentence (log and /diagnostics 'recorder: messages'); the closing line gives the
-totals. rclpy gives no writer GID with a message, only its publication sequence number (each
-writer counts from 1), so the numbers are attributed to writer streams (WriterStreams): a
-second writer on a lockstep topic (a foreign node, or a restarted one) is said (WARN, with the
-topic's publishers) instead of counting the distance between two writers' numbers as lost
-messages, and losses are given per stream. rmw learns a remote node's name a little after its
-endpoints, so while a publisher is still unnamed the sentence waits, up to NAME_WAIT_S of wall
-time (the record loop looks every POLL_S; the bag is closed only after it is said); a writer
-still unnamed then is called an unnamed writer.
+Loss is never silent: a gap in a lockstep topic's publication sequence numbers is said
+(ERROR, log and /diagnostics 'recorder: messages'), a second writer too (WARN, naming the
+topic's publishers), and the closing lines give the totals per topic and writer stream: the
+rules are in vr_uav_msgs_py.recorder_streams.
 
 Log time = sim time, and each topic's message class and subscription QoS: the rules are in
 vr_uav_msgs_py.recording (a stamped message at its own stamp, a header-less one at the newest
@@ -43,7 +35,6 @@ metadata.yaml. `vr_uav_bag_recover BAG_DIR OUT_DIR` rebuilds a bag from those ch
 """
 from contextlib import ExitStack
 import functools
-import math
 from pathlib import Path
 import sys
 import time
@@ -57,10 +48,11 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from vr_uav_msgs_py import rclpy_private, topics
+from vr_uav_msgs_py import rclpy_private, recorder_streams, topics
 from vr_uav_msgs_py.bag import NS_PER_S, BagWriter
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.parameters import RECORDER_PARAMETERS
+from vr_uav_msgs_py.recorder_streams import Channel, StreamAccounts, loss_line, shared_streams
 from vr_uav_msgs_py.recording import (
     HeaderlessClock,
     companion_topic,
@@ -81,7 +73,7 @@ from vr_uav_msgs_py.ros_params import (
     refuse_stray_rules,
     ros_arguments_sentence,
 )
-from vr_uav_msgs_py.wire_guard import UNNAMED, WriterStreams, writer_name
+from vr_uav_msgs_py.wire_guard import writer_name
 
 NODE_NAME = 'recorder'
 MAX_DRAIN_S = 5.0  # s, upper limit of drain_timeout_s
@@ -94,10 +86,6 @@ POLL_S = 0.1  # s, how often the record loop looks at the stop request and serve
 # came meanwhile at once, instead of waking (and taking a core from the lockstep chain) for
 # each of the graph's 11 messages per tick. Reader history holds what waits meanwhile.
 BATCH_S = 0.005
-# s, longest wait for rmw to learn the names of a topic's publishers before a second writer
-# stream is said (under load the name came ~1 s after the endpoint in the CI run that
-# printed 'an unnamed writer' for both of the test's named writers)
-NAME_WAIT_S = 5.0
 
 
 def _descriptor(description, **limits):
@@ -122,21 +110,6 @@ class StopRequest(StopSignals):
         self.count += 1
         if self.wall_ns is None:
             self.wall_ns = time.time_ns()
-
-
-class _Channel:
-    """One recorded topic: its absolute name, the messages written so far and, for a lockstep
-    topic, its writer streams (messages a writer published but this reader never got are gaps
-    in its publication sequence numbers)."""
-
-    __slots__ = ('topic', 'count', 'warned', 'streams', 'lost')
-
-    def __init__(self, topic, lockstep):
-        self.topic = topic
-        self.count = 0
-        self.warned = False
-        self.streams = WriterStreams() if lockstep else None
-        self.lost = 0   # messages lost, all streams (also of streams forgotten since)
 
 
 class TakenByRecordLoop(CallbackGroup):
@@ -165,12 +138,12 @@ class RecorderNode(Node):
         self._latest_clock_ns = 0  # sim ns, for stamps of an unknown encapsulation
         self._published_ns = 0  # source timestamp (ns) of the last message taken
         self._diagnostics = Diagnostics(self, LOSS_STATUS)
+        self._accounts = StreamAccounts(self._warn, self._error, self._publisher_names, POLL_S)
         self._record_loop_group = TakenByRecordLoop()
         self._raw_subscriptions = []
         self._channels = [self._subscribe(topic, msg_class)
                           for topic, msg_class in self._topic_classes.items()]
         self._closed = False
-        self._unsaid_streams = []  # (monotonic s, channel, sequence, newest, stream count)
         self._description = publish_description(self, NODE_NAME, {
             name: self.get_parameter(name).value
             for name in (*RECORDER_PARAMETERS, 'use_sim_time')})
@@ -219,7 +192,7 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic, msg_class):
         self._writer.add_topic(topic, topics.type_name(msg_class))
-        channel = _Channel(topic, is_lockstep(topic))
+        channel = Channel(topic, is_lockstep(topic))
         if msg_class is Clock:
             callback = self._on_clock
         elif is_stamped(msg_class):
@@ -241,50 +214,17 @@ class RecorderNode(Node):
         self._published_ns = info['source_timestamp']
         if channel.streams is None:
             return self._published_ns, None
-        sequence = info['publication_sequence_number']
-        newest = channel.streams.newest() if channel.streams.streams else None
-        stream, lost, started = channel.streams.take(sequence)
-        if started and newest is not None:
-            self._report_new_stream(channel, sequence, newest)
-        if lost:
-            self._report_loss(channel, stream, lost, sequence)
-        return self._published_ns, stream
+        return self._published_ns, self._accounts.take(
+            channel, info['publication_sequence_number'])
 
-    def _report_new_stream(self, channel, sequence, newest):
-        """A second (third, ...) writer stream on a lockstep topic: said once its publishers
-        are named (_say_new_streams)."""
-        self._unsaid_streams.append(
-            (time.monotonic(), channel, sequence, newest, len(channel.streams.streams)))
-        self._say_new_streams()
+    def _warn(self, sentence):
+        self.get_logger().warning(sentence)
+        if self.context.ok():
+            self._diagnostics.report(Diagnostics.WARN, sentence)
 
-    def _say_new_streams(self, wait_s=0.0):
-        """Say each new writer stream whose topic's publishers rmw can all name, or that has
-        waited NAME_WAIT_S: one WARN sentence (log and /diagnostics) naming them. wait_s:
-        keep looking (every POLL_S) for up to that long, or until every one is said."""
-        deadline_s = time.monotonic() + wait_s
-        while self._unsaid_streams:
-            unsaid = []
-            for entry in self._unsaid_streams:
-                noticed_s, channel, sequence, newest, count = entry
-                names = self._publisher_names(channel.topic)
-                if names is None:   # the context is shut down: the graph cannot be asked
-                    names, noticed_s = ['unknown (the node has shut down)'], -math.inf
-                if UNNAMED in names and time.monotonic() - noticed_s < NAME_WAIT_S:
-                    unsaid.append(entry)
-                    continue
-                writers = ', '.join(sorted(names)) or 'none left'
-                sentence = (f'{channel.topic}: message #{sequence} is not above the newest '
-                            f'#{newest} taken, so another writer publishes this lockstep '
-                            f'topic (writer stream {count}; a second node or a restarted one; '
-                            f'publishers now: {writers}); every message is recorded, and '
-                            'losses are counted per stream')
-                self.get_logger().warning(sentence)
-                if self.context.ok():
-                    self._diagnostics.report(Diagnostics.WARN, sentence)
-            self._unsaid_streams = unsaid
-            if not unsaid or time.monotonic() >= deadline_s:
-                return
-            time.sleep(POLL_S)
+    def _error(self, sentence):
+        self.get_logger().error(sentence)
+        self._diagnostics.report(Diagnostics.ERROR, sentence)
 
     def _publisher_names(self, topic):
         """Names of `topic`'s publishers (writer_name), None once the context is shut down."""
@@ -292,22 +232,6 @@ class RecorderNode(Node):
             return None
         return [writer_name(info.node_namespace, info.node_name)
                 for info in self.get_publishers_info_by_topic(topic)]
-
-    def _report_loss(self, channel, stream, lost, sequence):
-        """One ERROR sentence (log and /diagnostics) at a topic's first loss; the totals are in
-        the closing line."""
-        channel.lost += lost
-        if channel.lost > lost:
-            return
-        streams = channel.streams.streams
-        which = (f' of writer stream {streams.index(stream) + 1} of {len(streams)}'
-                 if len(streams) > 1 else '')
-        sentence = (f'{channel.topic}: {lost} messages published were never received (a '
-                    f'gap in the publication sequence{which} before #{sequence}); the '
-                    'recorder or the network fell behind the writer history (depth '
-                    f'{topics.LOCKSTEP_QOS.depth}) and the bag misses them')
-        self.get_logger().error(sentence)
-        self._diagnostics.report(Diagnostics.ERROR, sentence)
 
     def _write(self, channel, cdr, log_time_ns):
         self._writer.write(channel.topic, cdr, log_time_ns)
@@ -385,7 +309,7 @@ class RecorderNode(Node):
                 self._take_ready(wait_set, POLL_S)
                 if time.monotonic() - served_s >= POLL_S:
                     executor.spin_once(timeout_sec=0.0)
-                    self._say_new_streams()
+                    self._accounts.say_new_streams()
                     served_s = time.monotonic()
             self._drain(wait_set, stop)
 
@@ -433,40 +357,22 @@ class RecorderNode(Node):
         if self._closed:
             return
         self._closed = True
-        self._say_new_streams(wait_s=NAME_WAIT_S)
+        self._accounts.say_new_streams(wait_s=recorder_streams.NAME_WAIT_S)
         self._time_unpaced_by_clock()
         for clock in (self._headerless, *self._companion_clocks.values()):
             self._write_settled(clock.flush())
         self._writer.close()
         counts = ', '.join(f'{channel.topic} {channel.count}' for channel in self._channels)
-        shared = [channel for channel in self._channels
-                  if channel.streams is not None and len(channel.streams.streams) > 1]
-        streams = ('; more than one writer stream: ' + '; '.join(
-            f'{channel.topic} ' + ', '.join(stream.describe()
-                                            for stream in channel.streams.streams)
-            for channel in shared)) if shared else ''
         self.get_logger().info(
             f'recorded {self._message_count()} messages into {self._bag_path}: {counts}'
-            + streams)
-        lost = [channel for channel in self._channels if channel.lost]
-        if lost:
-            self.get_logger().error(
-                f'the bag misses {sum(channel.lost for channel in lost)} published messages: '
-                + ', '.join(f'{channel.topic} {channel.lost}{_per_stream(channel)}'
-                            for channel in lost))
+            + shared_streams(self._channels))
+        lost = loss_line(self._channels)
+        if lost is not None:
+            self.get_logger().error(lost)
 
     def lower_priority(self):
         """The record loop's thread at nice `nice` (the DDS threads keep theirs)."""
         lower_thread_priority(self._nice)
-
-
-def _per_stream(channel):
-    """' (stream 1 a, stream 2 b)' of a topic's losses when it had more than one stream."""
-    streams = channel.streams.streams
-    if len(streams) < 2:
-        return ''
-    return ' (' + ', '.join(f'stream {index} {stream.lost}'
-                            for index, stream in enumerate(streams, 1)) + ')'
 
 
 def main(args=None):
