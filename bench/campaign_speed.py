@@ -32,9 +32,9 @@ import matplotlib  # noqa: E402
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
-from vr_uav_control import batch as engine  # noqa: E402
-from vr_uav_control import campaign  # noqa: E402
-from vr_uav_control.batch import BatchLoop, batch_metrics  # noqa: E402
+from vr_uav_control import batch_inputs, campaign  # noqa: E402
+from vr_uav_control.batch import BatchLoop  # noqa: E402
+from vr_uav_control.batch_results import batch_metrics  # noqa: E402
 from vr_uav_control.lockstep import LockstepLoop  # noqa: E402
 from vr_uav_control.offline import resolve_parameters, run_arguments  # noqa: E402
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE  # noqa: E402
@@ -65,7 +65,7 @@ def scalar_seconds_per_run(merged):
 
 
 def batch_seconds(merged):
-    engine._OPEN_LOOP.clear()   # every measurement pays for its own open-loop inputs
+    batch_inputs._OPEN_LOOP.clear()   # every measurement pays for its own open-loop inputs
     start = time.perf_counter()
     batch = BatchLoop(merged, DEFAULT_NAMESPACE)
     batch_metrics(batch, batch.run(), DEFAULT_NAMESPACE)

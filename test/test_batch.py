@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from vr_uav_control import offline
-from vr_uav_control.batch import BatchLoop, batch_metrics
+from vr_uav_control.batch import BatchLoop
+from vr_uav_control.batch_results import batch_metrics
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.offline import resolve_parameters, run_arguments
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from vr_uav_control import campaign, offline
+from vr_uav_control import campaign, campaign_report, offline
 
 CONTROLLERS = ('arcfc', 'smc')
 SEEDS = 2
@@ -185,6 +185,6 @@ def test_crossings_interpolates_sign_changes_of_the_mean_difference():
     series = {'arcfc': curve([0.5, 1.0, 1.5, 2.0], [1.0, 3.0, 3.0, 5.0]),
               'smc': curve([0.5, 1.0, 1.5, 2.0], [2.0, 1.0, 3.0, 4.0])}
     # gap = arcfc - smc = -1, 2, 0, 1: a crossing at 0.5 + 0.5 * 1/3 and a touch at 1.5.
-    found = campaign.crossings(series, label)
+    found = campaign_report.crossings(series, label)
     assert [(a, b) for a, b, _ in found] == [('arcfc', 'smc'), ('arcfc', 'smc')]
     assert np.allclose([s for _, _, s in found], [0.5 + 0.5 / 3.0, 1.5])

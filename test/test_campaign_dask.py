@@ -14,7 +14,7 @@ import numpy as np
 import psutil
 import pytest
 
-from vr_uav_control import campaign
+from vr_uav_control import campaign, campaign_executors
 
 CONTROLLERS = ('arcfc', 'smc')
 SEEDS = 2
@@ -109,8 +109,9 @@ def test_a_dask_campaign_equals_the_local_one(cluster, local_campaign, short_par
 
 def test_a_worker_with_other_sources_is_refused(cluster, short_params, tmp_path,
                                                 monkeypatch, capsys):
-    """The workers report their own fingerprint (this process's is replaced)."""
-    real = campaign.source_fingerprint()
+    """The workers report their own fingerprint (this process's is replaced: in campaign, where
+    the client looks it up; campaign_executors' own, which the workers run, is untouched)."""
+    real = campaign_executors.source_fingerprint()
     other = 'vr_uav source sha256 0000000000000000, numpy 0, Python 0'
     monkeypatch.setattr(campaign, 'source_fingerprint', lambda: other)
     out = tmp_path / 'refused'
@@ -125,8 +126,8 @@ def test_a_worker_with_other_sources_is_refused(cluster, short_params, tmp_path,
 
 def test_a_batch_from_another_client_version_fails_on_the_worker(cluster):
     """A worker joining after the check refuses the batch itself."""
-    future = cluster[1].submit(campaign.run_batch, ('vr_uav source sha256 0, numpy 0, '
-                                                    'Python 0', []), pure=False)
+    future = cluster[1].submit(campaign_executors.run_batch, ('vr_uav source sha256 0, numpy 0, '
+                                                              'Python 0', []), pure=False)
     with pytest.raises(ValueError, match=r'^this worker runs vr_uav source sha256 [0-9a-f]{16}'
                                          r', numpy .*, the client vr_uav source sha256 0,'):
         future.result(timeout=60)

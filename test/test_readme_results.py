@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from vr_uav_control import analyze, demo
-from vr_uav_control.batch import BatchLoop, batch_metrics
+from vr_uav_control.batch import BatchLoop
+from vr_uav_control.batch_results import batch_metrics
 from vr_uav_control.offline import resolve_parameters, run_arguments
 from vr_uav_msgs_py.params_file import node_parameters
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from vr_uav_control import compare, tune
+from vr_uav_control import compare, tune, tune_objective
 from vr_uav_control.batch import BatchLoop
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.offline import resolve_parameters, run_arguments
@@ -44,13 +44,13 @@ def full():
 def stopped():
     batch = BatchLoop([copy.deepcopy(m) for m in RUNS.values()], DEFAULT_NAMESPACE)
     ticks = batch.timing.tick_count
-    records = batch.run(**tune.stop_options(ticks))
+    records = batch.run(**tune_objective.stop_options(ticks))
     return batch, dict(zip(RUNS, records, strict=True))
 
 
 def _terms(batch, records):
-    return {name: tune.run_terms(batch.loops[lane], records[name],
-                                 batch.reference_rows[:, :, lane])
+    return {name: tune_objective.run_terms(batch.loops[lane], records[name],
+                                           batch.reference_rows[:, :, lane])
             for lane, name in enumerate(RUNS)}
 
 
@@ -66,10 +66,10 @@ def test_the_runs_are_what_they_claim(full):
 def test_the_objective_ranks_diverged_and_saturated_runs_above_a_good_one(full, stopped):
     for batch, records in (full, stopped):
         terms = _terms(batch, records)
-        good = tune.run_objective(terms['good'])
+        good = tune_objective.run_objective(terms['good'])
         assert good < 5.0
-        assert tune.run_objective(terms['diverging']) > 10 * good
-        assert tune.run_objective(terms['saturated']) > 5 * good
+        assert tune_objective.run_objective(terms['diverging']) > 10 * good
+        assert tune_objective.run_objective(terms['saturated']) > 5 * good
 
 
 def test_a_stopped_lane_equals_the_full_run_up_to_its_stop(full, stopped):
@@ -89,11 +89,11 @@ def test_a_stopped_lane_equals_the_full_run_up_to_its_stop(full, stopped):
     assert diverging.stopped_tick is not None
     error = np.linalg.norm(diverging.position_m[diverging.stopped_tick - 1]
                            - full[0].reference_rows[diverging.stopped_tick - 1, 0:3, 1])
-    assert error <= tune.STOP_POSITION_ERROR_M
+    assert error <= tune_objective.STOP_POSITION_ERROR_M
     saturated = stopped[1]['saturated']
     assert saturated.stopped_tick is not None
     assert np.sum(np.abs(saturated.unallocated[:saturated.stopped_tick]).max(axis=1)
-                  > 1e-6) == int(tune.STOP_SATURATED_FRACTION * ticks)
+                  > 1e-6) == int(tune_objective.STOP_SATURATED_FRACTION * ticks)
 
 
 def test_the_search_stays_inside_the_declared_ranges():

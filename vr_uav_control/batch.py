@@ -6,9 +6,10 @@ actuator models), then its numbers are stacked into lanes and every tick runs th
 equations of the scalar cores (`vr_uav_sim.lanes`) on arrays of shape (N,):
 
 - open-loop inputs come from each run's own scalar objects, sampled once per tick before the
-  loop: the wind (`sample`), the mission reference (sample -> wire -> reference, as the
-  graph passes it) and the reference guard (it only reads the reference stream), and the
-  sensor noise draws (the same Generator calls, drawn ahead);
+  loop (`vr_uav_control.batch_inputs`, cached per process): the wind (`sample`), the mission
+  reference (sample -> wire -> reference, as the graph passes it) and the reference guard (it
+  only reads the reference stream), and the sensor noise draws (the same Generator calls,
+  drawn ahead);
 - the closed loop is vectorized: sensors (delay, noise), Euler kinematics, the supervisor's
   checks, the three control laws (and the QUAV's collective thrust), the pseudo-inverse and
   QUAV allocation, actuator dynamics, RK4 with drag and the time-varying truth;
@@ -16,7 +17,8 @@ equations of the scalar cores (`vr_uav_sim.lanes`) on arrays of shape (N,):
   by its own `Allocator.allocate_limited` (the scalar solver, same inputs).
 
 So lane i is bit-for-bit the scalar run i (test/test_batch.py). Every run of a batch must
-share the timing (control rate, plant step, duration).
+share the timing (control rate, plant step, duration). A lane's RunRecord gives its
+FlightLog and metrics.json object without a bag (`vr_uav_control.batch_results`).
 
 Early stop (the tuner only; campaigns and vr_uav_compare run every run to its end):
 `run(stop_position_error_m=B, stop_saturated_ticks=S)` retires a lane at the first tick whose
@@ -26,7 +28,6 @@ lost run) and its record rows are NaN; `RunRecord.stopped_tick` says where. Rows
 stop are the full run's, bit for bit, and the other lanes are unchanged (test/test_tune.py).
 """
 from dataclasses import dataclass
-import json
 
 import numpy as np
 
@@ -36,6 +37,7 @@ from vr_uav_control.allocator import (
     pinv_allocation_lanes,
     quav_allocation_lanes,
 )
+from vr_uav_control.batch_inputs import open_loop_inputs
 from vr_uav_control.controllers import (
     LawConstants,
     adapted_eta,
@@ -45,22 +47,14 @@ from vr_uav_control.controllers import (
     smc_acceleration,
 )
 from vr_uav_control.errors import ControlError
-from vr_uav_control.flight_data import FlightLog, Series, pose_rows, reference_rows
 from vr_uav_control.kinematics import generalized_state_lanes
 from vr_uav_control.lockstep import LockstepLoop
-from vr_uav_control.metrics import compute_metrics, finite_or_none
 from vr_uav_control.model import body_wrench_values, inverse_dynamics_values, term_lanes
-from vr_uav_control.reference import reference_from_wire, reference_to_wire
-from vr_uav_msgs_py.params_file import description
-from vr_uav_msgs_py.roster import SIMULATED_ROLES
 from vr_uav_sim.actuators import rotor_lag, servo
 from vr_uav_sim.lanes import LANES, matvec3_transposed, norm, rotation_values
 from vr_uav_sim.plant import rk4_step, rotor_sums
 from vr_uav_sim.sensors import noisy_values
 from vr_uav_sim.vehicle import REACTION_SIGNS, clip
-
-NOISE_DRAWS = 12   # per tick of a noisy sensor: attitude, position, velocity, rate (3 each)
-QUATERNION_KEYS = ('qw', 'qx', 'qy', 'qz')
 
 
 def stack(values):
@@ -113,32 +107,12 @@ class BatchLoop:
                 raise ControlError(f'batch run {index}: its timing {loop.timing} differs from '
                                    f'run 0 ({self.timing}); a batch shares one timing')
         self.size = len(self.loops)
-        self._open_loop_inputs()
+        (self.wind, self.reference_rows, self.flown, self.unguided,
+         self.noise) = open_loop_inputs(self.loops, self.timing.tick_count)
         self._stack_plant()
         self._stack_control()
 
     # --- set-up -----------------------------------------------------------------------
-
-    def _open_loop_inputs(self):
-        """Wind, the flown reference and the noise draws of every run and tick, from the
-        runs' own scalar objects (what LockstepLoop asks them, in the same order)."""
-        ticks = self.timing.tick_count
-        self.wind = np.zeros((ticks, 9, self.size))         # force, torque, air velocity
-        self.reference_rows = np.zeros((ticks, 10, self.size))   # wire position, q, velocity
-        self.flown = np.zeros((ticks, 18, self.size))       # q, q_dot, q_ddot flown
-        self.unguided = np.zeros((ticks, self.size), dtype=bool)   # no reference accepted yet
-        # Noise draws only when some sensor is noisy (12 floats a tick a run otherwise unused).
-        noisy = any(not loop.sensors.perfect for loop in self.loops)
-        self.noise = np.zeros((ticks, NOISE_DRAWS, self.size)) if noisy else None
-        for lane, loop in enumerate(self.loops):
-            self.wind[:, :, lane] = _cached(_wind_key(loop), wind_rows, loop)
-            rows, flown, unguided = _cached(_reference_key(loop), reference_inputs,
-                                            loop)
-            self.reference_rows[:, :, lane] = rows
-            self.flown[:, :, lane] = flown
-            self.unguided[:, lane] = unguided
-            if not loop.sensors.perfect:
-                self.noise[:, :, lane] = loop.sensors.noise_draws(ticks)
 
     def _stack_plant(self):
         plants = [loop.plant for loop in self.loops]
@@ -405,70 +379,6 @@ class BatchLoop:
         self.pushes += 1
 
 
-OPEN_LOOP_CACHE_SIZE = 256   # runs' open-loop inputs kept per process (a few MB each)
-_OPEN_LOOP = {}
-
-
-def _cached(key, compute, loop):
-    """compute(loop) once per key in this process (oldest entries dropped past the size)."""
-    if key not in _OPEN_LOOP:
-        if len(_OPEN_LOOP) >= OPEN_LOOP_CACHE_SIZE:
-            _OPEN_LOOP.pop(next(iter(_OPEN_LOOP)))
-        _OPEN_LOOP[key] = compute(loop)
-    return _OPEN_LOOP[key]
-
-
-def _timing_key(loop):
-    return repr(loop.timing)
-
-
-def _wind_key(loop):
-    """The wind samples depend on the wind node's parameters (model, scale, seed) and the
-    timing only."""
-    return ('wind', _timing_key(loop), json.dumps(loop.params['wind'], sort_keys=True))
-
-
-def _reference_key(loop):
-    """The flown reference depends on the trajectory (its hold pose and segments), the timing
-    and the controller's reference guard only."""
-    guard = loop.controller.guard
-    trajectory = loop.trajectory
-    segments = tuple((segment.start_s, segment.end_s, segment.coefficients.tobytes())
-                     for segment in trajectory.segments)
-    return ('reference', _timing_key(loop), trajectory.hold_q.tobytes(), segments,
-            guard.max_step_m, guard.max_step_rad, guard.slew_m, guard.slew_rad)
-
-
-def wind_rows(loop):
-    """(ticks, 9): force, torque and air velocity (world) of every tick's wind sample."""
-    period_ns = loop.timing.period_ns
-    if hasattr(loop.wind, 'rows'):   # a pure function of t with a many-times form
-        return loop.wind.rows(np.arange(loop.timing.tick_count) * period_ns * 1e-9)
-    rows = np.zeros((loop.timing.tick_count, 9))
-    for index in range(loop.timing.tick_count):
-        wind = loop.wind.sample(index * period_ns * 1e-9)
-        rows[index] = (*wind.force_world_n, *wind.torque_world_nm, *wind.air_velocity_world_mps)
-    return rows
-
-
-def reference_inputs(loop):
-    """(wire rows (ticks, 10): position, quaternion, velocity; flown (ticks, 18): q, q_dot,
-    q_ddot after the reference guard; unguided (ticks,): no reference accepted yet)."""
-    ticks, period_ns = loop.timing.tick_count, loop.timing.period_ns
-    guard = loop.controller.guard
-    rows, flown = np.zeros((ticks, 10)), np.zeros((ticks, 18))
-    unguided = np.zeros(ticks, dtype=bool)
-    for index in range(ticks):
-        wire = reference_to_wire(loop.trajectory.sample(index * period_ns * 1e-9))
-        rows[index] = np.concatenate(wire[:3])
-        accepted, _ = guard.check(reference_from_wire(*wire))
-        if accepted is None:
-            unguided[index] = True
-        else:
-            flown[index] = np.concatenate((accepted.q, accepted.q_dot, accepted.q_ddot))
-    return rows, flown, unguided
-
-
 def _sample_values(sample):
     """A Measurement as 13 numbers: position, quaternion, body velocity, body rates."""
     return np.concatenate((sample.position_m, sample.quaternion_wxyz, sample.velocity_body_mps,
@@ -479,34 +389,3 @@ def _saturated(unallocated):
     """allocator.is_saturated per lane: max |unallocated| > tolerance and no NaN."""
     return (np.abs(unallocated).max(axis=0) > SATURATION_TOLERANCE) & ~np.isnan(
         unallocated).any(axis=0)
-
-
-
-def run_flight_log(loop: LockstepLoop, record: RunRecord, reference, namespace):
-    """The FlightLog the run's bag would give (flight_log.load_flight), from its record and
-    reference wire rows (ticks, 10): the same rows, descriptions and conversions, no bag."""
-    timing = loop.timing
-    ticks = len(record.position_m)   # a RunRecord.head: its first ticks only
-    stamps = np.arange(ticks, dtype=np.int64) * timing.period_ns
-    reference = reference[:ticks]
-    odom = {'x': record.position_m[:, 0], 'y': record.position_m[:, 1],
-            'z': record.position_m[:, 2],
-            **{key: record.quaternion_wxyz[:, i] for i, key in enumerate(QUATERNION_KEYS)}}
-    reference_columns = {key: reference[:, i] for i, key in enumerate(
-        ('x', 'y', 'z', *QUATERNION_KEYS, 'vx', 'vy', 'vz'))}
-    descriptions = {node: json.loads(json.dumps(
-        description(node, loop.params[node]), sort_keys=True))['parameters']
-        for node in SIMULATED_ROLES}
-    return FlightLog('(batched run: no bag)', namespace, descriptions,
-                     pose=Series(stamps, pose_rows(odom)),
-                     reference=Series(stamps, reference_rows(reference_columns)),
-                     thrust_cmd=Series(stamps, record.thrust_n),
-                     eta_hat=Series(stamps, record.eta_hat[:, None]),
-                     unallocated=Series(stamps, record.unallocated))
-
-
-def batch_metrics(batch: BatchLoop, records, namespace):
-    """The metrics.json object of every run (metrics.compute_metrics on its FlightLog)."""
-    return [finite_or_none(compute_metrics(run_flight_log(
-        loop, record, batch.reference_rows[:, :, lane], namespace)))
-        for lane, (loop, record) in enumerate(zip(batch.loops, records, strict=True))]

@@ -7,8 +7,8 @@ Every gain set (default: each controller's base-config gains and its shipped tun
 config/gains/<controller>_tuned.yaml; SMC's defaults are the paper's, smc_paper.yaml) flies
 every run of the test set (default config/tuning/test.yaml: seeds and wind scales the
 training set does not hold, the realistic scenario) to its end on the batched engine (no
-early stop), on local processes or a Dask cluster (the campaign's executors). A test run that
-is also a training run (config/tuning/train.yaml or --train) is refused.
+early stop), on local processes or a Dask cluster (`vr_uav_control.campaign_executors`). A
+test run that is also a training run (config/tuning/train.yaml or --train) is refused.
 
 Writes OUT/plan.json and OUT/runs/<set>/<run>.json as batches return (the same command
 resumes; a command with more gain sets on the same OUT keeps the others' runs), then
@@ -29,19 +29,20 @@ import sys
 
 import numpy as np
 
-from vr_uav_control.batch import BatchLoop, batch_metrics
+from vr_uav_control.batch import BatchLoop
+from vr_uav_control.batch_results import batch_metrics
 from vr_uav_control.campaign import (
     INTERRUPTED_EXIT,
     MAX_BATCH,
     Progress,
-    confidence_interval,
     file_digest,
-    make_executor,
-    source_fingerprint,
     write_atomic,
 )
+from vr_uav_control.campaign_executors import make_executor, source_fingerprint
+from vr_uav_control.campaign_report import confidence_interval
 from vr_uav_control.errors import ControlError
-from vr_uav_control.tune import default_set_file, load_run_set, run_objective
+from vr_uav_control.tune_objective import run_objective
+from vr_uav_control.tune_runs import default_set_file, load_run_set
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.params_file import config_dir
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS

@@ -4,24 +4,15 @@
         [--seed S] [--workers N | --scheduler ADDRESS]
 
 The optimizer is scipy's differential evolution (`vectorized=True`, `updating='deferred'`):
-each generation's candidates are evaluated together, every candidate on every training run,
-as lanes of the batched engine (`vr_uav_control.batch`) in batches over local worker
-processes or a Dask cluster (the campaign's executors). The knobs of each controller
-(`SEARCH`) are searched log-scaled over [high / 1e4, high] of their parameter's declared
-range (vr_uav_msgs_py.parameters.GAINS); the first member of the initial population is the
-base config's gains (so the result is never worse than them on the training set), the
+each generation's candidates are evaluated together, every candidate on every training run
+(a run set, `vr_uav_control.tune_runs`), as lanes of the batched engine in batches over local
+worker processes or a Dask cluster (`vr_uav_control.campaign_executors`). The knobs of each
+controller (`SEARCH`) are searched log-scaled over [high / 1e4, high] of their parameter's
+declared range (vr_uav_msgs_py.parameters.GAINS); the first member of the initial population
+is the base config's gains (so the result is never worse than them on the training set), the
 others a Latin hypercube. --budget is the number of candidate evaluations (population x
-generations <= budget).
-
-The objective (README "Tuning"): the mean over the training runs of
-
-    J = e_p / 1 cm + e_a / 1 deg + h / 0.5 N + 20 s + 100 f + [stopped] (100 + 100 d)
-
-e_p, e_a: RMS position / attitude error norms; h: thrust HF RMS (mean of the four rotors);
-s: saturated fraction of the run's ticks; f: failsafe (hover-hold) fraction; d: the fraction
-of ticks after an early stop. A run is stopped (BatchLoop.run's early stop, the tuner only)
-when its position error exceeds STOP_POSITION_ERROR_M or it has been saturated on
-STOP_SATURATED_FRACTION of its ticks: it counts as diverged.
+generations <= budget). The objective is the mean over the training runs of each run's J
+(`vr_uav_control.tune_objective`; README "Tuning").
 
 Writes OUT/plan.json, OUT/evaluations.jsonl (one line per candidate and training run, as
 batches return: the same command on the same --out resumes an interrupted tuning, replaying
@@ -42,49 +33,31 @@ import sys
 import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
-import yaml
 
-from vr_uav_control.batch import BatchLoop, run_flight_log
-from vr_uav_control.campaign import (
-    INTERRUPTED_EXIT,
-    Progress,
-    claim_out,
-    make_executor,
-    source_fingerprint,
-)
+from vr_uav_control.batch import BatchLoop
+from vr_uav_control.campaign import INTERRUPTED_EXIT, Progress, claim_out
+from vr_uav_control.campaign_executors import make_executor, source_fingerprint
 from vr_uav_control.errors import ControlError
-from vr_uav_control.metrics import compute_metrics
-from vr_uav_control.offline import resolve_parameters, run_arguments
+from vr_uav_control.tune_objective import (
+    DEFINITION,
+    STOP_POSITION_ERROR_M,
+    STOP_SATURATED_FRACTION,
+    WEIGHTS,
+    evaluate_batch,
+    run_objective,
+    stop_options,
+)
+from vr_uav_control.tune_runs import CONTROLLER_SECTION, default_set_file, load_run_set
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.parameters import GAINS
-from vr_uav_msgs_py.params_file import config_dir
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
 from vr_uav_sim.errors import SimError
 
-CONTROLLER_SECTION = '/**/controller'
 LOG_DECADES = 4.0               # a knob is searched over [high / 10^4, high]
 MAX_BATCH = 256                 # lanes per batch at most
-STOP_POSITION_ERROR_M = 1.0     # m, early stop: position error beyond this = diverged
-STOP_SATURATED_FRACTION = 0.02  # early stop: saturated on this share of the run's ticks
 PLAN_FILE = 'plan.json'
 CACHE_FILE = 'evaluations.jsonl'
-
-
-@dataclass(frozen=True)
-class Weights:
-    """The objective's scales and penalties (module docstring; README "Tuning")."""
-
-    position_m: float = 0.01      # m of RMS position error norm that counts 1
-    attitude_deg: float = 1.0     # deg of RMS attitude error norm that counts 1
-    thrust_hf_n: float = 0.5      # N of thrust HF RMS that counts 1
-    saturated: float = 20.0       # per unit of saturated fraction
-    failsafe: float = 100.0       # per unit of failsafe fraction
-    stopped: float = 100.0        # once, for a run stopped early (diverged)
-    diverged: float = 100.0       # per unit of the fraction of ticks after the stop
-
-
-WEIGHTS = Weights()
 
 
 @dataclass(frozen=True)
@@ -119,139 +92,6 @@ SEARCH = {
             Knob('phi_position', 'smc_phi', POSITION),
             Knob('phi_attitude', 'smc_phi', ATTITUDE)),
 }
-
-
-# --- run sets (training and test files) ------------------------------------------------
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of a set: scenario, wind scale, seed, extra params files, vehicle."""
-
-    scenario: str
-    wind_scale: float
-    seed: int
-    params_files: tuple = ()
-    vehicle: str | None = None
-
-    @property
-    def name(self):
-        extra = ''.join(f'_{Path(path).stem}' for path in self.params_files)
-        vehicle = f'_{self.vehicle}' if self.vehicle else ''
-        return f'{self.scenario}{extra}{vehicle}_w{self.wind_scale:g}_s{self.seed}'
-
-    @property
-    def cell(self):
-        """The run without its seed (a Monte-Carlo cell)."""
-        return self.name.rsplit('_s', 1)[0]
-
-    def key(self):
-        return (self.scenario, self.wind_scale, self.seed, self.params_files, self.vehicle)
-
-    def merged(self, controller, params_files=(), overrides=None):
-        """Merged parameters of this run flown by `controller`, with extra files and gain
-        overrides {'gains.K': [...], ...} applied last."""
-        merged = resolve_parameters(run_arguments(
-            self.scenario, '/unused', controller=controller, vehicle=self.vehicle,
-            wind_scale=float(self.wind_scale), seed=int(self.seed),
-            params_files=[*self.params_files, *params_files]))
-        if overrides:
-            merged.setdefault(CONTROLLER_SECTION, {}).update(overrides)
-        return merged
-
-
-def default_set_file(name):
-    """config/tuning/<name>.yaml of the installed package."""
-    return config_dir() / 'tuning' / f'{name}.yaml'
-
-
-def load_run_set(path, seed_count=None):
-    """[RunSpec] of a run-set YAML: `runs:` a list of groups {scenario, wind_scales (default
-    [1.0]), seeds (a list, or {first, count}), params_files (relative to the file), vehicle};
-    `seed_count` replaces every {first, count} group's count. ControlError naming the
-    problem."""
-    path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError) as error:
-        raise ControlError(f'run set {path} cannot be read ({error})') from None
-    groups = document.get('runs') if isinstance(document, dict) else None
-    if not isinstance(groups, list) or not groups:
-        raise ControlError(f'run set {path} must hold a non-empty list `runs:` of groups')
-    runs = []
-    for index, group in enumerate(groups):
-        if not isinstance(group, dict) or 'scenario' not in group or 'seeds' not in group:
-            raise ControlError(f'run set {path}: group {index} needs `scenario` and `seeds`')
-        seeds = group['seeds']
-        if isinstance(seeds, dict):
-            count = seed_count if seed_count is not None else seeds.get('count')
-            seeds = range(int(seeds['first']), int(seeds['first']) + int(count))
-        files = tuple(str((path.parent / name).resolve())
-                      for name in group.get('params_files', ()))
-        for scale in group.get('wind_scales', [1.0]):
-            for seed in seeds:
-                runs.append(RunSpec(str(group['scenario']), float(scale), int(seed), files,
-                                    group.get('vehicle')))
-    if len({run.key() for run in runs}) != len(runs):
-        raise ControlError(f'run set {path} lists a run twice')
-    return runs
-
-
-# --- the objective -----------------------------------------------------------------------
-
-def run_terms(loop, record, reference_rows, namespace=DEFAULT_NAMESPACE):
-    """The objective's terms of one run (RunRecord of a possibly stopped run): errors and
-    thrust smoothness over the ticks it flew; fractions of all the run's ticks."""
-    ticks = loop.timing.tick_count
-    flown = ticks if record.stopped_tick is None else record.stopped_tick
-    terms = {'stopped_tick': record.stopped_tick,
-             'diverged_fraction': (ticks - flown) / ticks,
-             'failsafe_fraction': float(np.sum(record.failsafe[:flown])) / ticks}
-    if flown >= 2:
-        metrics = compute_metrics(run_flight_log(loop, record.head(flown), reference_rows,
-                                                 namespace))
-        terms.update(
-            position_m=float(np.linalg.norm(metrics['rms_position_error_m'])),
-            attitude_deg=float(np.linalg.norm(metrics['rms_attitude_error_deg'])),
-            thrust_hf_n=float(np.mean(metrics['thrust_hf_rms_n'])),
-            saturated_fraction=metrics['saturated_fraction'] * flown / ticks)
-    else:   # stopped at once: the bound stands for the error
-        terms.update(position_m=STOP_POSITION_ERROR_M, attitude_deg=0.0, thrust_hf_n=0.0,
-                     saturated_fraction=0.0)
-    for key in ('position_m', 'attitude_deg', 'thrust_hf_n'):
-        if not math.isfinite(terms[key]):
-            terms[key] = STOP_POSITION_ERROR_M / WEIGHTS.position_m if key == 'position_m' \
-                else 1e3
-    return terms
-
-
-def run_objective(terms, weights=WEIGHTS):
-    """J of one run from its terms (module docstring)."""
-    value = (terms['position_m'] / weights.position_m
-             + terms['attitude_deg'] / weights.attitude_deg
-             + terms['thrust_hf_n'] / weights.thrust_hf_n
-             + weights.saturated * terms['saturated_fraction']
-             + weights.failsafe * terms['failsafe_fraction'])
-    if terms['stopped_tick'] is not None:
-        value += weights.stopped + weights.diverged * terms['diverged_fraction']
-    return float(value)
-
-
-def evaluate_batch(task):
-    """Worker: (client fingerprint, merged parameters of each lane, early-stop options)
-    through the batched engine; returns each lane's objective terms."""
-    fingerprint, merged_runs, stop = task
-    if source_fingerprint() != fingerprint:
-        raise ControlError(f'this worker runs {source_fingerprint()}, the client '
-                           f'{fingerprint}; install the same vr_uav on every worker')
-    batch = BatchLoop(merged_runs, DEFAULT_NAMESPACE)
-    records = batch.run(**stop)
-    return [run_terms(loop, record, batch.reference_rows[:, :, lane])
-            for lane, (loop, record) in enumerate(zip(batch.loops, records, strict=True))]
-
-
-def stop_options(loop_ticks):
-    return {'stop_position_error_m': STOP_POSITION_ERROR_M,
-            'stop_saturated_ticks': max(1, int(STOP_SATURATED_FRACTION * loop_ticks))}
 
 
 # --- candidates ----------------------------------------------------------------------------
@@ -369,14 +209,14 @@ class Tuner:
                               DEFAULT_NAMESPACE).timing.tick_count
             self.stop = stop_options(ticks)
         size = max(1, min(MAX_BATCH, math.ceil(len(missing) / self.executor.slots())))
-        from vr_uav_control import tune  # by its importable name (Dask pickles by reference)
         pending = {}
         try:
             for start in range(0, len(missing), size):
                 chunk = missing[start:start + size]
                 merged = [self.merged(run, candidate) for _, candidate, run in chunk]
                 task = (self.fingerprint, merged, self.stop)
-                pending[self.executor.submit(task, tune.evaluate_batch)] = chunk
+                # evaluate_batch is tune_objective's (importable: Dask pickles it by reference)
+                pending[self.executor.submit(task, evaluate_batch)] = chunk
             for future in self.executor.as_completed(list(pending)):
                 chunk = pending.pop(future)
                 error = future.exception()
@@ -461,7 +301,7 @@ def tune(options):
                      f'vectorized; {result.nit} iterations after the initial population)',
         'training_set': str(options.train),
         'training_runs': [run.name for run in runs],
-        'objective': {'definition': __doc__.split('The objective')[1].split('\n\n')[1].strip(),
+        'objective': {'definition': DEFINITION,
                       'weights': WEIGHTS.__dict__,
                       'stop': {'position_error_m': STOP_POSITION_ERROR_M,
                                'saturated_fraction': STOP_SATURATED_FRACTION}},
