@@ -14,6 +14,7 @@ also moves where a second signal lands in the teardown.
 """
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -201,8 +202,23 @@ def stop_all(runs, plans):
         try:
             run.process.wait(timeout=EXIT_TIMEOUT_S)
         except subprocess.TimeoutExpired:
+            print(f'{run.label} did not exit within {EXIT_TIMEOUT_S} s; its threads:\n'
+                  f'{native_stacks(run.process.pid)}', file=sys.stderr)
             os.killpg(run.process.pid, signal.SIGKILL)
             run.process.wait()
+
+
+def native_stacks(group):
+    """gdb's backtrace of every thread of every process in process group `group` (a hung
+    stop's Python stack, which the nodes print themselves, ends where C++ code blocks)."""
+    gdb = shutil.which('gdb')
+    if gdb is None:
+        return '(no gdb on this machine)'
+    pids = subprocess.run(['ps', '-o', 'pid=', '-g', str(group)], capture_output=True,
+                          text=True, check=False).stdout.split()
+    return '\n'.join(subprocess.run(
+        [gdb, '-batch', '-p', pid, '-ex', 'thread apply all bt'], capture_output=True,
+        text=True, timeout=120, check=False).stdout for pid in pids)
 
 
 def stop_sentence(kind, signum):
