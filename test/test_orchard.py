@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from vr_uav_control import figures
+from vr_uav_control import inspection_figures
 from vr_uav_control.analyze import analyze
-from vr_uav_control.figures import Run, inspection_holds
+from vr_uav_control.figures import Run
 from vr_uav_control.flight_log import load_flight
+from vr_uav_control.inspection_figures import inspection_holds
 from vr_uav_control.look_at import pointing_error_rad
 from vr_uav_control.offline import resolve_parameters, run, run_arguments
 from vr_uav_control.scenario import build_mission
@@ -47,8 +48,8 @@ def test_every_target_is_inspected_by_the_flown_vehicle(orchard, tmp_path):
     holds = inspection_holds(Run('orchard', log))
     assert len(holds) == 6
     for hold in holds:
-        assert hold['pointing_error_deg'] < figures.POINTING_TOLERANCE_DEG, hold
-        assert hold['standoff_error_m'] < figures.STANDOFF_TOLERANCE_M, hold
+        assert hold['pointing_error_deg'] < inspection_figures.POINTING_TOLERANCE_DEG, hold
+        assert hold['standoff_error_m'] < inspection_figures.STANDOFF_TOLERANCE_M, hold
         assert hold['window_s'][1] - hold['window_s'][0] == pytest.approx(1.0)
     assert max(metrics['rms_position_error_m']) < 0.01
     assert metrics['saturated_fraction'] == 0.0
@@ -56,17 +57,18 @@ def test_every_target_is_inspected_by_the_flown_vehicle(orchard, tmp_path):
     assert 'fig_inspection.png' in drawn
     report = (tmp_path / 'report' / 'report.md').read_text(encoding='utf-8')
     assert '![Look-at inspection' in report
-    plotted = figures.fig_inspection([Run('orchard', log)], tmp_path / 'f.png')
+    plotted = inspection_figures.fig_inspection([Run('orchard', log)], tmp_path / 'f.png')
     np.testing.assert_allclose(plotted[('pointing_error_deg', 'holds')][1],
                                [hold['pointing_error_deg'] for hold in holds])
 
 
-def test_paper_analyses_draw_no_inspection_figure(orchard):
+def test_paper_analyses_draw_no_inspection_figures(orchard):
     """Only runs with targets.* get the inspection figure (paper reports are unchanged)."""
     out, _, _ = orchard
     log = load_flight(out / 'bag')
-    assert figures.mission_figures([Run('orchard', log)]) == (figures.INSPECTION_FIGURE,)
+    assert inspection_figures.mission_figures([Run('orchard', log)]) == (
+        inspection_figures.INSPECTION_FIGURE,)
     paper = Run('paper', type(log)(log.bag_dir, log.namespace, {
         node: {k: v for k, v in params.items() if not k.startswith('targets.')}
         for node, params in log.descriptions.items()}, pose=log.pose))
-    assert figures.mission_figures([paper]) == ()
+    assert inspection_figures.mission_figures([paper]) == ()

@@ -14,8 +14,9 @@ from pathlib import Path
 import sys
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.figures import FIGURES, MissingDataError, label_runs, mission_figures
+from vr_uav_control.figures import FIGURES, MissingDataError, label_runs
 from vr_uav_control.flight_log import load_flight
+from vr_uav_control.inspection_figures import mission_figures
 from vr_uav_control.metrics import compute_metrics, finite_or_none
 from vr_uav_msgs_py.bag import METADATA_FILE
 from vr_uav_msgs_py.errors import MsgsError
