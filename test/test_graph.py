@@ -209,8 +209,11 @@ def test_realtime_mode_ends_by_itself(tmp_path):
         stamps = [conv.stamp_from_msg(msg.header) for _, msg in messages[topic]]
         repeated = {stamp for stamp in stamps if stamps.count(stamp) > 1}
         assert all(stamp <= last_ns for stamp in stamps) and 0 < len(set(stamps)) <= ticks
-        # the wall clock starts once tick 0 is answered: every producer answered it
-        assert 0 in stamps, topic
+        # the wall clock starts once each plant input has answered tick 0 (realtime readers
+        # are volatile: the controller's may match just after odom 0, and its odom watchdog
+        # then answers it with hover-hold)
+        if topic.endswith((topics.ACTUATOR_CMD, topics.WIND_WRENCH, topics.WIND_VELOCITY)):
+            assert 0 in stamps, topic
         if topic.endswith((topics.WRENCH_CMD, topics.ACTUATOR_CMD, topics.UNALLOCATED)):
             # the watchdogs' hover-hold while the plant waits at tick 0 or after it stopped
             assert repeated <= {0, last_ns}

@@ -56,7 +56,8 @@ def test_in_and_out_of_order_arrival_runs_each_tick_once_its_inputs_are_here(
     assert ran == [(0, 'odom 0', 'reference 0', False), (1, 'odom 1', 'reference 1', False),
                    (2, 'odom 2', 'reference 2', True), (3, 'odom 3', 'reference 3', False)]
     assert graph.drops == []
-    assert graph.matcher.sizes() == {ODOM: 0, REFERENCE: 0, UNALLOCATED: 1}
+    # lockstep keeps the last tick's flag for the next tick; realtime holds it outside the map
+    assert graph.matcher.sizes() == {ODOM: 0, REFERENCE: 0, UNALLOCATED: 0 if realtime else 1}
 
 
 def test_the_unallocated_of_tick_k_minus_1_gates_tick_k():
@@ -75,6 +76,32 @@ def test_the_unallocated_of_tick_k_minus_1_gates_tick_k():
     assert graph.tick() == (2, 'odom 2', 'reference 2', True)
     assert graph.tick() is None
     assert graph.drops == []
+
+
+def test_realtime_awaits_no_unallocated_and_holds_the_newest_saturation():
+    """A realtime unallocated lost or late does not stall the controller: each complete tick
+    runs at once, with the saturation of the newest unallocated received (held)."""
+    graph = Graph(realtime=True)
+    graph.odom(0)
+    graph.reference(0)
+    assert graph.tick() == (0, 'odom 0', 'reference 0', False)
+    graph.odom(1)
+    graph.reference(1)                               # tick 0's unallocated is lost
+    assert graph.tick() == (1, 'odom 1', 'reference 1', False)
+    graph.unallocated(1, SATURATED)
+    graph.odom(2)
+    graph.reference(2)
+    assert graph.tick() == (2, 'odom 2', 'reference 2', True)
+    graph.unallocated(0, FREE)                       # late and older: the newest one stands
+    graph.odom(3)
+    graph.reference(3)                               # tick 2's unallocated has not come
+    assert graph.tick() == (3, 'odom 3', 'reference 3', True)
+    graph.unallocated(3, AT_TOLERANCE)
+    graph.odom(4)
+    graph.reference(4)
+    assert graph.tick() == (4, 'odom 4', 'reference 4', False)
+    assert graph.drops == []
+    assert graph.matcher.sizes() == {ODOM: 0, REFERENCE: 0, UNALLOCATED: 0}
 
 
 def test_a_stale_odom_or_reference_is_refused_with_its_sentence():
@@ -161,7 +188,7 @@ def run(graph, answer=True):
 
 
 @pytest.mark.parametrize(('realtime', 'ran'), [
-    (False, [[0, 1], [2], [], [3, 4]]), (True, [[1], [2], [], [4]])])
+    (False, [[0, 1], [2], [], [3, 4]]), (True, [[1], [2], [4], []])])
 def test_realtime_runs_the_newest_complete_tick_and_lockstep_the_oldest(realtime, ran):
     graph = Graph(realtime)
     for k in range(3):
@@ -171,12 +198,12 @@ def test_realtime_runs_the_newest_complete_tick_and_lockstep_the_oldest(realtime
     first = run(graph)
     graph.reference(2)
     second = run(graph, answer=False)
-    for k in (3, 4):                                 # while tick 2's unallocated is awaited
+    for k in (3, 4):            # lockstep awaits tick 2's unallocated; realtime awaits none
         graph.odom(k)
         graph.reference(k)
     third = run(graph)
     assert graph.matcher.sizes() == (
-        {ODOM: 1, REFERENCE: 1, UNALLOCATED: 0} if realtime else
+        {ODOM: 0, REFERENCE: 0, UNALLOCATED: 0} if realtime else
         {ODOM: 2, REFERENCE: 2, UNALLOCATED: 0})
     graph.unallocated(2)
     assert [first, second, third, run(graph)] == ran
@@ -216,7 +243,7 @@ def test_every_map_stays_bounded_over_10000_ticks_of_odom_outage(clock_runs):
         graph.unallocated(now)
         measure()
     # The reference of tick k waits beside tick k-1's until the failsafe at k.
-    assert largest == {ODOM: 0, REFERENCE: 2 if clock_runs else 0, UNALLOCATED: 1}
+    assert largest == {ODOM: 0, REFERENCE: 2 if clock_runs else 0, UNALLOCATED: 0}
     # Odom returns: the first complete tick runs at once (no unallocated awaited).
     back = start + 10_000 if clock_runs else start
     graph.odom(back)
@@ -233,7 +260,8 @@ def test_odom_without_references_is_capped_at_max_pending(realtime):
     for k in range(start, start + count):            # the setpoint is dead
         graph.odom(k)
         assert graph.tick() is None
-    assert graph.matcher.sizes() == {ODOM: MAX_PENDING, REFERENCE: 0, UNALLOCATED: 1}
+    assert graph.matcher.sizes() == {ODOM: MAX_PENDING, REFERENCE: 0,
+                                     UNALLOCATED: 0 if realtime else 1}
     assert len(graph.drops) == 500
     assert graph.drops[0] == (ODOM, f'odom stamped t = 0.012 s dropped unanswered: more than '
                                     f'{MAX_PENDING} odom messages pending')

@@ -1,16 +1,17 @@
 """`arcfc_node` (node 'controller'): ARCFC, CFC or SMC (parameter `controller`).
 
-Tick t_k runs once odom(t_k) and reference(t_k) have arrived and, after the first tick, the
-allocator/unallocated of the previous tick (its saturation freezes the adaptation, as in
-LockstepLoop): generalized_state(odom), reference_from_wire(reference), controller.update.
+Tick t_k runs once odom(t_k) and reference(t_k) have arrived and, in lockstep after the first
+tick, the allocator/unallocated of the previous tick (its saturation freezes the adaptation,
+as in LockstepLoop): generalized_state(odom), reference_from_wire(reference), controller.update.
 It publishes wrench_cmd (force N, torque N m about the CoM, `base_link` axes) stamped t_k,
 then controller/eta_hat (the estimate used this tick) and controller/constraint_error
 (lambda, Eq. 17), which the recorder logs at the wrench_cmd's stamp. Messages are matched
 by stamp, never "latest" (stamp_match.StampMatcher: a stale or repeated odom or reference is
 refused and said, as a malformed message is, on the log and on /diagnostics 'controller:
 wire'). In realtime mode the inputs are volatile (a restarted controller is not handed a
-transient-local backlog) and the newest complete tick runs, older ones are dropped (a
-controller that fell behind does not stay behind).
+transient-local backlog), the newest complete tick runs, older ones are dropped (a
+controller that fell behind does not stay behind), and no tick waits for an unallocated:
+the newest one received gives the saturation (a lost one does not stall the controller).
 
 Gains (`gains.*`) change at run time through the standard parameter services: a candidate
 ControllerGains is built in the on-set callback (refused with the ControlError sentence) and

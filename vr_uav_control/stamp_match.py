@@ -1,16 +1,20 @@
 """The controller's stamp matching (arcfc_node) without ROS: which tick runs next.
 
-Tick t_k runs once odom(t_k) and reference(t_k) are here and, after the first tick, the
-allocator/unallocated of the tick answered before it (its saturation freezes the adaptation,
-as in LockstepLoop). Messages are matched by stamp, never "latest"; at most one tick is
-ready per call of `next_tick` (the next one waits for this one's unallocated).
+Tick t_k runs once odom(t_k) and reference(t_k) are here. Messages are matched by stamp,
+never "latest"; at most one tick is ready per call of `next_tick`. The allocation's
+saturation (allocator/unallocated) freezes the adaptation, as in LockstepLoop:
 
-Lockstep: the oldest pending odom runs next. References arrive in stamp order, so an odom
-older than a reference already here never gets its own (the first odom and reference a
-(re)started controller takes need not be of the same tick): it is dropped.
+Lockstep: after the first tick, a tick also waits for the unallocated of the tick answered
+before it (the next one waits for this one's). The oldest pending odom runs next.
+References arrive in stamp order, so an odom older than a reference already here never gets
+its own (the first odom and reference a (re)started controller takes need not be of the same
+tick): it is dropped.
 Realtime: the newest odom that has its reference runs; older pending odom and references are
 discarded, so a controller that fell behind (its output gate opened late, the machine
-paused) is current again at once instead of flying old ticks one per allocator round trip.
+paused) is current again at once. It awaits no unallocated: the newest one received gives
+the saturation (held; not saturated before any). A realtime reader is volatile, and an
+unallocated lost or late (a reader that matched its writer just after it was sent) stalled
+the controller until DDS repaired it (1.4 s of a 2 s run once).
 
 Refused on arrival, each said in one sentence to `drop(topic, reason)`: an odom or reference
 stamped at or before the tick already answered (stale, or a repeat of that tick), and a
@@ -74,6 +78,7 @@ class StampMatcher:
         self._previous_ns = None  # the tick whose unallocated the next tick awaits
         self._answered_ns = None  # the newest tick answered
         self._failsafe_ns = None  # the newest failsafe wrench's stamp
+        self._held = (None, False)  # realtime: (stamp_ns, saturated) of the newest unallocated
 
     def sizes(self):
         """{topic: messages pending} of the three inputs."""
@@ -91,6 +96,11 @@ class StampMatcher:
 
     def unallocated(self, stamp_ns, force, torque):
         """An allocator/unallocated arrived: force (3,) N, torque (3,) N m, base_link."""
+        if self.realtime:
+            newest_ns, _ = self._held
+            if newest_ns is None or stamp_ns >= newest_ns:
+                self._held = (stamp_ns, is_saturated(np.concatenate((force, torque))))
+            return
         floor = max((s for s in (self._answered_ns, self._failsafe_ns) if s is not None),
                     default=None)
         if (floor is not None and stamp_ns < floor) or stamp_ns in self._saturated:
@@ -111,12 +121,18 @@ class StampMatcher:
         """The Tick ready to run (taken out of the pending maps), or None."""
         if not self._odometry:
             return None
-        stamp_ns = self._newest_complete() if self.realtime else self._oldest_odom()
-        previous = self._previous_ns
-        if stamp_ns is None or stamp_ns not in self._references or (
-                previous is not None and previous not in self._saturated):
-            return None
-        saturated = previous is not None and self._saturated.pop(previous)
+        if self.realtime:
+            stamp_ns = self._newest_complete()
+            if stamp_ns is None:
+                return None
+            saturated = self._held[1]
+        else:
+            stamp_ns = self._oldest_odom()
+            previous = self._previous_ns
+            if stamp_ns is None or stamp_ns not in self._references or (
+                    previous is not None and previous not in self._saturated):
+                return None
+            saturated = previous is not None and self._saturated.pop(previous)
         tick = Tick(stamp_ns, self._odometry.pop(stamp_ns), self._references.pop(stamp_ns),
                     saturated)
         self._answer(stamp_ns)
