@@ -137,6 +137,7 @@ class PlantNode(RoleNode):
                         for topic, (msg_class, decode) in DECODERS.items()}
         self._created_s = self._gate_report_s = self._started_s = time.monotonic()
         self._complete_since_s = None
+        self._awaiting_answers = False   # realtime: tick 0 is out, not every input answered
         self._odom_sent_ns = 0
         self._timer = self.wall_timer(GATE_PERIOD_S, self._check_gate)
 
@@ -182,6 +183,8 @@ class PlantNode(RoleNode):
             self._finish()
         elif not self.book.lockstep:
             self._publish_tick()
+            self._awaiting_answers = True
+            self._gate_report_s = self._started_s
             self._timer = self.wall_timer(GATE_PERIOD_S, self._await_first_answers)
         else:
             self._timer = self.wall_timer(min(1.0, self.params['lockstep_timeout_s'] / 4),
@@ -204,6 +207,8 @@ class PlantNode(RoleNode):
             self._say(receipt.reports)
             if self.book.lockstep:
                 self._lockstep_step()
+            elif self._awaiting_answers and not self.book.unheard:
+                self._await_first_answers()
         return on_message
 
     def _say(self, reports):
@@ -261,7 +266,12 @@ class PlantNode(RoleNode):
         now = time.monotonic()
         timeout = self.params['start_timeout_s']
         if unheard and not (timeout and now - self._started_s > timeout):
+            if now - self._gate_report_s > GATE_REPORT_S:
+                self._gate_report_s = now
+                self.get_logger().info(f'waiting for the first answer to tick 0 on: '
+                                       f'{", ".join(unheard)}')
             return
+        self._awaiting_answers = False
         self._timer.cancel()
         if unheard:
             sentence = (f'no answer to tick 0 on {", ".join(unheard)} within start_timeout_s '
