@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 from vr_uav_msgs_py import conversions as conv
-from vr_uav_msgs_py import recorder_streams, topics
+from vr_uav_msgs_py import recorder_node, recorder_streams, topics
 from vr_uav_msgs_py.bag import BagReader
 from vr_uav_msgs_py.recording import (
     TAKEOVER_NS,
@@ -37,6 +37,7 @@ from vr_uav_msgs_py.recording import (
     header_stamp_ns,
     is_stamped,
 )
+from vr_uav_msgs_py.ros_node import Diagnostics
 from vr_uav_msgs_py.wire_guard import UNNAMED
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -394,7 +395,7 @@ def test_a_new_writer_stream_is_said_once_its_publishers_are_named(monkeypatch):
     assert len(said) == 1
     started_s = time.monotonic()
     accounts.say_new_streams(wait_s=5.0)
-    assert time.monotonic() - started_s >= 0.5 - poll_s
+    assert 0.5 - poll_s <= time.monotonic() - started_s < 2.0   # NAME_WAIT_S, not 5 s
     assert len(said) == 2 and f'publishers now: {UNNAMED})' in said[1]
     # the graph can no longer be asked (context shut down): said at once
     names['now'] = lambda topic: None
@@ -424,6 +425,29 @@ def test_losses_are_said_once_per_topic_and_totalled_per_writer_stream():
     accounts.take(quiet, 1)
     assert recorder_streams.loss_line([quiet]) is None
     assert recorder_streams.shared_streams([quiet]) == ''
+
+
+def test_the_recorder_reports_a_loss_as_error_and_a_new_stream_as_warn(context, tmp_path,
+                                                                       monkeypatch):
+    """The node's wiring of StreamAccounts: a loss goes to /diagnostics at ERROR, a second
+    writer stream at WARN (its topic has no publishers here, so it is said at once)."""
+    node = recorder_node.RecorderNode(
+        ['recorder', '--ros-args', '-p', f'bag_path:={tmp_path / "bag"}', '-p',
+         f'topics:=[{ODOM}]'], context=context)
+    reported = []
+    monkeypatch.setattr(node._diagnostics, 'report', lambda level, sentence: reported.append(
+        (level, sentence)))
+    try:
+        channel, = node._channels
+        for sequence in (1, 2, 4, 1):       # #3 lost; then a second writer's #1
+            node._take(channel, {'source_timestamp': sequence,
+                                 'publication_sequence_number': sequence})
+        assert [level for level, _ in reported] == [Diagnostics.ERROR, Diagnostics.WARN]
+        assert reported[0][1].startswith(f'{ODOM}: 1 messages published were never received')
+        assert 'publishers now: none left)' in reported[1][1]
+    finally:
+        node.close_bag()
+        node.destroy_node()
 
 
 @pytest.mark.parametrize('nice', [19, 0])

@@ -101,7 +101,37 @@ def test_realtime_awaits_no_unallocated_and_holds_the_newest_saturation():
     graph.reference(4)
     assert graph.tick() == (4, 'odom 4', 'reference 4', False)
     assert graph.drops == []
-    assert graph.matcher.sizes() == {ODOM: 0, REFERENCE: 0, UNALLOCATED: 0}
+    # An answer to no command sent yet (stamped ahead of tick 4) is unused; of two answers
+    # at one stamp the later one counts.
+    graph.unallocated(9, SATURATED)
+    graph.odom(5)
+    graph.reference(5)
+    assert graph.tick() == (5, 'odom 5', 'reference 5', False)
+    graph.unallocated(5, SATURATED)
+    graph.unallocated(5, FREE)
+    graph.odom(6)
+    graph.reference(6)
+    assert graph.tick() == (6, 'odom 6', 'reference 6', False)
+    graph.unallocated(6, FREE)
+    graph.unallocated(6, SATURATED)
+    graph.odom(7)
+    graph.reference(7)
+    assert graph.tick() == (7, 'odom 7', 'reference 7', True)
+
+
+def test_realtime_failsafe_answers_give_the_flag_after_an_outage():
+    """A saturated last tick before an odom outage; the allocator answers the failsafe
+    wrenches (hover-hold, not saturated): the first tick after the outage is not frozen."""
+    graph = Graph(realtime=True)
+    graph.odom(0)
+    graph.reference(0)
+    assert graph.tick() == (0, 'odom 0', 'reference 0', False)
+    graph.unallocated(0, SATURATED)
+    graph.matcher.failsafe(0)        # the clock stands at tick 0
+    graph.unallocated(0, FREE)       # the allocator's answer to the hover-hold
+    graph.odom(1)
+    graph.reference(1)
+    assert graph.tick() == (1, 'odom 1', 'reference 1', False)
 
 
 def test_a_stale_odom_or_reference_is_refused_with_its_sentence():

@@ -19,9 +19,11 @@ the controller until DDS repaired it (1.4 s of a 2 s run once).
 Refused on arrival, each said in one sentence to `drop(topic, reason)`: an odom or reference
 stamped at or before the tick already answered (stale, or a repeat of that tick), and a
 second odom or reference of a stamp still pending (the first one wins). allocator/unallocated
-is the allocator's answer to the controller's own commands; one that no tick can await (older
-than the tick answered or the failsafe commanded, or a repeat: the first one wins) is
-discarded without a word, since the failsafe's answers repeat while the clock stands.
+is the allocator's answer to the controller's own commands. Lockstep: one that no tick can
+await (older than the tick answered or the failsafe commanded, or a repeat: the first one
+wins) is discarded without a word, since the failsafe's answers repeat while the clock
+stands. Realtime: the newest one gives the flag (a tie: the later one); one stamped after
+every command sent so far answers none and is unused.
 
 Memory is bounded: answering tick t_k discards everything pending older than t_k (a lockstep
 reference left so is said), a failsafe wrench at t (`failsafe`, realtime odom watchdog)
@@ -49,7 +51,8 @@ class Tick:
     odometry: tuple        # (position m world, quaternion wxyz body -> world, velocity m/s
     #                        base_link, omega rad/s base_link), as cdr.decode_odom
     reference: tuple       # reference wire tuple (reference.reference_from_wire's arguments)
-    saturated: bool        # the allocation of the tick answered before saturated (False first)
+    saturated: bool        # lockstep: the allocation of the tick answered before saturated;
+    #                        realtime: the newest allocation received saturated (False first)
 
 
 def seconds(stamp_ns):
@@ -98,7 +101,11 @@ class StampMatcher:
         """An allocator/unallocated arrived: force (3,) N, torque (3,) N m, base_link."""
         if self.realtime:
             newest_ns, _ = self._held
-            if newest_ns is None or stamp_ns >= newest_ns:
+            # an answer to no command sent yet (a foreign writer) would pin the flag: unused
+            sent_ns = max((s for s in (self._answered_ns, self._failsafe_ns) if s is not None),
+                          default=None)
+            if sent_ns is not None and stamp_ns <= sent_ns and (
+                    newest_ns is None or stamp_ns >= newest_ns):   # a tie: the later one
                 self._held = (stamp_ns, is_saturated(np.concatenate((force, torque))))
             return
         floor = max((s for s in (self._answered_ns, self._failsafe_ns) if s is not None),

@@ -45,7 +45,8 @@ Realtime (`mode: realtime`): after the same start gate the plant publishes tick 
 until each input has answered (a matched producer can still be seconds from its first
 message under load, and a short run would fly on zero thrust and wind meanwhile), at most
 `start_timeout_s` (then the inputs still silent are named, ERROR; `abort` exits 1,
-`continue` starts holding zero thrust and wind for them); then it steps with those answers
+`continue` starts holding zero thrust and wind for them, OK once the last of them answers);
+then it steps with those answers
 and a wall-clock timer at control_rate_hz publishes tick k and steps with the newest inputs
 received so far (zero-order hold). The real-time factor counts from that start.
 
@@ -138,6 +139,7 @@ class PlantNode(RoleNode):
         self._created_s = self._gate_report_s = self._started_s = time.monotonic()
         self._complete_since_s = None
         self._awaiting_answers = False   # realtime: tick 0 is out, not every input answered
+        self._silent_at_start = set()    # realtime: inputs started without (continue)
         self._odom_sent_ns = 0
         self._timer = self.wall_timer(GATE_PERIOD_S, self._check_gate)
 
@@ -209,6 +211,12 @@ class PlantNode(RoleNode):
                 self._lockstep_step()
             elif self._awaiting_answers and not self.book.unheard:
                 self._await_first_answers()
+            elif topic in self._silent_at_start:
+                self._silent_at_start.discard(topic)
+                sentence = f'{topic} answered at last (t = {stamp_ns * 1e-9:.3f} s)'
+                self.get_logger().info(sentence)
+                if not self._silent_at_start:
+                    self._diagnostics.report(Diagnostics.OK, sentence)
         return on_message
 
     def _say(self, reports):
@@ -262,6 +270,8 @@ class PlantNode(RoleNode):
 
     def _await_first_answers(self):
         """Realtime: the wall clock starts once every input has answered tick 0."""
+        if not self._awaiting_answers or self.done.done():
+            return
         unheard = self.book.unheard
         now = time.monotonic()
         timeout = self.params['start_timeout_s']
@@ -282,10 +292,12 @@ class PlantNode(RoleNode):
                 return
             self.get_logger().error(f'{sentence}; starting with zero thrust and wind in its '
                                     'place (lost_input_policy continue)')
+            self._silent_at_start = set(unheard)
         else:
             self.get_logger().info(f'every input answered tick 0 in {now - self._started_s:.3f}'
                                    ' s: the wall clock starts')
-        self._started_s = now
+        # This first step flies tick 0's period: the real-time factor counts it.
+        self._started_s = now - self.timing.control_dt_s
         self._advance(*self.book.take_newest())
         if not self.done.done():
             self._timer = self.wall_timer(self.timing.control_dt_s, self._realtime_tick)
