@@ -4,6 +4,7 @@ import itertools
 import os
 from pathlib import Path
 import sys
+import time
 
 import pytest
 import rclpy
@@ -97,3 +98,20 @@ def short_params(tmp_path_factory):
     path = tmp_path_factory.mktemp('params') / 'short.yaml'
     path.write_text('/**:\n  ros__parameters:\n    duration_s: 2.0\n', encoding='utf-8')
     return path
+
+
+PARAMETER_RESEND_S = 2.0   # a parameter request unanswered this long is sent again, s
+
+
+def ask_parameters(executor, client, names, timeout_s):
+    """The GetParameters response of `client` (an AsyncParameterClient whose services are
+    up) for `names`. A request sent before the server's request reader has matched the
+    client is lost (services are volatile; a full suite saw it), so it is sent again every
+    PARAMETER_RESEND_S until one is answered; AssertionError after timeout_s."""
+    deadline = time.monotonic() + timeout_s
+    futures = []
+    while not any(future.done() for future in futures):
+        assert time.monotonic() < deadline, f'{names} got no answer within {timeout_s} s'
+        futures.append(client.get_parameters(names))
+        executor.spin_until_future_complete(futures[-1], timeout_sec=PARAMETER_RESEND_S)
+    return next(future for future in futures if future.done()).result()

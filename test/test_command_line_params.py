@@ -12,6 +12,7 @@ import signal
 import subprocess
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from conftest import ask_parameters
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -89,11 +90,9 @@ def read_back(context, node_name, names, process):
             process.kill()
             raise AssertionError(f'{node_name} never offered its parameter services: '
                                  f'{process.communicate()[0]}')
-        future = client.get_parameters(names)
-        executor.spin_until_future_complete(future, timeout_sec=EXIT_TIMEOUT_S)
-        assert future.done(), f'{node_name}/get_parameters did not answer'
+        answer = ask_parameters(executor, client, names, EXIT_TIMEOUT_S)
         return {name: parameter_value_to_python(value)
-                for name, value in zip(names, future.result().values, strict=True)}
+                for name, value in zip(names, answer.values, strict=True)}
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -12,7 +12,7 @@ import subprocess
 import sys
 import time
 
-from conftest import thread_nice_values
+from conftest import ask_parameters, thread_nice_values
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -484,10 +484,10 @@ def test_parameter_services_answer_while_recording(context, start_recorder, tmp_
     try:
         client = AsyncParameterClient(node, f'{NAMESPACE}/recorder')
         assert client.wait_for_services(timeout_sec=MATCH_TIMEOUT_S), process.communicate()
-        future = client.get_parameters(['bag_path', 'drain_timeout_s'])
-        executor.spin_until_future_complete(future, timeout_sec=EXIT_TIMEOUT_S)
-        assert [value.string_value for value in future.result().values[:1]] == [str(bag_dir)]
-        assert future.result().values[1].double_value == 0.5
+        answer = ask_parameters(executor, client, ['bag_path', 'drain_timeout_s'],
+                                EXIT_TIMEOUT_S)
+        assert [value.string_value for value in answer.values[:1]] == [str(bag_dir)]
+        assert answer.values[1].double_value == 0.5
     finally:
         executor.shutdown()
         node.destroy_node()
