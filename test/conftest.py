@@ -100,18 +100,24 @@ def short_params(tmp_path_factory):
     return path
 
 
-PARAMETER_RESEND_S = 2.0   # a parameter request unanswered this long is sent again, s
+RESEND_S = 2.0   # a service request unanswered this long is sent again, s
+
+
+def answered(executor, send, timeout_s):
+    """The result of the first of the futures `send()` returns that completes: a request sent
+    before the server's request reader has matched the client is lost (services are
+    volatile; a full suite saw it), so it is sent again every RESEND_S (requests here are
+    idempotent); AssertionError after timeout_s."""
+    deadline = time.monotonic() + timeout_s
+    futures = []
+    while not any(future.done() for future in futures):
+        assert time.monotonic() < deadline, f'no answer within {timeout_s} s'
+        futures.append(send())
+        executor.spin_until_future_complete(futures[-1], timeout_sec=RESEND_S)
+    return next(future for future in futures if future.done()).result()
 
 
 def ask_parameters(executor, client, names, timeout_s):
     """The GetParameters response of `client` (an AsyncParameterClient whose services are
-    up) for `names`. A request sent before the server's request reader has matched the
-    client is lost (services are volatile; a full suite saw it), so it is sent again every
-    PARAMETER_RESEND_S until one is answered; AssertionError after timeout_s."""
-    deadline = time.monotonic() + timeout_s
-    futures = []
-    while not any(future.done() for future in futures):
-        assert time.monotonic() < deadline, f'{names} got no answer within {timeout_s} s'
-        futures.append(client.get_parameters(names))
-        executor.spin_until_future_complete(futures[-1], timeout_sec=PARAMETER_RESEND_S)
-    return next(future for future in futures if future.done()).result()
+    up) for `names` (see `answered`)."""
+    return answered(executor, lambda: client.get_parameters(names), timeout_s)

@@ -8,7 +8,7 @@ import subprocess
 import time
 
 from ament_index_python.packages import get_package_prefix
-from conftest import thread_nice_values
+from conftest import answered, thread_nice_values
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -122,17 +122,10 @@ def spin_until(executor, condition, timeout_s=START_TIMEOUT_S):
         executor.spin_once(timeout_sec=0.05)
 
 
-def call(executor, client, request, attempts=3):
-    """The service's response; retried, since a response sent before the client's response
-    reader is matched is lost (requests here are idempotent)."""
+def call(executor, client, request, timeout_s=60.0):
+    """The service's response (conftest.answered: resent until one is answered)."""
     assert client.wait_for_service(timeout_sec=START_TIMEOUT_S)
-    for _ in range(attempts):
-        future = client.call_async(request)
-        executor.spin_until_future_complete(future, timeout_sec=20.0)
-        if future.done():
-            return future.result()
-        client.remove_pending_request(future)
-    raise AssertionError(f'{client.srv_name} did not answer {attempts} requests')
+    return answered(executor, lambda: client.call_async(request), timeout_s)
 
 
 def test_controller_runs_as_ros2_run_does_and_describes_itself(probe, controller):

@@ -102,18 +102,21 @@ class StampMatcher:
         if self.realtime:
             newest_ns, _ = self._held
             # an answer to no command sent yet (a foreign writer) would pin the flag: unused
-            sent_ns = max((s for s in (self._answered_ns, self._failsafe_ns) if s is not None),
-                          default=None)
+            sent_ns = self._commanded_ns()
             if sent_ns is not None and stamp_ns <= sent_ns and (
                     newest_ns is None or stamp_ns >= newest_ns):   # a tie: the later one
                 self._held = (stamp_ns, is_saturated(np.concatenate((force, torque))))
             return
-        floor = max((s for s in (self._answered_ns, self._failsafe_ns) if s is not None),
-                    default=None)
+        floor = self._commanded_ns()
         if (floor is not None and stamp_ns < floor) or stamp_ns in self._saturated:
             return
         self._saturated[stamp_ns] = is_saturated(np.concatenate((force, torque)))
         self._bound(self._saturated, self._topics[2])
+
+    def _commanded_ns(self):
+        """Stamp (ns) of the newest command sent, a tick answered or a failsafe; None before."""
+        return max((s for s in (self._answered_ns, self._failsafe_ns) if s is not None),
+                   default=None)
 
     def failsafe(self, stamp_ns):
         """A failsafe wrench stamped stamp_ns went out (realtime odom watchdog): the next tick

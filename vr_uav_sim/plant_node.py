@@ -168,13 +168,21 @@ class PlantNode(RoleNode):
                 self._start()
             return
         self._complete_since_s = None
+        if self._still_waiting(now, self._created_s, f'waiting for: {"; ".join(missing)}'):
+            return
+        self._fail(f'the lockstep graph was not complete within start_timeout_s = '
+                   f'{self.params["start_timeout_s"]} s; missing: {"; ".join(missing)}')
+
+    def _still_waiting(self, now, since_s, sentence):
+        """True while a wait begun at since_s (monotonic s) is within start_timeout_s (0:
+        forever); says `sentence` every GATE_REPORT_S meanwhile."""
         timeout = self.params['start_timeout_s']
-        if timeout and now - self._created_s > timeout:
-            self._fail(f'the lockstep graph was not complete within start_timeout_s = '
-                       f'{timeout} s; missing: {"; ".join(missing)}')
-        elif now - self._gate_report_s > GATE_REPORT_S:
+        if timeout and now - since_s > timeout:
+            return False
+        if now - self._gate_report_s > GATE_REPORT_S:
             self._gate_report_s = now
-            self.get_logger().info(f'waiting for: {"; ".join(missing)}')
+            self.get_logger().info(sentence)
+        return True
 
     def _start(self):
         self.get_logger().info(f'graph complete: {self.params["mode"]} run of '
@@ -274,18 +282,14 @@ class PlantNode(RoleNode):
             return
         unheard = self.book.unheard
         now = time.monotonic()
-        timeout = self.params['start_timeout_s']
-        if unheard and not (timeout and now - self._started_s > timeout):
-            if now - self._gate_report_s > GATE_REPORT_S:
-                self._gate_report_s = now
-                self.get_logger().info(f'waiting for the first answer to tick 0 on: '
-                                       f'{", ".join(unheard)}')
+        if unheard and self._still_waiting(now, self._started_s, 'waiting for the first answer '
+                                           f'to tick 0 on: {", ".join(unheard)}'):
             return
         self._awaiting_answers = False
         self._timer.cancel()
         if unheard:
             sentence = (f'no answer to tick 0 on {", ".join(unheard)} within start_timeout_s '
-                        f'= {timeout} s')
+                        f'= {self.params["start_timeout_s"]} s')
             self._diagnostics.report(Diagnostics.ERROR, sentence)
             if self.params['lost_input_policy'] == 'abort':
                 self._fail(sentence)
