@@ -209,9 +209,8 @@ def test_realtime_mode_ends_by_itself(tmp_path):
         stamps = [conv.stamp_from_msg(msg.header) for _, msg in messages[topic]]
         repeated = {stamp for stamp in stamps if stamps.count(stamp) > 1}
         assert all(stamp <= last_ns for stamp in stamps) and 0 < len(set(stamps)) <= ticks
-        # the wall clock starts once each plant input has answered tick 0 (realtime readers
-        # are volatile: the controller's may match just after odom 0, and its odom watchdog
-        # then answers it with hover-hold)
+        # the wall clock starts once each plant input has answered tick 0 (a late wind
+        # answer, past odom_timeout_s, lets the controller's odom watchdog answer too)
         if topic.endswith((topics.ACTUATOR_CMD, topics.WIND_WRENCH, topics.WIND_VELOCITY)):
             assert 0 in stamps, topic
         if topic.endswith((topics.WRENCH_CMD, topics.ACTUATOR_CMD, topics.UNALLOCATED)):

@@ -39,16 +39,27 @@ def executable(name):
     return Path(get_package_prefix('vr_uav_control')) / 'lib' / 'vr_uav_control' / name
 
 
-@pytest.fixture
-def controller(domain):
-    """arcfc_node with the base config, no namespace; stopped with SIGINT."""
-    process = subprocess.Popen([str(executable('arcfc_node')), '--ros-args', '--params-file',
-                                str(BASE)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               text=True)
-    yield process
+def start_controller(*overrides):
+    """arcfc_node with the base config and `-p` overrides, no namespace."""
+    return subprocess.Popen(
+        [str(executable('arcfc_node')), '--ros-args', '--params-file', str(BASE),
+         *(arg for override in overrides for arg in ('-p', override))],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stopped(process):
+    """SIGINT, then exit 0 (with its output as the message)."""
     process.send_signal(signal.SIGINT)
     output, _ = process.communicate(timeout=30)
     assert process.returncode == 0, output
+
+
+@pytest.fixture
+def controller(domain):
+    """arcfc_node with the base config, no namespace; stopped with SIGINT."""
+    process = start_controller()
+    yield process
+    stopped(process)
 
 
 @pytest.mark.parametrize(('name', 'override', 'nice'), [
@@ -207,8 +218,42 @@ def test_gains_change_at_run_time_and_bad_gains_are_refused(probe, controller):
     assert_controller_uses(node, executor, {'gains.nu': 7.5})
 
 
-def assert_controller_uses(node, executor, gains):
-    """Tick 0 through the node equals the core with `gains`, and differs without them."""
+def tick_inputs(node):
+    """The probe's odom and reference writers (the graph's QoS)."""
+    return (node.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS),
+            node.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE, LOCKSTEP_QOS))
+
+
+def test_a_realtime_controller_advertises_its_outputs_once_its_inputs_have_writers(probe):
+    """Its volatile odom and reference readers must have matched (their side) before the
+    plant, which waits to see a wrench_cmd writer, sends tick 0; then tick 0 is the core's
+    answer, not the odom watchdog's hover-hold (odom_timeout_s set past the test)."""
+    node, executor = probe
+    process = start_controller('mode:=realtime', 'odom_timeout_s:=600.0')
+    try:
+        subscribed = lambda topic: node.count_subscribers(topic) >= 1  # noqa: E731
+        spin_until(executor, lambda: subscribed('/odom') and subscribed('/reference')
+                   and subscribed('/allocator/unallocated'))
+        # Advertised eagerly, wrench_cmd would have been made before these readers; a second
+        # of discovery would see it.
+        spin_for(executor, 1.0)
+        assert node.count_publishers('/wrench_cmd') == 0, 'no writers yet'
+        odom_pub = node.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS)
+        spin_until(executor, lambda: odom_pub.get_subscription_count() >= 1)
+        spin_for(executor, 1.0)
+        assert node.count_publishers('/wrench_cmd') == 0, 'an odom writer only'
+        reference_pub = node.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE,
+                                              LOCKSTEP_QOS)
+        spin_until(executor, lambda: node.count_publishers('/wrench_cmd') >= 1
+                   and reference_pub.get_subscription_count() >= 1)
+        assert_controller_uses(node, executor, {}, (odom_pub, reference_pub))
+    finally:
+        stopped(process)
+
+
+def assert_controller_uses(node, executor, gains, writers=None):
+    """Tick 0 through the node equals the core with `gains` (and differs without them, if
+    any), sent on `writers` (odom, reference; default: new ones)."""
     stamp_ns = 0
     odometry = (np.array([0.3, -0.2, 0.1]), quaternion_from_euler([0.05, -0.02, 0.3]),
                 np.array([0.2, 0.1, -0.1]), np.array([0.01, 0.02, -0.03]))
@@ -216,9 +261,7 @@ def assert_controller_uses(node, executor, gains):
             np.zeros(3), np.zeros(3))
     wrenches = []
     node.create_subscription(WrenchStamped, topics.WRENCH_CMD, wrenches.append, LOCKSTEP_QOS)
-    odom_pub = node.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS)
-    reference_pub = node.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE,
-                                          LOCKSTEP_QOS)
+    odom_pub, reference_pub = writers or tick_inputs(node)
     odom_pub.publish(conv.odom_to_msg(stamp_ns, *odometry))
     reference_pub.publish(conv.reference_to_msg(stamp_ns, *wire))
     spin_until(executor, lambda: wrenches)
@@ -231,4 +274,5 @@ def assert_controller_uses(node, executor, gains):
     assert stamp == stamp_ns
     np.testing.assert_array_equal(np.concatenate((force, torque)), np.concatenate(
         (expected.force_body_n, expected.torque_body_nm)))
-    assert not np.array_equal(force, unchanged.force_body_n)
+    if gains:
+        assert not np.array_equal(force, unchanged.force_body_n)

@@ -9,9 +9,11 @@ then controller/eta_hat (the estimate used this tick) and controller/constraint_
 by stamp, never "latest" (stamp_match.StampMatcher: a stale or repeated odom or reference is
 refused and said, as a malformed message is, on the log and on /diagnostics 'controller:
 wire'). In realtime mode the inputs are volatile (a restarted controller is not handed a
-transient-local backlog), the newest complete tick runs, older ones are dropped (a
-controller that fell behind does not stay behind), and no tick waits for an unallocated:
-the newest one received gives the saturation (a lost one does not stall the controller).
+transient-local backlog; the outputs are advertised only once the odom and reference readers
+have matched a writer, so tick 0 is not lost to them), the newest complete tick runs, older
+ones are dropped (a controller that fell behind does not stay behind), and no tick waits for
+an unallocated: the newest one received gives the saturation (a lost one does not stall the
+controller).
 
 Gains (`gains.*`) change at run time through the standard parameter services: a candidate
 ControllerGains is built in the on-set callback (refused with the ControlError sentence) and
@@ -45,7 +47,14 @@ from vr_uav_control.scenario import build_supervised_controller
 from vr_uav_control.stamp_match import StampMatcher
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py.params_file import nest
-from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
+from vr_uav_msgs_py.ros_node import (
+    GATE_POLL_S,
+    LOCKSTEP_QOS,
+    Diagnostics,
+    RoleNode,
+    publish_description,
+    run,
+)
 from vr_uav_msgs_py.ros_params import declare_parameters, plain
 from vr_uav_sim.builders import timing
 
@@ -66,16 +75,10 @@ class ControllerNode(RoleNode):
         # Refused and unanswered inputs are counted and said as malformed ones are.
         self._matcher = StampMatcher(realtime, self.wire.drop, topics.ODOM, topics.REFERENCE,
                                      topics.UNALLOCATED)
-        self._wrench_pub = self.create_publisher(WrenchStamped, topics.WRENCH_CMD, LOCKSTEP_QOS)
-        self._eta_pub = self.create_publisher(Float64, topics.ETA_HAT, LOCKSTEP_QOS)
-        self._lambda_pub = self.create_publisher(Float64MultiArray, topics.CONSTRAINT_ERROR,
-                                                 LOCKSTEP_QOS)
+        self._wrench_pub = self._eta_pub = self._lambda_pub = None   # _advertise
         self.add_on_set_parameters_callback(self._check_gains)
         self.add_post_set_parameters_callback(self._apply_gains)
         self._description_pub = publish_description(self, self.ROLE, self.params)
-        self.gate_outputs({topics.WRENCH_CMD: self._wrench_pub, topics.ETA_HAT: self._eta_pub,
-                           topics.CONSTRAINT_ERROR: self._lambda_pub},
-                          self.params['wait_for_recorder'], self._update)
         self._diagnostics = {name: Diagnostics(self, f'controller: {name}')
                              for name in ('reference', 'fault', 'odom')}
         self._odom_watchdog = Watchdog(self.params['odom_timeout_s'])
@@ -88,12 +91,43 @@ class ControllerNode(RoleNode):
         # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr); one
         # that does not decode is dropped and said (RoleNode.subscribe_raw). A non-finite
         # odom decodes: the supervisor answers it with hover-hold.
-        self.subscribe_raw(Odometry, topics.ODOM, cdr.decode_odom, self._on_odom, inputs_qos)
-        self.subscribe_raw(MultiDOFJointTrajectory, topics.REFERENCE, cdr.decode_reference,
-                           self._on_reference, inputs_qos)
+        self._tick_inputs = (
+            self.subscribe_raw(Odometry, topics.ODOM, cdr.decode_odom, self._on_odom,
+                               inputs_qos),
+            self.subscribe_raw(MultiDOFJointTrajectory, topics.REFERENCE, cdr.decode_reference,
+                               self._on_reference, inputs_qos))
         self.subscribe_raw(WrenchStamped, topics.UNALLOCATED,
                            functools.partial(cdr.decode_wrench, topic=topics.UNALLOCATED),
                            self._on_unallocated, inputs_qos)
+        if realtime:
+            self._advertise_timer = self.wall_timer(GATE_POLL_S, self._advertise_once_matched)
+        else:
+            self._advertise()
+
+    def _advertise(self):
+        """Create the outputs; the first tick waits until they match their readers."""
+        self._wrench_pub = self.create_publisher(WrenchStamped, topics.WRENCH_CMD, LOCKSTEP_QOS)
+        self._eta_pub = self.create_publisher(Float64, topics.ETA_HAT, LOCKSTEP_QOS)
+        self._lambda_pub = self.create_publisher(Float64MultiArray, topics.CONSTRAINT_ERROR,
+                                                 LOCKSTEP_QOS)
+        self.gate_outputs({topics.WRENCH_CMD: self._wrench_pub, topics.ETA_HAT: self._eta_pub,
+                           topics.CONSTRAINT_ERROR: self._lambda_pub},
+                          self.params['wait_for_recorder'], self._update)
+
+    def _advertise_once_matched(self):
+        """Realtime: advertise the outputs once the odom and reference readers have each
+        matched a writer, reader side.
+
+        These readers are volatile. DDS matching is not symmetric: the plant's odom writer can
+        have matched this reader (the plant's start gate counts that) while this reader has
+        not matched the writer yet, and then tick 0 is lost to it and waits for the odom
+        watchdog (odom_timeout_s). The plant's start gate also waits until it sees a
+        wrench_cmd writer, so advertising wrench_cmd only now puts the reader's match before
+        tick 0.
+        """
+        if all(reader.get_publisher_count() >= 1 for reader in self._tick_inputs):
+            self._advertise_timer.cancel()
+            self._advertise()
 
     def _on_odom(self, stamp_ns, *odometry):
         self._odom_watchdog.feed(time.monotonic())
@@ -171,8 +205,9 @@ class ControllerNode(RoleNode):
                      f'odom_timeout_s = {self._odom_watchdog.timeout_s} s): hover-hold '
                      'commanded', None)
         force, torque = self.supervisor.failsafe_wrench
-        self._wrench_pub.publish(cdr.encode_wrench(stamp_ns, force, torque,
-                                                    topics.BODY_FRAME))
+        if self._wrench_pub is not None:    # None: not advertised yet, nobody to hear it
+            self._wrench_pub.publish(cdr.encode_wrench(stamp_ns, force, torque,
+                                                        topics.BODY_FRAME))
 
     def _gain_changes(self, parameters):
         return {p.name: plain(p.value) for p in parameters if p.name.startswith(GAINS)}
