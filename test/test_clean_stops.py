@@ -30,10 +30,12 @@ from std_msgs.msg import String
 
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import METADATA_FILE, BagReader, BagWriter
+from vr_uav_msgs_py.ros_node import TEARDOWN_DEADLINE_S
 
 BASE = SOURCE_ROOT / 'config' / 'vr_uav.yaml'
 START_TIMEOUT_S = 120.0   # a batch of processes importing scipy at once on two cores
 EXIT_TIMEOUT_S = 60.0     # generous: the recorder drains; a stop normally takes < 1 s
+STACKS_AFTER_S = TEARDOWN_DEADLINE_S - 5.0   # a stop still running then: gdb's stacks
 INT, TERM = signal.SIGINT, signal.SIGTERM
 ROLE_MODULES = {'arcfc_node': 'vr_uav_control.arcfc_node', 'plant_node': 'vr_uav_sim.plant_node',
                 'wind_node': 'vr_uav_sim.wind_node',
@@ -198,12 +200,18 @@ def stop_all(runs, plans):
         thread.start()
     for thread in threads:
         thread.join()
+    # A teardown that hangs ends the process itself at TEARDOWN_DEADLINE_S (exit 1, its
+    # Python stacks); gdb's C++ stacks must be taken before that.
     for run in runs:
+        try:
+            run.process.wait(timeout=STACKS_AFTER_S)
+            continue
+        except subprocess.TimeoutExpired:
+            print(f'{run.label} has not exited after {STACKS_AFTER_S} s; its threads:\n'
+                  f'{native_stacks(run.process.pid)}', file=sys.stderr)
         try:
             run.process.wait(timeout=EXIT_TIMEOUT_S)
         except subprocess.TimeoutExpired:
-            print(f'{run.label} did not exit within {EXIT_TIMEOUT_S} s; its threads:\n'
-                  f'{native_stacks(run.process.pid)}', file=sys.stderr)
             os.killpg(run.process.pid, signal.SIGKILL)
             run.process.wait()
 
@@ -340,3 +348,24 @@ def test_a_node_whose_configuration_fails_exits_2_with_one_sentence(child_env):
     assert output.strip().splitlines() == [output.strip()]
     assert output.startswith('[FATAL]') and output.strip().endswith(
         "controller must be one of arcfc, cfc, smc (got 'nope')"), output
+
+
+# What is left of a process after its work, blocked in C code that holds the GIL (as rclpy's
+# destroy_node does): ctypes.PyDLL calls keep the GIL, so no Python thread could end it.
+HANGING_TEARDOWN = """
+import ctypes, sys
+from vr_uav_msgs_py.ros_node import teardown_deadline
+teardown_deadline(float(sys.argv[1]))
+ctypes.PyDLL(None).sleep(int(sys.argv[2]))
+"""
+
+
+def test_a_teardown_that_hangs_holding_the_gil_ends_at_its_deadline():
+    """Exit 1 with every thread's stack at the deadline (0.5 s), not at the end of the 60 s
+    block (then exit 0): the README's bound on the rare rmw teardown hang."""
+    done = subprocess.run([sys.executable, '-c', HANGING_TEARDOWN, '0.5', '60'],
+                          capture_output=True, text=True, timeout=EXIT_TIMEOUT_S,
+                          cwd=SOURCE_ROOT, check=False)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.startswith('Timeout (0:00:00.500000)!\n'), done.stderr
+    assert '(most recent call first):\n  File "<string>", line 5 in <module>' in done.stderr

@@ -50,7 +50,9 @@ def harness(tmp_path):
         return graph, probe
 
     yield make
-    for thing in made:
+    # The probe first, while its peers live: a probe's destroy_node right after its peers
+    # were SIGKILLed crashed the test process once (README Known limitations).
+    for thing in reversed(made):
         thing.close()
 
 

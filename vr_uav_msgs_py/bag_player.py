@@ -45,7 +45,7 @@ from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import METADATA_FILE, BagReader
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.msg_definitions import message_class
-from vr_uav_msgs_py.ros_node import STOP
+from vr_uav_msgs_py.ros_node import STOP, teardown_deadline
 
 NODE_NAME = 'bag_player'
 POLL_S = 0.01           # s, how often the subscriber wait looks at the match counts
@@ -226,6 +226,7 @@ def main(args=None):
         print(f'{NODE_NAME}: {error}', file=sys.stderr)
         return 2
     finally:
+        teardown_deadline()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -67,6 +67,7 @@ from vr_uav_msgs_py.ros_node import (
     StopSignals,
     lower_thread_priority,
     publish_description,
+    teardown_deadline,
 )
 from vr_uav_msgs_py.ros_params import (
     command_line_arguments,
@@ -399,6 +400,8 @@ def main(args=None):
     finally:
         if node is not None:
             node.close_bag()
+        teardown_deadline()     # the bag is closed: what is left can only hang
+        if node is not None:
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown()

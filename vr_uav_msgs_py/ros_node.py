@@ -44,7 +44,9 @@ LOCKSTEP_QOS = QoSProfile(history=topics.LOCKSTEP_QOS.history, depth=topics.LOCK
 SIM_CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
 SPIN_SLICE_S = 0.1     # wall time of one executor slice (shutdown is seen this often), s
-STOP_STACKS_AFTER_S = 20.0   # a stop still running this long (wall) dumps all stacks, s
+# A teardown (destroy_node, context shutdown, exit) still running this long (wall) prints
+# every thread's stack and ends the process with exit code 1 (teardown_deadline), s.
+TEARDOWN_DEADLINE_S = 20.0
 WRITER_CHECK_S = 1.0   # wall time between two looks for foreign writers, s
 
 
@@ -281,9 +283,6 @@ class RoleNode(Node):
             executor.shutdown()     # waits for a running callback; unhooks every entity
         if STOP.requested:
             self.get_logger().info(f'stopping on {STOP.first.name}')
-            # A stop that hangs (README Known limitations: seen twice, never reproduced) prints
-            # every thread's stack on stderr instead of leaving nothing to read.
-            faulthandler.dump_traceback_later(STOP_STACKS_AFTER_S, exit=False)
 
 
 class StopSignals:
@@ -331,6 +330,19 @@ class StopSignals:
 STOP = StopSignals()
 
 
+def teardown_deadline(seconds=TEARDOWN_DEADLINE_S):
+    """Bound the rest of the process (destroy_node, context shutdown, exit) to `seconds` of
+    wall time: past it, every thread's Python stack goes to stderr after faulthandler's
+    'Timeout (h:mm:ss)!' line, and the process exits with code 1. Call it once the node's
+    work is done (its outputs closed), so that nothing recorded can be lost.
+
+    rclpy's Node.destroy_node can hang in rmw_fastrtps' teardown of the DDS participant (seen
+    3 times in thousands of stops: README Known limitations), and it holds the GIL there, so
+    no Python thread could end the wait; faulthandler's watchdog is a C thread.
+    """
+    faulthandler.dump_traceback_later(seconds, exit=True)
+
+
 def run(node_class, args=None):
     """The Jazzy main(): 0 when done or stopped by SIGINT/SIGTERM, node.exit_code if it set
     one, 2 for a bad config.
@@ -366,6 +378,7 @@ def run(node_class, args=None):
     except ExternalShutdownException:
         exit_code = 0
     finally:
+        teardown_deadline()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
