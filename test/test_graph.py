@@ -185,9 +185,9 @@ def test_realtime_mode_ends_by_itself(tmp_path):
     machine's load (a backlog left when the plant ends is dropped), so only the plant's own
     topics are counted exactly. Once the plant has stopped, the controller's and allocator's
     stale-input watchdogs command hover-hold until the bring-up stops them: those extra
-    wrench_cmd / actuator_cmd messages carry the last tick's stamp and m g. The same happens
-    at stamp 0 when the plant waits more than odom_timeout_s for the first answers to tick 0
-    (the wall clock starts only then)."""
+    wrench_cmd / actuator_cmd messages carry the last tick's stamp and m g. Not at stamp 0:
+    while the plant holds tick 0 for the first answers (the wall clock starts only then) the
+    watchdogs are not armed yet (safety.Watchdog)."""
     short = tmp_path / 'short.yaml'
     short.write_text('/**:\n  ros__parameters:\n    duration_s: 2.0\n', encoding='utf-8')
     run_dir = tmp_path / 'realtime'
@@ -209,13 +209,12 @@ def test_realtime_mode_ends_by_itself(tmp_path):
         stamps = [conv.stamp_from_msg(msg.header) for _, msg in messages[topic]]
         repeated = {stamp for stamp in stamps if stamps.count(stamp) > 1}
         assert all(stamp <= last_ns for stamp in stamps) and 0 < len(set(stamps)) <= ticks
-        # the wall clock starts once each plant input has answered tick 0 (a late wind
-        # answer, past odom_timeout_s, lets the controller's odom watchdog answer too)
+        # the wall clock starts once each plant input has answered tick 0
         if topic.endswith((topics.ACTUATOR_CMD, topics.WIND_WRENCH, topics.WIND_VELOCITY)):
             assert 0 in stamps, topic
         if topic.endswith((topics.WRENCH_CMD, topics.ACTUATOR_CMD, topics.UNALLOCATED)):
-            # the watchdogs' hover-hold while the plant waits at tick 0 or after it stopped
-            assert repeated <= {0, last_ns}
+            # the watchdogs' hover-hold after the plant stopped
+            assert repeated <= {last_ns}, topic
         else:
             assert not repeated, topic
         # at each repeated stamp one message is the tick's own answer (a backlog can make the

@@ -156,8 +156,17 @@ def test_divergence_limits_are_validated_and_zero_means_off(params):
 def test_watchdog_and_rate_limit():
     dog = Watchdog(0.5)
     assert not dog.expired(100.0)              # never fed: start-up is not a fault
-    dog.feed(100.0)
-    assert not dog.expired(100.5) and dog.expired(100.51)
+    dog.feed(100.0, 0)
+    dog.feed(100.2, 0)                         # tick 0 again (a hover-hold answer)
+    assert not dog.expired(102.0)              # the first stamp only: the graph starting
+    dog.feed(102.0, 4_000_000)                 # armed at the first later stamp
+    assert not dog.expired(102.5) and dog.expired(102.51)
+    dog.feed(103.0, 4_000_000)                 # armed, a repeated stamp feeds it too
+    assert not dog.expired(103.5) and dog.expired(103.51)
+    restarted = Watchdog(0.5)                  # a node started mid-run: arms at its 2nd
+    restarted.feed(10.0, 7_000_000_000)
+    restarted.feed(10.004, 7_004_000_000)
+    assert restarted.expired(10.505)
     limit = RateLimit(3)
     assert [limit.allow(t) for t in (0.0, 0.1, 0.2, 0.3, 0.99, 1.05)] == [
         True, True, True, False, False, True]

@@ -12,8 +12,10 @@ starts (and OK when it clears).
 
 In realtime mode a wall-clock watchdog publishes the same hover-hold at the control rate,
 stamped with the latest /clock, once no wrench_cmd has come for wrench_timeout_s
-('allocator: wrench_cmd stale' ERROR), until wrench_cmd returns (OK). In lockstep the plant
-judges lost inputs (plant_node: lost_input_policy).
+('allocator: wrench_cmd stale' ERROR), until wrench_cmd returns (OK); it arms at the first
+wrench_cmd stamped after the first one (safety.Watchdog: the plant's hold of tick 0 at the
+start is not an outage). In lockstep the plant judges lost inputs (plant_node:
+lost_input_policy).
 """
 import sys
 import time
@@ -76,7 +78,7 @@ class AllocatorNode(RoleNode):
                                f'{self._answered_ns * 1e-9:.3f} s)')
                 return
             self._answered_ns = stamp_ns
-        self._watchdog.feed(time.monotonic())
+        self._watchdog.feed(time.monotonic(), stamp_ns)
         if self._stale:
             self._stale = False
             self.get_logger().info('wrench_cmd is back')

@@ -26,7 +26,8 @@ get one log sentence and a /diagnostics entry ('controller: reference' WARN, 'co
 fault' ERROR; OK when it clears); the failsafe wrench is hover-hold, body force (0, 0, m g),
 so every published value is finite. In realtime mode a wall-clock watchdog commands the
 same hover-hold at the control rate when no odom has come for odom_timeout_s ('controller:
-odom' ERROR) until odom returns.
+odom' ERROR) until odom returns; it arms at the first odom stamped after the first one
+(safety.Watchdog: the plant's hold of tick 0 at the start is not an outage).
 """
 import functools
 import sys
@@ -130,7 +131,7 @@ class ControllerNode(RoleNode):
             self._advertise()
 
     def _on_odom(self, stamp_ns, *odometry):
-        self._odom_watchdog.feed(time.monotonic())
+        self._odom_watchdog.feed(time.monotonic(), stamp_ns)
         self._report('odom', None, 'odom is back')
         self._matcher.odom(stamp_ns, *odometry)
         self._update()

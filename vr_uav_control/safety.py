@@ -150,15 +150,23 @@ class ReferenceGuard:
 class Watchdog:
     """Wall-clock freshness of one input: expired once `timeout_s` passed since the last feed.
 
-    Unfed (nothing has arrived yet) it never expires: start-up is not a fault.
+    It arms at the first message stamped after the first stamp fed; before that it never
+    expires: start-up is not a fault. A realtime plant holds tick 0 until every input has
+    answered it (plant_node), so the wait after the first stamp is the graph starting, not an
+    outage (a late wind answer once made both watchdogs command hover-hold at tick 0).
     """
 
     def __init__(self, timeout_s):
         self.timeout_s = timeout_s
-        self.last_s = None
+        self.last_s = None          # wall s of the last feed once armed; None before
+        self._first_ns = None       # the first stamp fed, ns
 
-    def feed(self, now_s):
-        self.last_s = now_s
+    def feed(self, now_s, stamp_ns):
+        """A message stamped stamp_ns (ns, sim time) arrived at now_s (wall s)."""
+        if self._first_ns is None:
+            self._first_ns = stamp_ns
+        if self.last_s is not None or stamp_ns > self._first_ns:
+            self.last_s = now_s
 
     def expired(self, now_s):
         return self.last_s is not None and now_s - self.last_s > self.timeout_s

@@ -218,7 +218,7 @@ class PlantNode(RoleNode):
             if self.book.lockstep:
                 self._lockstep_step()
             elif self._awaiting_answers and not self.book.unheard:
-                self._await_first_answers()
+                self._await_first_answers(last=topic)
             elif topic in self._silent_at_start:
                 self._silent_at_start.discard(topic)
                 sentence = f'{topic} answered at last (t = {stamp_ns * 1e-9:.3f} s)'
@@ -276,8 +276,9 @@ class PlantNode(RoleNode):
         if not self.done.done():
             self._publish_tick()
 
-    def _await_first_answers(self):
-        """Realtime: the wall clock starts once every input has answered tick 0."""
+    def _await_first_answers(self, last=None):
+        """Realtime: the wall clock starts once every input has answered tick 0 (`last`:
+        the input whose answer completed them)."""
         if not self._awaiting_answers or self.done.done():
             return
         unheard = self.book.unheard
@@ -298,8 +299,9 @@ class PlantNode(RoleNode):
                                     'place (lost_input_policy continue)')
             self._silent_at_start = set(unheard)
         else:
+            which = f' (the last: {last})' if last else ''
             self.get_logger().info(f'every input answered tick 0 in {now - self._started_s:.3f}'
-                                   ' s: the wall clock starts')
+                                   f' s{which}: the wall clock starts')
         # This first step flies tick 0's period: the real-time factor counts it.
         self._started_s = now - self.timing.control_dt_s
         self._advance(*self.book.take_newest())
