@@ -121,10 +121,10 @@ class ControllerNode(RoleNode):
 
         These readers are volatile. DDS matching is not symmetric: the plant's odom writer can
         have matched this reader (the plant's start gate counts that) while this reader has
-        not matched the writer yet, and then tick 0 is lost to it and waits for the odom
-        watchdog (odom_timeout_s). The plant's start gate also waits until it sees a
-        wrench_cmd writer, so advertising wrench_cmd only now puts the reader's match before
-        tick 0.
+        not matched the writer yet, and then tick 0 is lost to it (a volatile reader is not
+        handed what it missed), while the plant holds tick 0 until every input has answered
+        it (start_timeout_s). The plant's start gate also waits until it sees a wrench_cmd
+        writer, so advertising wrench_cmd only now puts the reader's match before tick 0.
         """
         if all(reader.get_publisher_count() >= 1 for reader in self._tick_inputs):
             self._advertise_timer.cancel()
