@@ -5,12 +5,11 @@ import numpy as np
 import pytest
 
 from vr_uav_sim.aero import DragParams, drag_wrench
+from vr_uav_sim.dryden import DrydenParams, DrydenTurbulence
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.wind import (
     CompositeWind,
     ConstantWind,
-    DrydenParams,
-    DrydenTurbulence,
     GustParams,
     NoWind,
     OneMinusCosineGust,

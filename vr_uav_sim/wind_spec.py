@@ -7,13 +7,12 @@ from dataclasses import fields, replace
 
 import numpy as np
 
+from vr_uav_sim.dryden import DrydenParams, DrydenTurbulence
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.vehicle import require_vector3
 from vr_uav_sim.wind import (
     CompositeWind,
     ConstantWind,
-    DrydenParams,
-    DrydenTurbulence,
     GustParams,
     NoWind,
     OneMinusCosineGust,
