@@ -218,12 +218,6 @@ def test_gains_change_at_run_time_and_bad_gains_are_refused(probe, controller):
     assert_controller_uses(node, executor, {'gains.nu': 7.5})
 
 
-def tick_inputs(node):
-    """The probe's odom and reference writers (the graph's QoS)."""
-    return (node.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS),
-            node.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE, LOCKSTEP_QOS))
-
-
 def test_a_realtime_controller_advertises_its_outputs_once_its_inputs_have_writers(probe):
     """Its volatile odom and reference readers must have matched (their side) before the
     plant, which waits to see a wrench_cmd writer, sends tick 0; then tick 0 is the core's
@@ -261,7 +255,9 @@ def assert_controller_uses(node, executor, gains, writers=None):
             np.zeros(3), np.zeros(3))
     wrenches = []
     node.create_subscription(WrenchStamped, topics.WRENCH_CMD, wrenches.append, LOCKSTEP_QOS)
-    odom_pub, reference_pub = writers or tick_inputs(node)
+    odom_pub, reference_pub = writers or (
+        node.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS),
+        node.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE, LOCKSTEP_QOS))
     odom_pub.publish(conv.odom_to_msg(stamp_ns, *odometry))
     reference_pub.publish(conv.reference_to_msg(stamp_ns, *wire))
     spin_until(executor, lambda: wrenches)

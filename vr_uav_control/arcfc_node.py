@@ -48,14 +48,7 @@ from vr_uav_control.scenario import build_supervised_controller
 from vr_uav_control.stamp_match import StampMatcher
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py.params_file import nest
-from vr_uav_msgs_py.ros_node import (
-    GATE_POLL_S,
-    LOCKSTEP_QOS,
-    Diagnostics,
-    RoleNode,
-    publish_description,
-    run,
-)
+from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
 from vr_uav_msgs_py.ros_params import declare_parameters, plain
 from vr_uav_sim.builders import timing
 
@@ -101,7 +94,7 @@ class ControllerNode(RoleNode):
                            functools.partial(cdr.decode_wrench, topic=topics.UNALLOCATED),
                            self._on_unallocated, inputs_qos)
         if realtime:
-            self._advertise_timer = self.wall_timer(GATE_POLL_S, self._advertise_once_matched)
+            self.once(self._inputs_have_writers, self._advertise)
         else:
             self._advertise()
 
@@ -115,8 +108,8 @@ class ControllerNode(RoleNode):
                            topics.CONSTRAINT_ERROR: self._lambda_pub},
                           self.params['wait_for_recorder'], self._update)
 
-    def _advertise_once_matched(self):
-        """Realtime: advertise the outputs once the odom and reference readers have each
+    def _inputs_have_writers(self):
+        """Realtime: the outputs are advertised once the odom and reference readers have each
         matched a writer, reader side.
 
         These readers are volatile. DDS matching is not symmetric: the plant's odom writer can
@@ -126,9 +119,7 @@ class ControllerNode(RoleNode):
         it (start_timeout_s). The plant's start gate also waits until it sees a wrench_cmd
         writer, so advertising wrench_cmd only now puts the reader's match before tick 0.
         """
-        if all(reader.get_publisher_count() >= 1 for reader in self._tick_inputs):
-            self._advertise_timer.cancel()
-            self._advertise()
+        return all(reader.get_publisher_count() >= 1 for reader in self._tick_inputs)
 
     def _on_odom(self, stamp_ns, *odometry):
         self._odom_watchdog.feed(time.monotonic(), stamp_ns)

@@ -42,7 +42,7 @@ LOCKSTEP_QOS = QoSProfile(history=topics.LOCKSTEP_QOS.history, depth=topics.LOCK
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # What a node that only needs the sim time takes /clock with: rclpy's TimeSource profile.
 SIM_CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-GATE_POLL_S = 0.02     # wall-clock poll of the output gate, s
+GATE_POLL_S = 0.02     # wall-clock poll of the output gate (RoleNode.once), s
 SPIN_SLICE_S = 0.1     # wall time of one executor slice (shutdown is seen this often), s
 # A teardown (destroy_node, context shutdown, exit) still running this long (wall) prints
 # every thread's stack and ends the process with exit code 1 (teardown_deadline), s.
@@ -232,17 +232,25 @@ class RoleNode(Node):
 
     def gate_outputs(self, publishers, with_recorder, on_open):
         """Open the output gate once publishers {relative topic: Publisher} have matched their
-        expected readers, then call on_open(); polled on the wall clock until then."""
-        self._gated = [(publisher, expected_readers(topic, with_recorder))
-                       for topic, publisher in publishers.items()]
-        self._on_open = on_open
-        self._gate_timer = self.wall_timer(GATE_POLL_S, self._poll_outputs)
+        expected readers, then call on_open()."""
+        gated = [(publisher, expected_readers(topic, with_recorder))
+                 for topic, publisher in publishers.items()]
 
-    def _poll_outputs(self):
-        if all(publisher.get_subscription_count() >= count for publisher, count in self._gated):
-            self._gate_timer.cancel()
+        def opened():
             self.outputs_matched = True
-            self._on_open()
+            on_open()
+
+        self.once(lambda: all(publisher.get_subscription_count() >= count
+                              for publisher, count in gated), opened)
+
+    def once(self, condition, then):
+        """Call then() once condition() holds, polled every GATE_POLL_S on the wall clock."""
+        def poll():
+            if condition():
+                timer.cancel()
+                then()
+
+        timer = self.wall_timer(GATE_POLL_S, poll)
 
     def wall_timer(self, period_s, callback):
         """A timer on the steady wall clock (watchdogs, gates, pacing), not on sim time."""

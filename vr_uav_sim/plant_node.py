@@ -277,8 +277,9 @@ class PlantNode(RoleNode):
             self._publish_tick()
 
     def _await_first_answers(self, last=None):
-        """Realtime: the wall clock starts once every input has answered tick 0 (`last`:
-        the input whose answer completed them)."""
+        """Realtime: the wall clock starts once every input has answered tick 0: polled
+        (the timeout), and called by the receiver with `last`, the input whose answer
+        completed them (every answer comes through it, so the poll never finds them all)."""
         if not self._awaiting_answers or self.done.done():
             return
         unheard = self.book.unheard
@@ -299,9 +300,8 @@ class PlantNode(RoleNode):
                                     'place (lost_input_policy continue)')
             self._silent_at_start = set(unheard)
         else:
-            which = f' (the last: {last})' if last else ''
             self.get_logger().info(f'every input answered tick 0 in {now - self._started_s:.3f}'
-                                   f' s{which}: the wall clock starts')
+                                   f' s (the last: {last}): the wall clock starts')
         # This first step flies tick 0's period: the real-time factor counts it.
         self._started_s = now - self.timing.control_dt_s
         self._advance(*self.book.take_newest())
