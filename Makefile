@@ -1,4 +1,5 @@
 # Two commands for a fresh machine: `make demo` and `make test`. Both build .venv first.
+# `make docs` builds doc/ (Sphinx + MyST, warnings are errors) into build/doc/html.
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -14,7 +15,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 SOURCES := $(shell find vr_uav_control vr_uav_sim vr_uav_msgs_py config launch -type f \
              -not -name '*.pyc' 2>/dev/null) setup.py setup.cfg package.xml
 
-.PHONY: setup install demo test lint bench clean
+.PHONY: setup install demo test docs lint bench clean
 
 setup: $(VENV)/.deps
 
@@ -22,7 +23,7 @@ setup: $(VENV)/.deps
 $(VENV)/.deps: setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade 'pip>=24' 'setuptools>=69' wheel
-	$(PY) -m pip install -q '.[test]'
+	$(PY) -m pip install -q '.[test,docs]'
 	touch $@
 
 install: $(VENV)/.installed
@@ -38,6 +39,12 @@ demo: install
 test: install
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q test
+
+# -W: every warning is an error; -n: nitpicky (every cross-reference must resolve). The parameter
+# page is checked against vr_uav_msgs_py/parameters.py while it builds (doc/_ext).
+docs: install
+	rm -rf build/doc
+	$(PY) -m sphinx -W -n --keep-going -b html doc build/doc/html
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -87,6 +87,8 @@ setup(
     extras_require={
         # vr_uav_campaign --scheduler: the client and every worker host (test: a LocalCluster).
         'dask': ['dask[distributed]>=2024.8'],
+        # `make docs`: the Sphinx + MyST toolchain of doc/ (rosdoc2 layout).
+        'docs': ['sphinx>=7.2', 'myst-parser>=2.0'],
         'test': ['pytest>=8.0', 'hypothesis>=6.100', 'ruff>=0.5', 'rosbags>=0.10',
                  'dask[distributed]>=2024.8'],
     },
