@@ -1,6 +1,6 @@
 """Wind-scale sweep of paper_6_3: RMS errors of ARCFC, CFC and SMC, and where SMC and ARCFC
 cross. Runs the offline runner (bags + metrics.json, the same code as every run) in two
-processes and prints Markdown tables for the README.
+processes and prints Markdown tables for doc/results.md.
 
     .venv/bin/python bench/wind_sweep.py [--scales 0.5 1 2 3] [--rates 250 1000]
 """

@@ -115,7 +115,7 @@ def report_text(runs, metrics_list, drawn, skipped):
                   [(run.label, metrics) for run, metrics in zip(runs, metrics_list, strict=True)]),
               '',
               'Errors are odometry minus reference at equal stamps over the whole run; '
-              'see README "metrics.json".', '', '## Figures', '']
+              'see doc/bags.md "metrics.json".', '', '## Figures', '']
     for file_name, caption in drawn:
         lines += [f'![{caption}]({file_name})', '', f'*{caption}.*', '']
     if skipped:

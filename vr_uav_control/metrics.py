@@ -1,7 +1,7 @@
 """Run metrics (metrics.json) computed from a FlightLog, i.e. from any bag of this project.
 
 Errors are odom minus reference at equal stamps, over the whole run; attitude errors are
-wrapped Euler differences in degrees. See README "metrics.json" for every key. They are of
+wrapped Euler differences in degrees. See doc/bags.md "metrics.json" for every key. They are of
 the graph's own messages only: `skipped_messages` counts, per topic and reason, the foreign or
 malformed ones the bag also holds (flight_log).
 """
@@ -107,7 +107,7 @@ def _rms(values):
 
 
 def finite_or_none(metrics):
-    """JSON has no NaN: replace non-finite floats by None (and say so in the README)."""
+    """JSON has no NaN: replace non-finite floats by None (and say so in doc/bags.md)."""
     def clean(value):
         if isinstance(value, float) and not math.isfinite(value):
             return None

@@ -12,7 +12,7 @@ declared range (vr_uav_msgs_py.parameters.GAINS); the first member of the initia
 is the base config's gains (so the result is never worse than them on the training set), the
 others a Latin hypercube. --budget is the number of candidate evaluations (population x
 generations <= budget). The objective is the mean over the training runs of each run's J
-(`vr_uav_control.tune_objective`; README "Tuning").
+(`vr_uav_control.tune_objective`; doc/campaigns.md "Tuning").
 
 Writes OUT/plan.json, OUT/evaluations.jsonl (one line per candidate and training run, as
 batches return: the same command on the same --out resumes an interrupted tuning, replaying
@@ -321,7 +321,7 @@ def tune(options):
 
 def gains_yaml(options, best, default):
     """The ros__parameters file of the best candidate."""
-    lines = [f'# {options.controller.upper()} gains tuned by vr_uav_tune (README "Tuning"):',
+    lines = [f'# {options.controller.upper()} gains tuned by vr_uav_tune (doc/campaigns.md "Tuning"):',
              f'#   {options.command}',
              f'# objective on the training set: {best["objective"]:.4f} (the base config\'s '
              f'gains: {default["objective"]:.4f}),',

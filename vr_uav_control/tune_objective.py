@@ -1,7 +1,7 @@
 """vr_uav_tune's objective: J of one run from its terms, and the worker that computes the
 terms of every lane of a batch on the batched engine, with the early stop.
 
-The objective (README "Tuning"): the mean over the training runs of
+The objective (doc/campaigns.md "Tuning"): the mean over the training runs of
 
     J = e_p / 1 cm + e_a / 1 deg + h / 0.5 N + 20 s + 100 f + [stopped] (100 + 100 d)
 
@@ -30,7 +30,7 @@ STOP_SATURATED_FRACTION = 0.02  # early stop: saturated on this share of the run
 
 @dataclass(frozen=True)
 class Weights:
-    """The objective's scales and penalties (module docstring; README "Tuning")."""
+    """The objective's scales and penalties (module docstring; doc/campaigns.md "Tuning")."""
 
     position_m: float = 0.01      # m of RMS position error norm that counts 1
     attitude_deg: float = 1.0     # deg of RMS attitude error norm that counts 1

@@ -345,7 +345,7 @@ def teardown_deadline(seconds=TEARDOWN_DEADLINE_S):
     work is done (its outputs closed), so that nothing recorded can be lost.
 
     rclpy's Node.destroy_node can hang in rmw_fastrtps' teardown of the DDS participant (seen
-    3 times in thousands of stops: README Known limitations), and it holds the GIL there, so
+    3 times in thousands of stops: doc/limitations.md), and it holds the GIL there, so
     no Python thread could end the wait; faulthandler's watchdog is a C thread.
     """
     faulthandler.dump_traceback_later(seconds, exit=True)

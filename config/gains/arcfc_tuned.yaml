@@ -1,4 +1,4 @@
-# ARCFC gains tuned by vr_uav_tune (README "Tuning"):
+# ARCFC gains tuned by vr_uav_tune (doc/campaigns.md "Tuning"):
 #   vr_uav_tune --controller arcfc --budget 200 --seed 0 --out out/tune/arcfc
 # objective on the training set: 1.6484 (the base config's gains: 2.2987),
 # evaluation 189 of 200. Use with --controller arcfc: --params-file THIS.yaml

@@ -1,4 +1,4 @@
-# CFC gains tuned by vr_uav_tune (README "Tuning"):
+# CFC gains tuned by vr_uav_tune (doc/campaigns.md "Tuning"):
 #   vr_uav_tune --controller cfc --budget 200 --seed 0 --out out/tune/cfc
 # objective on the training set: 1.6899 (the base config's gains: 13.5614),
 # evaluation 181 of 200. Use with --controller cfc: --params-file THIS.yaml

@@ -1,4 +1,4 @@
-# SMC gains tuned by vr_uav_tune (README "Tuning"):
+# SMC gains tuned by vr_uav_tune (doc/campaigns.md "Tuning"):
 #   vr_uav_tune --controller smc --budget 200 --seed 0 --out out/tune/smc
 # objective on the training set: 2.0514 (the base config's gains: 94.7927),
 # evaluation 100 of 200. Use with --controller smc: --params-file THIS.yaml
