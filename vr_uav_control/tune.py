@@ -321,7 +321,8 @@ def tune(options):
 
 def gains_yaml(options, best, default):
     """The ros__parameters file of the best candidate."""
-    lines = [f'# {options.controller.upper()} gains tuned by vr_uav_tune (doc/campaigns.md "Tuning"):',
+    lines = [f'# {options.controller.upper()} gains tuned by vr_uav_tune '
+             '(doc/campaigns.md "Tuning"):',
              f'#   {options.command}',
              f'# objective on the training set: {best["objective"]:.4f} (the base config\'s '
              f'gains: {default["objective"]:.4f}),',

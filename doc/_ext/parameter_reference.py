@@ -31,8 +31,9 @@ RECORDER = (
      'topics to record (relative names resolve under the node namespace)'),
     ('drain_timeout_s', 'double', 's', '[0.0, 5.0]', '0.5', 'on shutdown, keep recording until '
      'no message arrived for this long'),
-    ('chunk_size_bytes', 'integer', 'bytes', '[1024, 67108864]', '1048576', 'MCAP chunk size: a chunk is '
-     'written to the file as it fills, so a kill loses at most the open chunk'),
+    ('chunk_size_bytes', 'integer', 'bytes', '[1024, 67108864]', '1048576',
+     'MCAP chunk size: a chunk is written to the file as it fills, so a kill loses at most '
+     'the open chunk'),
     ('nice', 'integer', '', '[0, 19]', '0', "nice value of the record loop's thread "
      '(19 can lose the tail of a bag on a loaded host: Known limitations)'),
 )
@@ -96,16 +97,16 @@ def render():
         '',
         '# Parameters',
         '',
-        'Every parameter each node declares, from the code\'s table '
+        "Every parameter each node declares, from the code's table "
         '(`vr_uav_msgs_py/parameters.py`, `ROLE_SPECS`). **Default** is what the base config '
         '(`config/vr_uav.yaml`, installed as `$CONFIG/vr_uav.yaml`) gives the node in the '
-        'default namespace `/vr_uav`, else the node\'s own default; *(scenario)*: the base config '
-        'leaves it unset, and a scenario that uses it gives it (a wind model\'s settings, '
+        "default namespace `/vr_uav`, else the node's own default; *(scenario)*: the base config "
+        "leaves it unset, and a scenario that uses it gives it (a wind model's settings, "
         'look-at target columns). A scenario file '
         '(`config/scenarios/NAME.yaml`) overrides some of them (the order is in '
         '[Nodes, topics, QoS and time](nodes.md#which-value-a-node-reads)). **Read-only**: '
         'read once at start (a `-p` or a params file sets it; the parameter services refuse '
-        'it at run time). Ranges are inclusive; an array parameter\'s range bounds every '
+        "it at run time). Ranges are inclusive; an array parameter's range bounds every "
         'entry. A value outside its range, of another type or not one of the choices makes '
         'the node exit 2 at start with one sentence, and is refused with the reason at run '
         'time.',
@@ -148,7 +149,7 @@ def render():
         _check('recorder', name, text)
         lines.append('| ' + ' | '.join(_cell(cell) for cell in (
             f'`{name}`', kind, unit, limit, default, 'yes', text)) + ' |')
-    lines += ['', 'Every node also has rclpy\'s own `use_sim_time` (true in the graph) and '
+    lines += ['', "Every node also has rclpy's own `use_sim_time` (true in the graph) and "
               '`start_type_description_service`, and accepts `qos_overrides.*`.', '']
     return '\n'.join(lines)
 
@@ -156,7 +157,7 @@ def render():
 def check():
     """None if doc/parameters.md is render()'s text, else a sentence saying how to fix it."""
     if PAGE.read_text(encoding='utf-8') != render():
-        return ('doc/parameters.md differs from the code\'s parameter tables: run '
+        return ("doc/parameters.md differs from the code's parameter tables: run "
                 '`.venv/bin/python doc/_ext/parameter_reference.py --write`.')
     return None
 
