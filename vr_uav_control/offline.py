@@ -11,6 +11,7 @@ import sys
 from vr_uav_control.errors import ControlError
 from vr_uav_control.flight_log import load_flight
 from vr_uav_control.lockstep import LockstepLoop
+from vr_uav_control.marker_msgs import marker_feed, write_frames
 from vr_uav_control.metrics import compute_metrics, finite_or_none
 from vr_uav_control.tick_messages import resolve, tick_messages
 from vr_uav_msgs_py import conversions as conv
@@ -86,14 +87,20 @@ def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
     """Run the scenario, write out_dir/bag and out_dir/metrics.json; return the metrics."""
     loop = LockstepLoop(merged, namespace)
     thrust_coeff = loop.plant.vehicle.thrust_coeff
+    # The visualizer's markers, built from the bytes written, as the node builds them.
+    feed = marker_feed(loop.params['setpoint'], node_parameters(merged, 'visualizer',
+                                                                namespace))
     with BagWriter(Path(out_dir) / 'bag') as bag:
         for node in SIMULATED_ROLES:
             document = description(node, node_parameters(merged, node, namespace))
             bag.write_msg(resolve(namespace, topics.DESCRIPTION),
                           conv.description_to_msg(document), 0)
         for tick in loop.ticks():
-            for topic, msg in tick_messages(tick, thrust_coeff):
+            messages = tick_messages(tick, thrust_coeff)
+            for topic, msg in messages:
                 bag.write_msg(resolve(namespace, topic), msg, tick.stamp_ns)
+            if feed.wants(tick.stamp_ns):
+                write_frames(bag, namespace, feed, messages)
     return write_metrics(out_dir)
 
 

@@ -54,11 +54,13 @@ from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.parameters import RECORDER_PARAMETERS
 from vr_uav_msgs_py.recorder_streams import Channel, StreamAccounts, loss_line, shared_streams
 from vr_uav_msgs_py.recording import (
+    STAMP_OFFSET,
     HeaderlessClock,
     companion_topic,
     header_stamp_ns,
     is_lockstep,
     is_stamped,
+    stamp_offset,
     subscription_qos,
     topic_class,
 )
@@ -142,6 +144,7 @@ class RecorderNode(Node):
         self._accounts = StreamAccounts(self._warn, self._error, self._publisher_names, POLL_S)
         self._record_loop_group = TakenByRecordLoop()
         self._raw_subscriptions = []
+        self._stamp_offsets = {}    # topic -> byte offset of its stamp (recording.stamp_offset)
         self._channels = [self._subscribe(topic, msg_class)
                           for topic, msg_class in self._topic_classes.items()]
         self._closed = False
@@ -197,6 +200,7 @@ class RecorderNode(Node):
         if msg_class is Clock:
             callback = self._on_clock
         elif is_stamped(msg_class):
+            self._stamp_offsets[topic] = stamp_offset(msg_class)
             callback = self._on_stamped
             if topic in self._companion_clocks:
                 callback = functools.partial(self._on_companion,
@@ -243,7 +247,7 @@ class RecorderNode(Node):
             self._write(channel, cdr, log_time_ns)
 
     def _stamp_ns(self, channel, cdr):
-        stamp_ns = header_stamp_ns(cdr)
+        stamp_ns = header_stamp_ns(cdr, self._stamp_offsets.get(channel.topic, STAMP_OFFSET))
         if stamp_ns is not None:
             return stamp_ns
         if not channel.warned:

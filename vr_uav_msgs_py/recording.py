@@ -2,7 +2,8 @@
 log time of each message. Pure functions and one class, no node.
 
 Log time = sim time. A message that opens with a std_msgs/Header or is a rosgraph_msgs/Clock
-is logged at the stamp read straight from its CDR bytes. A header-less message (Float64,
+is logged at the stamp read straight from its CDR bytes; a visualization_msgs/MarkerArray at
+its first marker's stamp (STAMPED_SEQUENCES). A header-less message (Float64,
 Float64MultiArray, String) is logged at the newest stamped message of its "clock" PUBLISHED
 before it: for controller/eta_hat and controller/constraint_error that is wrench_cmd, which
 the controller publishes just before them in the same tick (topics.HEADERLESS_COMPANIONS;
@@ -37,25 +38,42 @@ STAMP_LAYOUTS = {0x00: struct.Struct('>iI'), 0x01: struct.Struct('<iI'),
                  0x06: struct.Struct('>iI'), 0x07: struct.Struct('<iI')}
 STAMP_OFFSET = 4
 STAMP_END = STAMP_OFFSET + 8
+# A message whose first field is a sequence of these opens, after the sequence's uint32
+# length, with its first element's stamp (visualization_msgs/MarkerArray: every marker of a
+# frame carries the frame's sim time); it is logged at that stamp.
+STAMPED_SEQUENCES = ('sequence<visualization_msgs/Marker>',)
+SEQUENCE_STAMP_OFFSET = STAMP_OFFSET + 4
 
 
-def header_stamp_ns(cdr):
-    """Sim time (int ns) of the builtin_interfaces/Time that opens a CDR message.
+def header_stamp_ns(cdr, offset=STAMP_OFFSET):
+    """Sim time (int ns) of the builtin_interfaces/Time that opens a CDR message (at
+    `offset`: SEQUENCE_STAMP_OFFSET for a stamped sequence, stamp_offset).
 
-    None for an encapsulation other than plain CDR or XCDR2; a stamp before 0 gives 0 (a
-    bag's log time is unsigned).
+    None for an encapsulation other than plain CDR or XCDR2, or a message too short to hold
+    it (an empty sequence); a stamp before 0 gives 0 (a bag's log time is unsigned).
     """
-    layout = STAMP_LAYOUTS.get(cdr[1]) if cdr[0] == 0 and len(cdr) >= STAMP_END else None
+    end = offset + 8
+    layout = STAMP_LAYOUTS.get(cdr[1]) if cdr[0] == 0 and len(cdr) >= end else None
     if layout is None:
         return None
-    sec, nanosec = layout.unpack_from(cdr, STAMP_OFFSET)
+    sec, nanosec = layout.unpack_from(cdr, offset)
     return max(sec * NS_PER_S + nanosec, 0)
 
 
+def _first_type(msg_class):
+    return next(iter(msg_class.get_fields_and_field_types().values()), '')
+
+
 def is_stamped(msg_class):
-    """True if messages of msg_class open with a Header or a Time (e.g. rosgraph_msgs/Clock)."""
-    first_type = next(iter(msg_class.get_fields_and_field_types().values()), '')
-    return first_type in STAMPED_FIRST_FIELDS
+    """True if messages of msg_class open with a Header or a Time (e.g. rosgraph_msgs/Clock),
+    or with a sequence of stamped messages (STAMPED_SEQUENCES)."""
+    first_type = _first_type(msg_class)
+    return first_type in STAMPED_FIRST_FIELDS or first_type in STAMPED_SEQUENCES
+
+
+def stamp_offset(msg_class):
+    """Byte offset of the stamp in the CDR of a stamped msg_class (header_stamp_ns)."""
+    return SEQUENCE_STAMP_OFFSET if _first_type(msg_class) in STAMPED_SEQUENCES else STAMP_OFFSET
 
 
 def topic_class(topic):

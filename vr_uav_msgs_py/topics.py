@@ -11,6 +11,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 DEFAULT_NAMESPACE = '/vr_uav'
 
@@ -29,6 +30,9 @@ ETA_HAT = 'controller/eta_hat'
 CONSTRAINT_ERROR = 'controller/constraint_error'
 UNALLOCATED = 'allocator/unallocated'
 DESCRIPTION = 'description'
+# The 3D scene (visualization_msgs/MarkerArray, every marker stamped at its frame's sim time):
+# the visualizer's output, not a lockstep input (vr_uav_control.markers).
+MARKERS = 'markers'
 DIAGNOSTICS = '/diagnostics'
 
 # Fixed frame of poses, references, wind; body frame of twists, wrench commands.
@@ -58,6 +62,7 @@ TOPIC_CLASSES = {
     CONSTRAINT_ERROR: Float64MultiArray,
     UNALLOCATED: WrenchStamped,
     DESCRIPTION: String,
+    MARKERS: MarkerArray,
     DIAGNOSTICS: DiagnosticArray,
 }
 
@@ -96,6 +101,7 @@ TOPIC_QOS = {name: LOCKSTEP_QOS for name in TOPIC_CLASSES}
 TOPIC_QOS[DESCRIPTION] = DESCRIPTION_QOS
 TOPIC_QOS[SETPOINT_STATUS] = DESCRIPTION_QOS    # latched: a late client gets the goal flown
 TOPIC_QOS[DIAGNOSTICS] = DEFAULT_QOS
+TOPIC_QOS[MARKERS] = DEFAULT_QOS     # a viewer's topic: a slow reader never holds it up
 
 
 def full_name(namespace, topic):

@@ -1,0 +1,116 @@
+"""vr_uav_control.markers / marker_msgs: the 3D scene every bag carries on `markers`.
+
+Checked in an offline bag (the graph's bag: test_visualizer.py, inside /work/tools/iso):
+frames at rate_hz of sim time, logged at their stamp; each rotor disc's normal is the thrust
+direction of the recorded actuator_state tilts of that stamp (1e-6); the body marker's pose is
+odom's; the rate's limits.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from vr_uav_control import markers
+from vr_uav_control.errors import ControlError
+from vr_uav_control.marker_msgs import marker_pose, markers_by_key
+from vr_uav_control.offline import resolve_parameters, run, run_arguments
+from vr_uav_msgs_py import cdr
+from vr_uav_msgs_py.bag import BagReader
+from vr_uav_sim.rotations import rotation_from_quaternion
+from vr_uav_sim.vehicle import thrust_directions
+
+DURATION_S = 3.0
+MARKERS = '/vr_uav/markers'
+
+
+def offline_bag(tmp_path, rate_hz=None, scenario='orchard_row'):
+    extra = tmp_path / 'short.yaml'
+    lines = ['/**:', '  ros__parameters:', f'    duration_s: {DURATION_S}']
+    if rate_hz is not None:
+        lines += ['/**/visualizer:', '  ros__parameters:', f'    rate_hz: {rate_hz}']
+    extra.write_text('\n'.join(lines) + '\n', encoding='utf-8')
+    out = tmp_path / f'run_{rate_hz}'
+    run(resolve_parameters(run_arguments(scenario, out, params_files=[extra])), out)
+    return out / 'bag'
+
+
+@pytest.fixture(scope='module')
+def orchard_bag(tmp_path_factory):
+    return offline_bag(tmp_path_factory.mktemp('markers'))
+
+
+def by_stamp(reader, topic, decode):
+    return {decode(data)[0]: decode(data) for _, _, data in reader.raw_messages(topic)}
+
+
+def test_markers_fall_at_rate_hz_of_sim_time_and_are_logged_at_their_stamp(orchard_bag):
+    reader = BagReader(orchard_bag)
+    assert reader.topics[MARKERS] == 'visualization_msgs/msg/MarkerArray'
+    frames = list(reader.messages(MARKERS))
+    stamps = [log_ns for _, log_ns, _ in frames]
+    assert stamps == [k * 40_000_000 for k in range(round(DURATION_S * 25))]
+    for _, log_ns, msg in frames:
+        assert {(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec) for m in
+                msg.markers} == {log_ns}
+        assert {m.header.frame_id for m in msg.markers} == {'world'}
+
+
+def test_rotor_discs_follow_realized_tilts_and_body_follows_odom(orchard_bag):
+    reader = BagReader(orchard_bag)
+    odom = by_stamp(reader, '/vr_uav/odom', cdr.decode_odom)
+    state = by_stamp(reader, '/vr_uav/actuator_state',
+                     lambda data: cdr.decode_actuators(data, 'actuator_state'))
+    tilted = 0
+    for _, stamp_ns, msg in reader.messages(MARKERS):
+        _, position, quaternion, _, _ = odom[stamp_ns]
+        _, thrust, alpha, beta, _ = state[stamp_ns]
+        shapes = markers_by_key(msg)
+        body_position, body_quaternion = marker_pose(shapes[('body', 0)])
+        np.testing.assert_allclose(body_position, position, atol=1e-12)
+        np.testing.assert_allclose(body_quaternion, quaternion, atol=1e-12)
+        expected = thrust_directions(alpha, beta) @ rotation_from_quaternion(quaternion).T
+        for i in range(4):
+            _, disc = marker_pose(shapes[('rotors', i)])
+            np.testing.assert_allclose(markers.disc_normal_world(disc), expected[i], atol=1e-6)
+            arrow = shapes[('thrust', i)].points
+            vector = np.array([arrow[1].x - arrow[0].x, arrow[1].y - arrow[0].y,
+                               arrow[1].z - arrow[0].z])
+            np.testing.assert_allclose(vector, expected[i] * thrust[i]
+                                       * markers.THRUST_SCALE_M_PER_N, atol=1e-9)
+        tilted += bool(np.max(np.abs(np.concatenate((alpha, beta)))) > 1e-3)
+    assert tilted > 0       # the check saw tilted rotors, not only level ones
+
+
+def test_rotor_quaternion_z_axis_is_eq6_thrust_direction_over_the_tilt_range():
+    angles = np.radians(np.linspace(-89.0, 89.0, 37))
+    alpha, beta = np.meshgrid(angles, angles)
+    quaternions = markers.rotor_quaternions_body(alpha.ravel(), beta.ravel())
+    normals = np.array([markers.disc_normal_world(q) for q in quaternions])
+    np.testing.assert_allclose(normals, thrust_directions(alpha.ravel(), beta.ravel()),
+                               atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(quaternions, axis=1), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize('rate_hz', [7.0, 250.0, 1000.0])
+def test_a_frame_falls_at_the_first_tick_at_or_after_each_period(tmp_path, rate_hz):
+    bag = offline_bag(tmp_path, rate_hz, scenario='paper_6_2')
+    stamps = [log_ns for _, log_ns, _ in BagReader(bag).raw_messages(MARKERS)]
+    period = markers.period_ns(rate_hz)
+    tick = 4_000_000
+    ticks = round(DURATION_S * 250)
+    expected = sorted({math.ceil(k * period / tick) * tick for k in range(ticks * tick // period
+                                                                          + 1)}
+                      & {k * tick for k in range(ticks)})
+    assert stamps == expected
+    assert len(stamps) == (ticks if rate_hz >= 250 else math.ceil(DURATION_S * rate_hz))
+
+
+@pytest.mark.parametrize('rate_hz, ok', [(-1.0, False), (0.0, False), (1e-9, True),
+                                         (1000.0, True), (1000.0001, False),
+                                         (math.inf, False), (math.nan, False)])
+def test_rate_limits(rate_hz, ok):
+    if ok:
+        assert markers.check_rate(rate_hz) == rate_hz
+    else:
+        with pytest.raises(ControlError, match='rate_hz'):
+            markers.check_rate(rate_hz)
