@@ -118,6 +118,12 @@
       force_n: 500.0            # N, |wrench_cmd force| (hover 66 N, four rotors <= 160 N); 0 = off
       torque_nm: 100.0          # N m, |wrench_cmd torque|; 0 = off
 
+/**/visualizer:
+  ros__parameters:
+    nice: 19                    # 0..19: off the odom -> actuator_cmd chain, it yields the cores; ours
+    rate_hz: 25.0               # Hz of sim time, marker frames on `markers` (3D view); (0, 1000]; the
+                                # offline runner writes the same frames into its bag; ours
+
 /**/allocator:
   ros__parameters:
     nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours

@@ -15,10 +15,11 @@ import vr_uav_msgs_py
 import vr_uav_sim
 
 # Modules that wire cores to ROS (nodes, bring-up and its graph plan, recorder, player, node
-# plumbing) or to the wire format (offline runner, bag analysis) are not cores.
+# plumbing) or to the wire format (offline runner, bag analysis, markers as messages) are not
+# cores.
 NOT_CORE = ('_node', 'bringup', 'graph_plan', 'recorder', 'player', 'offline', 'tick_messages',
             'flight_log', 'analyze', 'campaign', 'tune', 'compare', 'demo', 'figures',
-            'report')
+            'report', 'marker_msgs')
 # vr_uav_msgs_py modules that are plain data or plain YAML: cores may read them.
 PURE_MSGS = ('vr_uav_msgs_py.errors', 'vr_uav_msgs_py.params_file', 'vr_uav_msgs_py.parameters',
              'vr_uav_msgs_py.roster')

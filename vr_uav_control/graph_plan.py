@@ -28,7 +28,7 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.offline import add_scenario_arguments, resolve_parameters
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.params_file import read_params_files, scenario_files
-from vr_uav_msgs_py.roster import RECORDER, ROLES
+from vr_uav_msgs_py.roster import RECORDER, ROLES, VISUALIZER
 
 NAMESPACE = topics.DEFAULT_NAMESPACE
 MODES = ('lockstep', 'realtime')
@@ -46,7 +46,9 @@ LAUNCH_ARGUMENTS = (
      'an extra ros__parameters file, read after the scenario; empty: none'),
     ('mode', '--mode', 'lockstep', 'lockstep or realtime'),
     ('bag', None, 'vr_uav_bag', 'folder of the recorded bag (must not exist yet)'),
+    ('viz', None, 'true', 'start visualizer_node (3D markers on `markers`); false: not'),
 )
+FALSE_WORDS = ('false', '0', 'no', 'off')
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,8 @@ def graph_parser(prog, description=None, out=True, raising=False):
     parser = kind(prog=prog, description=description)
     add_scenario_arguments(parser, out=out)
     parser.add_argument('--mode', choices=MODES, default='lockstep')
+    parser.add_argument('--no-viz', dest='viz', action='store_false',
+                        help='do not start visualizer_node (the 3D markers)')
     return parser
 
 
@@ -84,6 +88,8 @@ def launch_options(values):
     for name, option, _, _ in LAUNCH_ARGUMENTS:
         if option and values.get(name, ''):
             argv += [option, values[name]]
+    if values.get('viz', 'true').strip().lower() in FALSE_WORDS:
+        argv.append('--no-viz')
     bag = values.get('bag', '')
     if not bag:
         raise ControlError('launch argument bag is empty; give the folder of the bag to write')
@@ -143,18 +149,23 @@ def nested(flat):
     return tree
 
 
-def node_commands(files, bag_dir, namespace=NAMESPACE):
-    """One NodeCommand per role, in start order (recorder first)."""
+def node_commands(files, bag_dir, namespace=NAMESPACE, viz=False):
+    """One NodeCommand per role, in start order (recorder first); with `viz` the
+    visualizer right after the recorder (no role waits for it)."""
     common = [word for path in files for word in ('--params-file', str(path))]
     common += ['-r', f'__ns:={namespace}']
     recorder = ['-p', f'bag_path:={Path(bag_dir).resolve()}']
+    roles = list(ROLES)
+    if viz:
+        roles.insert(1, VISUALIZER)
     return tuple(NodeCommand(role.name, role.executable,
                              tuple(common + (recorder if role.name == RECORDER else [])))
-                 for role in ROLES)
+                 for role in roles)
 
 
 def prepare(options, bag_dir, params_dir):
     """check_run, then the parameter files, then the node commands: nothing is written
     before every check passed, and nothing starts before this returns."""
     check_run(options, bag_dir)
-    return node_commands(parameter_files(options, Path(params_dir)), bag_dir)
+    return node_commands(parameter_files(options, Path(params_dir)), bag_dir,
+                         viz=getattr(options, 'viz', False))

@@ -256,11 +256,19 @@ SETPOINT = (
               'time; 0 = unlimited', low=0.0),
 )
 
+# The visualizer (vr_uav_control.visualizer_node): off the lockstep chain, it only reads.
+VISUALIZER = (
+    SCENARIO, NICE,
+    ParamSpec('rate_hz', DOUBLE, 'Hz', 'marker frames (topic markers) per second of sim time: '
+              'one at the first tick at or after each 1 / rate_hz (at most one per tick); '
+              'the offline runner writes the same', low=1e-9, high=1000.0),
+)
+
 # The recorder declares its own (recorder_node: it is no RoleNode); their names count.
 RECORDER_PARAMETERS = ('bag_path', 'drain_timeout_s', 'topics', 'chunk_size_bytes', 'nice')
 
 ROLE_SPECS = {'plant': PLANT, 'wind': WIND, 'controller': CONTROLLER, 'allocator': ALLOCATOR,
-              'setpoint': SETPOINT}
+              'setpoint': SETPOINT, 'visualizer': VISUALIZER}
 # Set on every node by rclpy itself or by a QoS override file; never "unknown".
 ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 ROS_PARAMETER_PREFIXES = ('qos_overrides.',)
