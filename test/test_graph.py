@@ -44,6 +44,7 @@ CONTRACT = {
     'controller/constraint_error': 'std_msgs/msg/Float64MultiArray',
     'allocator/unallocated': 'geometry_msgs/msg/WrenchStamped',
     'description': 'std_msgs/msg/String', '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    'markers': 'visualization_msgs/msg/MarkerArray',
 }
 PER_TICK = ('/clock', 'odom', 'reference', 'wrench_cmd', 'actuator_cmd', 'actuator_state',
             'wind/wrench', 'wind/velocity', 'controller/eta_hat', 'controller/constraint_error',

@@ -19,7 +19,7 @@ from vr_uav_msgs_py.bag import BagReader
 from vr_uav_sim.rotations import rotation_from_quaternion
 from vr_uav_sim.vehicle import thrust_directions
 
-DURATION_S = 3.0
+DURATION_S = 3.0  # s, the short runs of these tests (test_visualizer too)
 MARKERS = '/vr_uav/markers'
 
 
