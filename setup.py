@@ -32,6 +32,7 @@ CLI_TOOLS = {
     'vr_uav_tune': 'vr_uav_control.tune:main',
     'vr_uav_compare': 'vr_uav_control.compare:main',
     'vr_uav_bag_recover': 'vr_uav_msgs_py.recover:main',
+    'vr_uav_markers': 'vr_uav_control.add_markers:main',
 }
 
 

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from vr_uav_control import markers
+from vr_uav_control import add_markers, markers
 from vr_uav_control.errors import ControlError
 from vr_uav_control.marker_msgs import marker_pose, markers_by_key
 from vr_uav_control.offline import resolve_parameters, run, run_arguments
@@ -114,3 +114,24 @@ def test_rate_limits(rate_hz, ok):
     else:
         with pytest.raises(ControlError, match='rate_hz'):
             markers.check_rate(rate_hz)
+
+
+def test_vr_uav_markers_rebuilds_the_same_frames_into_a_new_bag(orchard_bag, tmp_path, capsys):
+    out = tmp_path / 'with_markers'
+    assert add_markers.main([str(orchard_bag), str(out)]) == 0
+    old, new = BagReader(orchard_bag), BagReader(out)
+    assert new.topics == old.topics and new.message_counts == old.message_counts
+    for topic in old.topics:
+        if topic != MARKERS:
+            assert list(new.raw_messages(topic)) == list(old.raw_messages(topic)), topic
+    assert [(t, m) for _, t, m in new.messages(MARKERS)] == [
+        (t, m) for _, t, m in old.messages(MARKERS)]
+    assert add_markers.main([str(orchard_bag), str(out)]) == 2     # never over a bag
+    assert 'already exists' in capsys.readouterr().err
+
+
+def test_vr_uav_markers_bad_input_is_one_sentence_and_exit_2(tmp_path, capsys):
+    assert add_markers.main([str(tmp_path), str(tmp_path / 'out')]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith('vr_uav_markers: ') and error.count('\n') == 0
+    assert not (tmp_path / 'out').exists()

@@ -336,6 +336,7 @@ class BagReader:
                        for name in _required(info, 'relative_file_paths', metadata_path)]
         self.topics = {}
         self.message_counts = {}
+        self.channels = {}      # topic -> (schema bytes, channel metadata), to copy a topic
         for path in self._files:
             self._add_summary(_read_summary(path))
         listed = _required(info, 'message_count', metadata_path)
@@ -348,6 +349,7 @@ class BagReader:
         for channel_id, channel in summary.channels.items():
             schema = summary.schemas.get(channel.schema_id)
             self.topics[channel.topic] = schema.name if schema else ''
+            self.channels[channel.topic] = (schema.data if schema else b'', channel.metadata)
             self.message_counts[channel.topic] = self.message_counts.get(channel.topic, 0) + (
                 summary.statistics.channel_message_counts.get(channel_id, 0))
 
