@@ -33,6 +33,7 @@ CLI_TOOLS = {
     'vr_uav_compare': 'vr_uav_control.compare:main',
     'vr_uav_bag_recover': 'vr_uav_msgs_py.recover:main',
     'vr_uav_markers': 'vr_uav_control.add_markers:main',
+    'vr_uav_render': 'vr_uav_control.render:main',
 }
 
 
@@ -84,7 +85,8 @@ setup(
         'scipy>=1.11',
         'mcap>=1.1',
         'pyyaml>=6.0',
-        'matplotlib>=3.9',
+        'matplotlib>=3.9',      # figures; vr_uav_render's GIF through Pillow (its dependency)
+        'imageio-ffmpeg>=0.5',  # vr_uav_render's MP4: a registry package that ships ffmpeg
     ],
     extras_require={
         # vr_uav_campaign --scheduler: the client and every worker host (test: a LocalCluster).

@@ -75,8 +75,8 @@ class MarkerFeed:
     (target_x_m, ...) is shown from the next frame on.
     """
 
-    def __init__(self, config):
-        self.track = markers.MarkerTrack(config)
+    def __init__(self, config, origin_ns=0):
+        self.track = markers.MarkerTrack(config, origin_ns)
         self._pending = {}      # stamp ns -> {topic: decoded}
         self._last_ns = -1
         self._status_target = None
@@ -98,7 +98,11 @@ class MarkerFeed:
             del self._pending[stamp]
         self._last_ns = stamp_ns
         state = frame_state(stamp_ns, inputs, self._status_target)
-        return [(stamp_ns, to_marker_array(self.track.frame(state), stamp_ns))]
+        return [(stamp_ns, self.emit(self.track.frame(state), stamp_ns, state))]
+
+    def emit(self, shapes, stamp_ns, state):
+        """What add() returns per frame: the MarkerArray (a renderer keeps the shapes)."""
+        return to_marker_array(shapes, stamp_ns)
 
     def add_status(self, data):
         msg = deserialize_message(bytes(data), DiagnosticArray)

@@ -230,14 +230,16 @@ class MarkerTrack:
     """The frames of one flight, fed one FrameState per tick in stamp order: `due(stamp)` says
     whether a frame falls at that tick, `frame(state)` returns its shapes and advances.
 
-    A frame falls at the first tick at or after each multiple of the period; the trails take
+    A frame falls at the first tick at or after each origin + k period (origin 0 but for a
+    renderer's --start); the trails take
     a point at the first frame at or after each multiple of PATH_SPACING_S. Deterministic in
     the stamps alone, so the graph's visualizer and the offline runner give the same frames.
     """
 
-    def __init__(self, config):
+    def __init__(self, config, origin_ns=0):
         self.config = config
-        self._next_due_ns = 0
+        self._origin_ns = origin_ns     # the first frame's time; then every period
+        self._next_due_ns = origin_ns
         self._next_point_ns = 0
         self._spacing_ns = round(PATH_SPACING_S * 1e9)
         self._flown = deque(maxlen=PATH_POINTS)
@@ -249,7 +251,7 @@ class MarkerTrack:
     def frame(self, state):
         stamp = state.stamp_ns
         period = self.config.period_ns
-        self._next_due_ns = (stamp // period + 1) * period
+        self._next_due_ns = self._origin_ns + ((stamp - self._origin_ns) // period + 1) * period
         if stamp >= self._next_point_ns:
             self._next_point_ns = (stamp // self._spacing_ns + 1) * self._spacing_ns
             self._flown.append(_point(state.position_m))
