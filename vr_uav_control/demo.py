@@ -4,7 +4,9 @@ Runs Section 6.2 (VR-UAV and QUAV, CFC), Section 6.3 (ARCFC, CFC, SMC), the real
 variant (ARCFC, CFC, SMC) and the orchard-row look-at inspection (ARCFC), each through
 `vr_uav_bringup` (six node processes, lockstep) into
 OUT/<date-time>/<run>/bag + metrics.json (OUT/latest points at the newest), then runs
-`vr_uav_analyze` on every bag (figures, report.md in REPORT/) and prints the comparison table.
+`vr_uav_analyze` on every bag (figures, report.md in REPORT/), renders the orchard run into
+REPORT/orchard.gif (vr_uav_render, RENDER_OPTIONS: a short clip) and prints the comparison
+table.
 `--runner offline` uses the one-process offline runner instead (same cores, same bags).
 
     python -m vr_uav_control.demo --out out --report report [--runner graph|offline]
@@ -18,7 +20,7 @@ import subprocess
 import sys
 import time
 
-from vr_uav_control import analyze
+from vr_uav_control import analyze, render
 from vr_uav_control.offline import resolve_parameters, run, run_arguments, run_argv
 
 RUNS = (
@@ -32,6 +34,9 @@ RUNS = (
     ('6.3_realistic_smc', 'paper_6_3_realistic', 'smc', 'vr_uav'),
     ('orchard_row_arcfc', 'orchard_row', 'arcfc', 'vr_uav'),
 )
+# The animation of the orchard run: 36 s of flight at 4x in 9 s, 8 frames a second (72).
+RENDERED = 'orchard_row_arcfc'
+RENDER_OPTIONS = {'fps': 8.0, 'speed': 4.0}
 
 
 def run_graph(job):
@@ -82,9 +87,11 @@ def main(argv=None):
     (args.report / 'comparison.md').write_text(table + '\n', encoding='utf-8')
     code = analyze.main([*(str(out / name / 'bag') for name, *_ in RUNS),
                          '--out', str(args.report)])
+    frames = render.render(out / RENDERED / 'bag', args.report / 'orchard.gif',
+                           **RENDER_OPTIONS)
     print(table)
     print(f'\nbags and metrics.json in {out}/; figures, report.md and metrics.json in '
-          f'{args.report}/')
+          f'{args.report}/; the orchard run as {args.report / "orchard.gif"} ({frames} frames)')
     return code
 
 
