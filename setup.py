@@ -87,11 +87,13 @@ setup(
         'pyyaml>=6.0',
         'matplotlib>=3.9',      # figures; vr_uav_render's GIF through Pillow (its dependency)
         'imageio-ffmpeg>=0.5',  # vr_uav_render's MP4: a registry package that ships ffmpeg
+        'foxglove-sdk>=0.30',   # foxglove_node: the Foxglove WebSocket server
     ],
     extras_require={
         # vr_uav_campaign --scheduler: the client and every worker host (test: a LocalCluster).
         'dask': ['dask[distributed]>=2024.8'],
         'test': ['pytest>=8.0', 'hypothesis>=6.100', 'ruff>=0.5', 'rosbags>=0.10',
+                 'websockets>=12',     # test_foxglove's client
                  'dask[distributed]>=2024.8'],
     },
     zip_safe=True,

@@ -124,6 +124,13 @@
     rate_hz: 25.0               # Hz of sim time, marker frames on `markers` (3D view); (0, 1000]; the
                                 # offline runner writes the same frames into its bag; ours
 
+/**/foxglove:
+  ros__parameters:
+    nice: 19                    # 0..19: a viewer's bridge yields the cores to the graph; ours
+    address: 127.0.0.1          # the server is unauthenticated: loopback only (SSH -L to reach it); ours
+    port: 8765                  # Foxglove's default WebSocket port; 0 = any free one (logged)
+    # topics: [...]             # unset: every vr_uav topic of the namespace, /clock, /diagnostics
+
 /**/allocator:
   ros__parameters:
     nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours

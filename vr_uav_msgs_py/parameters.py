@@ -264,11 +264,23 @@ VISUALIZER = (
               'the offline runner writes the same', low=1e-9, high=1000.0),
 )
 
+# The Foxglove bridge (vr_uav_control.foxglove_node): a WebSocket server, loopback by default
+# (it is unauthenticated). topics unset: the namespace's topics, /clock and /diagnostics.
+FOXGLOVE = (
+    NICE,
+    ParamSpec('address', STRING, '', 'address the WebSocket server binds to (127.0.0.1: this '
+              'host only; 0.0.0.0 exposes an unauthenticated server to the network)'),
+    ParamSpec('port', INTEGER, '', 'TCP port of the WebSocket server; 0 = any free one (logged)',
+              low=0, high=65535),
+    ParamSpec('topics', STRINGS, '', "topics to forward (relative ones resolve under the "
+              "node's namespace); unset: every vr_uav topic, /clock and /diagnostics"),
+)
+
 # The recorder declares its own (recorder_node: it is no RoleNode); their names count.
 RECORDER_PARAMETERS = ('bag_path', 'drain_timeout_s', 'topics', 'chunk_size_bytes', 'nice')
 
 ROLE_SPECS = {'plant': PLANT, 'wind': WIND, 'controller': CONTROLLER, 'allocator': ALLOCATOR,
-              'setpoint': SETPOINT, 'visualizer': VISUALIZER}
+              'setpoint': SETPOINT, 'visualizer': VISUALIZER, 'foxglove': FOXGLOVE}
 # Set on every node by rclpy itself or by a QoS override file; never "unknown".
 ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 ROS_PARAMETER_PREFIXES = ('qos_overrides.',)

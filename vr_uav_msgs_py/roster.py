@@ -34,10 +34,13 @@ SIMULATED_ROLES = tuple(name for name in ROLE_NAMES if name != RECORDER)
 PRODUCERS = tuple(role.name for role in ROLES if role.producer)
 # Executables that are not roles of the graph.
 OTHER_EXECUTABLES = {'bag_player': 'vr_uav_msgs_py.bag_player',
-                     'visualizer_node': 'vr_uav_control.visualizer_node'}
+                     'visualizer_node': 'vr_uav_control.visualizer_node',
+                     'foxglove_node': 'vr_uav_control.foxglove_node'}
 # Started by the bring-up and the launch after the graph's roles unless `--no-viz` /
 # `viz:=false`: it answers no tick (no one waits for it), so it is not in ROLES.
 VISUALIZER = Role('visualizer', 'visualizer_node', 'vr_uav_control.visualizer_node', False)
+# Started with `--foxglove [PORT]` / `foxglove:=true`: the Foxglove WebSocket bridge.
+FOXGLOVE = Role('foxglove', 'foxglove_node', 'vr_uav_control.foxglove_node', False)
 
 # `controller` parameter: the control laws (Sec. 4: ARCFC Eq. 28, its CFC baseline P1 + P2,
 # and the Sec. 6.3 SMC baseline).

@@ -1,0 +1,137 @@
+"""foxglove_node (run inside /work/tools/iso): a WebSocket client (the `websockets` package,
+subprotocol foxglove.websocket.v1) on 127.0.0.1 sees /vr_uav/odom advertised with a ros2msg
+schema, subscribes, and decodes what it receives into the odometry the bag holds for those
+stamps; the server's time follows /clock. Fed by bag_player (a bag replayed) and by the graph
+(vr_uav_bringup --foxglove)."""
+import asyncio
+import json
+import os
+from pathlib import Path
+import re
+import signal
+import struct
+import subprocess
+import sys
+
+import pytest
+import websockets
+
+from vr_uav_control.offline import resolve_parameters, run, run_arguments
+from vr_uav_msgs_py import cdr
+from vr_uav_msgs_py.bag import BagReader
+from vr_uav_msgs_py.msg_definitions import message_definition
+
+# Foxglove's WebSocket protocol: foxglove-sdk 0.30 serves it as 'foxglove.sdk.v1' (it answers
+# a client offering only the older name 'foxglove.websocket.v1' with HTTP 400); both offered.
+SUBPROTOCOLS = ('foxglove.sdk.v1', 'foxglove.websocket.v1')
+ODOM = '/vr_uav/odom'
+CLOCK = '/clock'
+WANTED_MESSAGES = 40
+LIB = Path(sys.prefix) / 'lib' / 'vr_uav_control'
+CLIENT_TIMEOUT_S = 120.0
+
+
+def environment(domain):
+    return {**os.environ, 'ROS_DOMAIN_ID': str(domain),
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'PYTHONUNBUFFERED': '1'}
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    root = tmp_path_factory.mktemp('fox')
+    extra = root / 'short.yaml'
+    extra.write_text('/**:\n  ros__parameters:\n    duration_s: 4.0\n', encoding='utf-8')
+    run(resolve_parameters(run_arguments('orchard_row', root / 'run', params_files=[extra])),
+        root / 'run')
+    return root / 'run' / 'bag'
+
+
+def start_server(domain, port='0'):
+    """foxglove_node on an OS-chosen port; returns (Popen, port) once it says its address."""
+    process = subprocess.Popen(
+        [str(LIB / 'foxglove_node'), '--ros-args', '-r', '__ns:=/vr_uav', '-p',
+         f'port:={port}'], env=environment(domain), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    for line in process.stdout:
+        found = re.search(r'ws://127\.0\.0\.1:(\d+)', line)
+        if found:
+            return process, int(found.group(1))
+    raise AssertionError(f'foxglove_node exited ({process.wait()}) without serving')
+
+
+def stop(process):
+    """SIGINT by pid, then wait (the test's own processes only)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        return process.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.wait()
+
+
+async def collect(port, wanted=WANTED_MESSAGES):
+    """Connect, subscribe to /vr_uav/odom once advertised; returns (advertised channel,
+    [(log time, payload)], [server times])."""
+    received, times, channel = [], [], None
+    async with websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=list(SUBPROTOCOLS),
+                                  max_size=None) as socket:
+        assert socket.subprotocol in SUBPROTOCOLS
+        while len(received) < wanted:
+            frame = await socket.recv()
+            if isinstance(frame, str):
+                message = json.loads(frame)
+                if message.get('op') == 'advertise':
+                    for advertised in message['channels']:
+                        if advertised['topic'] == ODOM and channel is None:
+                            channel = advertised
+                            await socket.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                                {'id': 7, 'channelId': advertised['id']}]}))
+                continue
+            if frame[0] == 0x01:       # message data: subscription id, log time, payload
+                subscription, log_time = struct.unpack_from('<IQ', frame, 1)
+                assert subscription == 7
+                received.append((log_time, bytes(frame[13:])))
+            elif frame[0] == 0x02:     # time
+                times.append(struct.unpack_from('<Q', frame, 1)[0])
+    return channel, received, times
+
+
+def check(bag_dir, channel, received, times):
+    assert channel['encoding'] == 'cdr' and channel['schemaEncoding'] == 'ros2msg'
+    assert channel['schemaName'] == 'nav_msgs/msg/Odometry'
+    assert channel['schema'] == message_definition('nav_msgs/msg/Odometry')
+    recorded = {stamp: data for _, stamp, data in BagReader(bag_dir).raw_messages(ODOM)}
+    assert len(received) >= WANTED_MESSAGES
+    for log_time, payload in received:
+        stamp, position, quaternion, velocity, omega = cdr.decode_odom(payload)
+        assert stamp == log_time and stamp in recorded
+        expected = cdr.decode_odom(recorded[stamp])
+        for got, want in zip((position, quaternion, velocity, omega), expected[1:],
+                             strict=True):
+            assert got.tolist() == want.tolist()
+    clocks = {stamp for _, stamp, _ in BagReader(bag_dir).raw_messages(CLOCK)}
+    assert len(times) > 0 and set(times) <= clocks
+    assert times == sorted(times)
+
+
+def test_bag_player_into_foxglove(bag):
+    domain = os.getpid() % 80 + 10
+    server, port = start_server(domain)
+    player = None
+    try:
+        async def scenario():
+            client = asyncio.create_task(collect(port))
+            await asyncio.sleep(0)      # the client connects first; the player waits for us
+            return await asyncio.wait_for(client, CLIENT_TIMEOUT_S)
+
+        player = subprocess.Popen(
+            [str(LIB / 'bag_player'), str(bag), '--clock', '--wait-subscribers', '20'],
+            env=environment(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+            text=True, start_new_session=True)
+        channel, received, times = asyncio.run(scenario())
+    finally:
+        if player is not None:
+            stop(player)
+        assert stop(server) == 0
+    check(bag, channel, received, times)
