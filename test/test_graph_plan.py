@@ -159,3 +159,24 @@ def test_the_launch_file_checks_before_any_node(monkeypatch, tmp_path, values, s
         _launch(monkeypatch, values)
     assert sentence in str(error.value)
     assert not [item for item in _Recorded.made if type(item).__name__ == 'Node']
+
+
+def test_viewers_join_the_commands_after_the_recorder(tmp_path):
+    files = [tmp_path / 'a.yaml']
+    plain = [c.role for c in graph_plan.node_commands(files, tmp_path / 'bag')]
+    both = graph_plan.node_commands(files, tmp_path / 'bag', viz=True, foxglove=9000)
+    assert [c.role for c in both] == [plain[0], 'visualizer', 'foxglove', *plain[1:]]
+    assert both[2].executable == 'foxglove_node' and both[2].ros_arguments[-2:] == (
+        '-p', 'port:=9000')
+
+    def options(**values):
+        found, _ = graph_plan.launch_options({'scenario': 'paper_6_2', 'bag': 'b', **values})
+        return found.viz, found.foxglove
+
+    assert options(viz='false', foxglove='true') == (False, 8765)
+    assert options(foxglove='9001') == (True, 9001)
+    assert options() == (True, None)
+    assert options(foxglove='0') == (True, 0) and options(foxglove='65535') == (True, 65535)
+    for port in ('-1', '65536', 'x'):
+        with pytest.raises(ControlError, match='TCP port'):
+            options(foxglove=port)

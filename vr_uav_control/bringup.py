@@ -39,7 +39,7 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.graph_plan import graph_parser, parameter_files, prepare  # noqa: F401
 from vr_uav_control.offline import write_metrics
 from vr_uav_msgs_py.errors import MsgsError
-from vr_uav_msgs_py.roster import PACKAGE, PRODUCERS, ROLES, VISUALIZER
+from vr_uav_msgs_py.roster import FOXGLOVE, PACKAGE, PRODUCERS, ROLES, VISUALIZER
 
 # (role, executable) in start order (roster.ROLES); the producers stop before the recorder.
 NODES = tuple((role.name, role.executable) for role in ROLES)
@@ -157,7 +157,7 @@ def stop_graph(graph):
     """The plant (if a failure or an interrupt left it running), the producers, then the
     recorder; returns the sentences of nodes that failed."""
     failures = []
-    for roles in (('plant',), PRODUCERS, (VISUALIZER.name,), ('recorder',)):
+    for roles in (('plant',), PRODUCERS, (VISUALIZER.name, FOXGLOVE.name), ('recorder',)):
         for role in (role for role in roles if role in graph):
             node = graph[role]
             code, signum = node.stop()

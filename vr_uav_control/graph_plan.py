@@ -15,7 +15,9 @@ Pure: no launch, launch_ros or rclpy imports (tests use it without a ROS install
 4. One NodeCommand per role, in start order (roster.ROLES, the recorder first): executable
    `ros2 run vr_uav_control <executable>` and the words after `--ros-args`:
    `--params-file` each file in order, `-r __ns:=/vr_uav`, and for the recorder
-   `-p bag_path:=<bag>`.
+   `-p bag_path:=<bag>`. After the recorder: the visualizer (unless `--no-viz` / `viz:=false`)
+   and, with `--foxglove [PORT]` / `foxglove:=true|PORT`, the Foxglove bridge (`-p port:=`);
+   no role waits for them, and the bring-up stops them before the recorder.
 """
 import argparse
 from dataclasses import dataclass
@@ -28,7 +30,7 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.offline import add_scenario_arguments, resolve_parameters
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.params_file import read_params_files, scenario_files
-from vr_uav_msgs_py.roster import RECORDER, ROLES, VISUALIZER
+from vr_uav_msgs_py.roster import FOXGLOVE, RECORDER, ROLES, VISUALIZER
 
 NAMESPACE = topics.DEFAULT_NAMESPACE
 MODES = ('lockstep', 'realtime')
@@ -47,7 +49,10 @@ LAUNCH_ARGUMENTS = (
     ('mode', '--mode', 'lockstep', 'lockstep or realtime'),
     ('bag', None, 'vr_uav_bag', 'folder of the recorded bag (must not exist yet)'),
     ('viz', None, 'true', 'start visualizer_node (3D markers on `markers`); false: not'),
+    ('foxglove', None, 'false',
+     'start foxglove_node (Foxglove WebSocket on 127.0.0.1): true (port 8765) or a port'),
 )
+FOXGLOVE_PORT = 8765
 FALSE_WORDS = ('false', '0', 'no', 'off')
 
 
@@ -79,7 +84,20 @@ def graph_parser(prog, description=None, out=True, raising=False):
     parser.add_argument('--mode', choices=MODES, default='lockstep')
     parser.add_argument('--no-viz', dest='viz', action='store_false',
                         help='do not start visualizer_node (the 3D markers)')
+    parser.add_argument('--foxglove', nargs='?', type=_port, const=FOXGLOVE_PORT, default=None,
+                        metavar='PORT', help='also start foxglove_node: a Foxglove WebSocket '
+                        f'server on 127.0.0.1:PORT (default {FOXGLOVE_PORT}; unauthenticated)')
     return parser
+
+
+def _port(text):
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f'{text!r} is not a TCP port within [0, 65535]')
+    return port
 
 
 def launch_options(values):
@@ -90,6 +108,9 @@ def launch_options(values):
             argv += [option, values[name]]
     if values.get('viz', 'true').strip().lower() in FALSE_WORDS:
         argv.append('--no-viz')
+    foxglove = values.get('foxglove', 'false').strip().lower()
+    if foxglove not in FALSE_WORDS + ('',):
+        argv += ['--foxglove'] + ([] if foxglove in ('true', '1', 'yes', 'on') else [foxglove])
     bag = values.get('bag', '')
     if not bag:
         raise ControlError('launch argument bag is empty; give the folder of the bag to write')
@@ -149,17 +170,21 @@ def nested(flat):
     return tree
 
 
-def node_commands(files, bag_dir, namespace=NAMESPACE, viz=False):
+def node_commands(files, bag_dir, namespace=NAMESPACE, viz=False, foxglove=None):
     """One NodeCommand per role, in start order (recorder first); with `viz` the
-    visualizer right after the recorder (no role waits for it)."""
+    visualizer right after the recorder, with a `foxglove` port the Foxglove bridge after it
+    (no role waits for either)."""
     common = [word for path in files for word in ('--params-file', str(path))]
     common += ['-r', f'__ns:={namespace}']
     recorder = ['-p', f'bag_path:={Path(bag_dir).resolve()}']
     roles = list(ROLES)
+    if foxglove is not None:
+        roles.insert(1, FOXGLOVE)
     if viz:
         roles.insert(1, VISUALIZER)
+    extra = {RECORDER: recorder, FOXGLOVE.name: ['-p', f'port:={foxglove}']}
     return tuple(NodeCommand(role.name, role.executable,
-                             tuple(common + (recorder if role.name == RECORDER else [])))
+                             tuple(common + extra.get(role.name, [])))
                  for role in roles)
 
 
@@ -168,4 +193,5 @@ def prepare(options, bag_dir, params_dir):
     before every check passed, and nothing starts before this returns."""
     check_run(options, bag_dir)
     return node_commands(parameter_files(options, Path(params_dir)), bag_dir,
-                         viz=getattr(options, 'viz', False))
+                         viz=getattr(options, 'viz', False),
+                         foxglove=getattr(options, 'foxglove', None))
