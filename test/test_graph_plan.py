@@ -176,7 +176,8 @@ def test_viewers_join_the_commands_after_the_recorder(tmp_path):
     assert options(viz='false', foxglove='true') == (False, 8765)
     assert options(foxglove='9001') == (True, 9001)
     assert options() == (True, None)
-    assert options(foxglove='0') == (True, 0) and options(foxglove='65535') == (True, 65535)
+    assert options(foxglove='0') == (True, None)      # 0 is false here, as for viz
+    assert options(foxglove='1') == (True, 8765) and options(foxglove='65535') == (True, 65535)
     for port in ('-1', '65536', 'x'):
         with pytest.raises(ControlError, match='TCP port'):
             options(foxglove=port)

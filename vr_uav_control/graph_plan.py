@@ -50,7 +50,8 @@ LAUNCH_ARGUMENTS = (
     ('bag', None, 'vr_uav_bag', 'folder of the recorded bag (must not exist yet)'),
     ('viz', None, 'true', 'start visualizer_node (3D markers on `markers`); false: not'),
     ('foxglove', None, 'false',
-     'start foxglove_node (Foxglove WebSocket on 127.0.0.1): true (port 8765) or a port'),
+     'start foxglove_node (Foxglove WebSocket on 127.0.0.1): true (port 8765) or a port; '
+     'false or 0: not'),
 )
 FOXGLOVE_PORT = 8765
 FALSE_WORDS = ('false', '0', 'no', 'off')
