@@ -70,17 +70,21 @@ def stop(process):
         return process.wait()
 
 
-async def collect(port, wanted=WANTED_MESSAGES):
+async def collect(port, wanted=WANTED_MESSAGES, until_unadvertised=False):
     """Connect, subscribe to /vr_uav/odom once advertised; returns (advertised channel,
-    [(log time, payload)], [server times])."""
-    received, times, channel = [], [], None
+    [(log time, payload)], [server times], unadvertised: whether the odom channel was
+    withdrawn, waited for when `until_unadvertised`)."""
+    received, times, channel, unadvertised = [], [], None, False
     async with websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=list(SUBPROTOCOLS),
                                   max_size=None) as socket:
         assert socket.subprotocol in SUBPROTOCOLS
-        while len(received) < wanted:
+        while len(received) < wanted or (until_unadvertised and not unadvertised):
             frame = await socket.recv()
             if isinstance(frame, str):
                 message = json.loads(frame)
+                if (message.get('op') == 'unadvertise' and channel is not None
+                        and channel['id'] in message['channelIds']):
+                    unadvertised = True
                 if message.get('op') == 'advertise':
                     for advertised in message['channels']:
                         if advertised['topic'] == ODOM and channel is None:
@@ -94,7 +98,7 @@ async def collect(port, wanted=WANTED_MESSAGES):
                 received.append((log_time, bytes(frame[13:])))
             elif frame[0] == 0x02:     # time
                 times.append(struct.unpack_from('<Q', frame, 1)[0])
-    return channel, received, times
+    return channel, received, times, unadvertised
 
 
 def check(bag_dir, channel, received, times):
@@ -121,7 +125,7 @@ def test_bag_player_into_foxglove(bag):
     player = None
     try:
         async def scenario():
-            client = asyncio.create_task(collect(port))
+            client = asyncio.create_task(collect(port, until_unadvertised=True))
             await asyncio.sleep(0)      # the client connects first; the player waits for us
             return await asyncio.wait_for(client, CLIENT_TIMEOUT_S)
 
@@ -129,9 +133,43 @@ def test_bag_player_into_foxglove(bag):
             [str(LIB / 'bag_player'), str(bag), '--clock', '--wait-subscribers', '20'],
             env=environment(domain), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
             text=True, start_new_session=True)
-        channel, received, times = asyncio.run(scenario())
+        channel, received, times, unadvertised = asyncio.run(scenario())
+        assert player.wait(timeout=60) == 0
     finally:
         if player is not None:
             stop(player)
         assert stop(server) == 0
     check(bag, channel, received, times)
+    assert unadvertised     # the player's topics left with it
+
+
+def test_the_graph_into_foxglove(tmp_path):
+    """vr_uav_bringup --foxglove 0 (any free port: the node's log says which)."""
+    extra = tmp_path / 'short.yaml'
+    extra.write_text('/**:\n  ros__parameters:\n    duration_s: 8.0\n', encoding='utf-8')
+    out = tmp_path / 'graph'
+    bringup = subprocess.Popen(
+        [str(Path(sys.prefix) / 'bin' / 'vr_uav_bringup'), '--scenario', 'orchard_row',
+         '--params-file', str(extra), '--out', str(out), '--foxglove', '0'],
+        env=environment(os.getpid() % 80 + 11), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, start_new_session=True)
+    try:
+        port = asyncio.run(asyncio.wait_for(served_port(out / 'logs' / 'foxglove.log',
+                                                        bringup), CLIENT_TIMEOUT_S))
+        channel, received, times, _ = asyncio.run(asyncio.wait_for(collect(port),
+                                                                   CLIENT_TIMEOUT_S))
+        output, errors = bringup.communicate(timeout=600)
+    finally:
+        stop(bringup)
+    assert bringup.returncode == 0, errors
+    check(out / 'bag', channel, received, times)
+
+
+async def served_port(log, process):
+    while process.poll() is None:
+        found = re.search(r'ws://127\.0\.0\.1:(\d+)', log.read_text(encoding='utf-8')
+                          if log.exists() else '')
+        if found:
+            return int(found.group(1))
+        await asyncio.sleep(0.05)
+    raise AssertionError(f'vr_uav_bringup exited ({process.returncode}) before serving')
