@@ -1,7 +1,7 @@
 """Speed of the six-process lockstep graph (not a test: it prints figures).
 
     python bench/graph_speed.py [--runs 3] [--scenario paper_6_3] [--out bench_out]
-                                [--params-file extra.yaml ...]
+                                [--params-file extra.yaml ...] [--viz-ab]
 
 Each run is one `vr_uav_bringup` of the scenario (paper_6_3: 20 s at 250 Hz) with the plant's
 `latency_log_path` on. Per run: the real-time factor the plant reports (sim time / wall time
@@ -11,6 +11,10 @@ The median over the runs is printed last. Targets: RTF >= 1.0, p99 <= 3 ms. Also
 the CPU time of each node process from tick 0 to the last tick (sampled every 0.5 s from
 /proc), per tick, and a two-process pipe ping-pong measured just before the run: on a shared
 VM the graph's figures move with it (cross-process wake-ups are the graph's main cost).
+
+`--viz-ab`: each run is a pair, interleaved, of the graph with its visualizer (the default
+bring-up) and without (`--no-viz`), in alternating order; the medians of each arm are printed
+(the visualizer may cost CPU, never ticks).
 """
 import argparse
 import os
@@ -23,14 +27,15 @@ import tempfile
 import time
 
 import numpy as np
-from soak import node_children
+from soak import NODES, node_children
 
+NODES.setdefault('visualizer', 'visualizer_node')   # counted in the CPU figures too
 CPU_SAMPLE_S = 0.5                            # wall time between CPU readings, s
 CLOCK_TICKS_PER_S = os.sysconf('SC_CLK_TCK')  # unit of /proc/<pid>/stat utime, stime
 FINISHED = re.compile(r'finished: (\d+) ticks, ([\d.]+) s of sim time in ([\d.]+) s wall')
 
 
-def one_run(scenario, out_dir, domain_id, params_files=()):
+def one_run(scenario, out_dir, domain_id, params_files=(), options=()):
     """(real-time factor, p50 ms, p99 ms, ticks per wall s, bring-up wall s, CPU ms per tick
     per node) of one run; params_files are passed to the bring-up before the bench's own."""
     latency_path = out_dir / 'latency_us.txt'
@@ -43,7 +48,7 @@ def one_run(scenario, out_dir, domain_id, params_files=()):
     command = [str(Path(sys.prefix) / 'bin' / 'vr_uav_bringup'), '--scenario', scenario]
     for path in (*params_files, settings):
         command += ['--params-file', str(path)]
-    command += ['--out', str(out_dir / 'run')]
+    command += ['--out', str(out_dir / 'run'), *options]
     start = time.monotonic()
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
     plant_log = out_dir / 'run' / 'logs' / 'plant.log'
@@ -108,24 +113,35 @@ def main(argv=None):
     parser.add_argument('--out', type=Path, help='keep the runs here (default: a temp dir)')
     parser.add_argument('--params-file', action='append', default=[], type=Path,
                         metavar='YAML', help='extra parameters for the bring-up (repeatable)')
+    parser.add_argument('--viz-ab', action='store_true',
+                        help='pairs with and without the visualizer, interleaved')
     args = parser.parse_args(argv)
     root = args.out or Path(tempfile.mkdtemp(prefix='graph_speed_'))
     first_domain = int(os.environ.get('ROS_DOMAIN_ID', os.getpid() % 90 + 1))
-    results = []
+    arms = {'viz on': (), 'viz off': ('--no-viz',)} if args.viz_ab else {'': ()}
+    results = {arm: [] for arm in arms}
+    runs = 0
     for index in range(args.runs):
-        wakeup_us = wakeup_round_trip_us()
-        rtf, p50, p99, rate, wall_s, cpu_ms = one_run(args.scenario, root / f'run{index}',
-                                                      (first_domain + index) % 100 or 1,
-                                                      args.params_file)
-        results.append((rtf, p50, p99))
-        per_node = ', '.join(f'{role} {value:.2f}' for role, value in cpu_ms.items())
-        print(f'run {index}: real-time factor {rtf:.2f} ({rate:.0f} ticks/s), odom -> '
-              f'actuator_cmd latency p50 {p50:.2f} ms, p99 {p99:.2f} ms (whole bring-up '
-              f'{wall_s:.1f} s wall); CPU per tick {sum(cpu_ms.values()):.2f} ms '
-              f'({per_node}); pipe ping-pong before the run {wakeup_us:.0f} us', flush=True)
-    rtf, p50, p99 = (statistics.median(column) for column in zip(*results, strict=True))
-    print(f'median of {args.runs}: real-time factor {rtf:.2f} (target >= 1.0), latency p50 '
-          f'{p50:.2f} ms, p99 {p99:.2f} ms (target <= 3 ms); runs in {root}')
+        order = list(arms) if index % 2 == 0 else list(reversed(arms))
+        for arm in order:
+            wakeup_us = wakeup_round_trip_us()
+            rtf, p50, p99, rate, wall_s, cpu_ms = one_run(
+                args.scenario, root / f'run{runs}', (first_domain + runs) % 100 or 1,
+                args.params_file, arms[arm])
+            runs += 1
+            results[arm].append((rtf, p50, p99))
+            per_node = ', '.join(f'{role} {value:.2f}' for role, value in cpu_ms.items())
+            label = f' ({arm})' if arm else ''
+            print(f'run {index}{label}: real-time factor {rtf:.2f} ({rate:.0f} ticks/s), odom '
+                  f'-> actuator_cmd latency p50 {p50:.2f} ms, p99 {p99:.2f} ms (whole '
+                  f'bring-up {wall_s:.1f} s wall); CPU per tick {sum(cpu_ms.values()):.2f} ms '
+                  f'({per_node}); pipe ping-pong before the run {wakeup_us:.0f} us',
+                  flush=True)
+    for arm, rows in results.items():
+        rtf, p50, p99 = (statistics.median(column) for column in zip(*rows, strict=True))
+        label = f' {arm}' if arm else ''
+        print(f'median of {args.runs}{label}: real-time factor {rtf:.2f} (target >= 1.0), '
+              f'latency p50 {p50:.2f} ms, p99 {p99:.2f} ms (target <= 3 ms); runs in {root}')
 
 
 if __name__ == '__main__':

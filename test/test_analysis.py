@@ -404,7 +404,8 @@ def test_foxglove_layout_paths_resolve_on_a_recorded_bag(bags):
     for topic, _, msg in reader.messages():
         first.setdefault(topic, msg)
     resolved = []
-    for panel in layout['configById'].values():
+    plots = [panel for name, panel in layout['configById'].items() if name.startswith('Plot!')]
+    for panel in plots:
         for series in panel['paths']:
             topic, _, field_path = series['value'].partition('.')
             value = _resolve(first[topic], field_path.split('.@')[0])
@@ -418,3 +419,6 @@ def test_foxglove_layout_paths_resolve_on_a_recorded_bag(bags):
     assert thrusts == [f'/vr_uav/actuator_cmd.effort[{JOINT_NAMES.index(name)}]'
                        for name in SPIN_JOINTS]
     assert len(resolved) == 25  # 6 position, 6 attitude, 4 thrust, 8 tilt, eta_hat
+    # besides the plots, one 3D panel (its topics: test_markers, on a bag that has them)
+    assert sorted(layout['configById']) == sorted(['3D!vr_uav', *(
+        name for name in layout['configById'] if name.startswith('Plot!'))])

@@ -29,6 +29,7 @@ CLOCK = '/clock'
 WANTED_MESSAGES = 40
 LIB = Path(sys.prefix) / 'lib' / 'vr_uav_control'
 CLIENT_TIMEOUT_S = 120.0
+ADVERTISED = set()      # (topic, schema name) of every advertised channel seen
 
 
 def environment(domain):
@@ -86,6 +87,7 @@ async def collect(port, wanted=WANTED_MESSAGES, until_unadvertised=False):
                         and channel['id'] in message['channelIds']):
                     unadvertised = True
                 if message.get('op') == 'advertise':
+                    ADVERTISED.update((c['topic'], c['schemaName']) for c in message['channels'])
                     for advertised in message['channels']:
                         if advertised['topic'] == ODOM and channel is None:
                             channel = advertised
@@ -141,6 +143,8 @@ def test_bag_player_into_foxglove(bag):
         assert stop(server) == 0
     check(bag, channel, received, times)
     assert unadvertised     # the player's topics left with it
+    assert {('/vr_uav/markers', 'visualization_msgs/msg/MarkerArray'),
+            ('/vr_uav/tf', 'foxglove.FrameTransforms')} <= ADVERTISED
 
 
 def test_the_graph_into_foxglove(tmp_path):

@@ -5,7 +5,9 @@ frames at rate_hz of sim time, logged at their stamp; each rotor disc's normal i
 direction of the recorded actuator_state tilts of that stamp (1e-6); the body marker's pose is
 odom's; the rate's limits.
 """
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,3 +137,13 @@ def test_vr_uav_markers_bad_input_is_one_sentence_and_exit_2(tmp_path, capsys):
     error = capsys.readouterr().err.strip()
     assert error.startswith('vr_uav_markers: ') and error.count('\n') == 0
     assert not (tmp_path / 'out').exists()
+
+
+def test_the_foxglove_layouts_3d_panel_shows_the_markers_and_follows_base_link(orchard_bag):
+    layout = json.loads((Path(__file__).parent.parent / 'config' / 'foxglove_layout.json')
+                        .read_text(encoding='utf-8'))
+    scene = layout['configById']['3D!vr_uav']
+    assert set(scene['topics']) == {MARKERS} and MARKERS in BagReader(orchard_bag).topics
+    assert scene['followTf'] == 'base_link' and scene['followMode'] == 'follow-position'
+    assert scene['layers']['grid']['frameId'] == 'world'
+    assert layout['layout']['first'] == '3D!vr_uav'     # beside the plots

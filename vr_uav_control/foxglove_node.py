@@ -9,6 +9,12 @@ topics follow the graph: every DISCOVERY_S (wall) a topic of `topics` that has a
 advertised and subscribed; one whose last publisher left is unadvertised. It works the same
 beside bag_player (a bag replayed into Foxglove).
 
+One channel is derived, not forwarded: `<namespace>/tf` (foxglove.FrameTransforms) with the
+transform world -> base_link of each odom message (its pose, its stamp), so that Foxglove's 3D
+panel can follow the vehicle (config/foxglove_layout.json follows base_link). The graph has no
+tf2_msgs (not on the registry this package installs from), so bags carry no transforms: a bag
+opened as a file shows the markers in `world`, without following.
+
 Parameters: `address` (default 127.0.0.1), `port` (8765; 0 = any free port), `topics` (unset:
 every vr_uav topic of the namespace, /clock and /diagnostics). The server is unauthenticated:
 keep it on loopback and reach it over SSH (`ssh -L 8765:127.0.0.1:8765 HOST`).
@@ -20,10 +26,12 @@ import sys
 
 import foxglove
 from foxglove import Channel, Schema
+from foxglove.channels import FrameTransformsChannel
+from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 from foxglove.websocket import Capability
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from vr_uav_msgs_py import topics
+from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py.msg_definitions import message_class, message_definition
 from vr_uav_msgs_py.recording import header_stamp_ns, is_stamped, stamp_offset
 from vr_uav_msgs_py.ros_node import SIM_CLOCK_QOS, RoleNode, publish_description, run
@@ -34,6 +42,7 @@ SERVER_NAME = 'vr_uav'
 LIVE_DEPTH = 100        # reader history of a forwarded lockstep topic (best effort)
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
+TF_TOPIC = 'tf'         # the derived world -> base_link channel, under the namespace
 
 
 def default_topics(namespace):
@@ -50,6 +59,18 @@ def live_qos(topic):
                           durability=offered.durability)
     return QoSProfile(history=offered.history, depth=LIVE_DEPTH,
                       reliability=ReliabilityPolicy.BEST_EFFORT, durability=offered.durability)
+
+
+def body_transform(stamp_ns, position_m, quaternion_wxyz):
+    """foxglove FrameTransforms world -> base_link of an odom pose at stamp_ns."""
+    w, x, y, z = (float(v) for v in quaternion_wxyz)
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return FrameTransforms(transforms=[FrameTransform(
+        timestamp=Timestamp(sec, nsec), parent_frame_id=topics.WORLD_FRAME,
+        child_frame_id=topics.BODY_FRAME,
+        translation=Vector3(x=float(position_m[0]), y=float(position_m[1]),
+                            z=float(position_m[2])),
+        rotation=Quaternion(x=x, y=y, z=z, w=w))])
 
 
 def ros2msg_schema(type_name):
@@ -79,6 +100,8 @@ class FoxgloveNode(RoleNode):
             '(Foxglove: Open connection, Foxglove WebSocket; unauthenticated)')
         self.create_subscription(topics.TOPIC_CLASSES[topics.CLOCK], topics.CLOCK,
                                  self._on_clock, SIM_CLOCK_QOS, raw=True)
+        self._tf = FrameTransformsChannel(topics.full_name(namespace, TF_TOPIC))
+        self._odom = topics.full_name(namespace, topics.ODOM)
         self._discover()
         self.wall_timer(DISCOVERY_S, self._discover)
 
@@ -119,6 +142,11 @@ class FoxgloveNode(RoleNode):
         stamp_ns = None if offset is None else header_stamp_ns(data, offset)
         channel.log(bytes(data), log_time=self._latest_clock_ns if stamp_ns is None
                     else stamp_ns)
+        if channel.topic() == self._odom:
+            try:
+                self._tf.log(body_transform(*cdr.decode_odom(data)[:3]), log_time=stamp_ns)
+            except ValueError:      # a malformed odom: forwarded as it was, no transform
+                pass
 
     def destroy_node(self):
         server = getattr(self, 'server', None)
