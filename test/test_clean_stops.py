@@ -295,7 +295,8 @@ def observed_stop_graph(graph):
 bringup.stop_graph = observed_stop_graph
 sys.exit(bringup.main(sys.argv[1:]))
 """
-GRAPH_ROLES = ('recorder', 'plant', 'wind', 'setpoint', 'controller', 'allocator')
+# The default bring-up's processes: the six roles and the visualizer.
+GRAPH_ROLES = ('recorder', 'visualizer', 'plant', 'wind', 'setpoint', 'controller', 'allocator')
 
 
 def test_the_whole_graph_interrupted_mid_run_stops_cleanly_and_closes_the_bag(
