@@ -4,6 +4,9 @@ turns its description into launch_ros Node actions).
 
     ros2 launch vr_uav_control sim.launch.py scenario:=paper_6_3 controller:=smc bag:=run1
 
+The visualizer (3D markers) starts too unless `viz:=false`; `foxglove:=true` (or a port)
+also starts foxglove_node, a Foxglove WebSocket server on 127.0.0.1:8765.
+
 Empty arguments keep the scenario's value. Before any node starts, the bag folder must not
 exist, the scenario must exist and every params file must parse; otherwise the launch logs
 one sentence ("Caught exception in launch ...: <sentence>") and exits 1 with nothing started.

@@ -3,6 +3,9 @@ OUT/metrics.json computed from that bag by the offline runner's code.
 
     vr_uav_bringup --scenario paper_6_3 --controller smc --out out/graph_smc
 
+The visualizer (3D markers on `markers`, recorded) runs beside the six unless `--no-viz`;
+`--foxglove [PORT]` adds foxglove_node (a Foxglove WebSocket server on 127.0.0.1:PORT, 8765).
+
 1. Parameters resolve as in `vr_uav_offline`. What runs, the checks before anything starts
    and the parameter files are graph_plan's, which launch/sim.launch.py uses too: OUT/params/
    receives copies of the base, scenario and extra files, then overrides.yaml (the options,
