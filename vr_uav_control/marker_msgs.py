@@ -105,11 +105,11 @@ class MarkerFeed:
         return to_marker_array(shapes, stamp_ns)
 
     def add_status(self, data):
-        msg = deserialize_message(bytes(data), DiagnosticArray)
         try:
+            msg = deserialize_message(bytes(data), DiagnosticArray)
             _, _, values = conv.setpoint_status_from_msg(msg)
             target = [float(values[f'target_{axis}_m']) for axis in 'xyz']
-        except (IndexError, KeyError, ValueError):
+        except (IndexError, KeyError, ValueError, RuntimeError):   # none, or not a status
             target = None
         self._status_target = None if target is None else np.array(target)
 

@@ -89,7 +89,7 @@ class VisualizerNode(RoleNode):
             return
         try:
             frames = self.feed.add(topic, data)
-        except (ValueError, RuntimeError) as error:   # a foreign writer's malformed message
+        except (ValueError, RuntimeError, IndexError) as error:   # a foreign malformed message
             if not self._warned:
                 self._warned = True
                 self.get_logger().warning(f'{topic}: a message that does not decode was '
