@@ -147,3 +147,26 @@ def test_the_foxglove_layouts_3d_panel_shows_the_markers_and_follows_base_link(o
     assert scene['followTf'] == 'base_link' and scene['followMode'] == 'follow-position'
     assert scene['layers']['grid']['frameId'] == 'world'
     assert layout['layout']['first'] == '3D!vr_uav'     # beside the plots
+
+
+def test_the_status_target_and_the_active_mission_target_are_shown():
+    from rclpy.serialization import serialize_message
+
+    from vr_uav_control.marker_msgs import MarkerFeed
+    from vr_uav_msgs_py import conversions as conv
+    config = markers.SceneConfig.from_params({
+        'targets.x_m': [1.0, 2.0], 'targets.y_m': [0.0, 0.0], 'targets.z_m': [3.0, 3.0],
+        'targets.start_s': [0.0, 5.0], 'targets.end_s': [4.0, 9.0]})
+    feed = MarkerFeed(config)
+    feed.add_status(serialize_message(conv.setpoint_status_to_msg(
+        0, 'look-at', {'target_x_m': '4.5', 'target_y_m': '-1', 'target_z_m': '2'})))
+    np.testing.assert_array_equal(feed._status_target, [4.5, -1.0, 2.0])
+    feed.add_status(b'\x00\x01\x00\x00')        # not a status: no target, no exception
+    assert feed._status_target is None
+    state = markers.FrameState(4_000_000_000, np.zeros(3), np.array([1.0, 0, 0, 0]),
+                               np.full(4, 16.5), np.zeros(4), np.zeros(4), np.zeros(3),
+                               np.array([1.0, 0, 0, 0]), np.zeros(3), np.array([4.5, -1, 2]))
+    shapes = {(s.ns, s.id): s for s in markers.frame_shapes(config, state)}
+    assert shapes[('targets', 0)].points == ((2.0, 0.0, 3.0),)     # idle
+    assert shapes[('targets', 1)].points == ((1.0, 0.0, 3.0),)     # inspected at t = 4 s
+    assert shapes[('targets', 2)].points == ((4.5, -1.0, 2.0),)    # setpoint/status
