@@ -168,5 +168,14 @@ def test_the_status_target_and_the_active_mission_target_are_shown():
                                np.array([1.0, 0, 0, 0]), np.zeros(3), np.array([4.5, -1, 2]))
     shapes = {(s.ns, s.id): s for s in markers.frame_shapes(config, state)}
     assert shapes[('targets', 0)].points == ((2.0, 0.0, 3.0),)     # idle
-    assert shapes[('targets', 1)].points == ((1.0, 0.0, 3.0),)     # inspected at t = 4 s
+    assert shapes[('targets', 1)].points == ((1.0, 0.0, 3.0),)     # the current one at 4 s
     assert shapes[('targets', 2)].points == ((4.5, -1.0, 2.0),)    # setpoint/status
+    for t_s, current in ((0.0, 0), (4.99, 0), (5.0, 1), (9.5, 1)):
+        state = markers.FrameState(round(t_s * 1e9), *[getattr(state, name) for name in (
+            'position_m', 'quaternion_wxyz', 'thrust_n', 'alpha_rad', 'beta_rad',
+            'reference_position_m', 'reference_quaternion_wxyz', 'air_velocity_world_mps')])
+        shapes = {(s.ns, s.id): s for s in markers.frame_shapes(config, state)}
+        assert shapes[('targets', 1)].points == (tuple(config.targets_m[current]),), t_s
+    no_targets = markers.SceneConfig.from_params({})
+    assert {(s.ns, s.id): s for s in markers.frame_shapes(no_targets, state)}[
+        ('targets', 1)].points == ()

@@ -5,7 +5,8 @@ Per marker frame (one per 1 / rate_hz of sim time: the first tick at or after ea
 of the period): the body, the four arms, each rotor disc oriented by its REALIZED tilts
 (actuator_state, not the command: the disc's normal is R_B^E n_i(alpha_i, beta_i), Eq. 6),
 a thrust arrow per rotor scaled by its thrust, the reference pose as a ghost, the sensor axis
-as a ray, the mission's look-at targets (the active one highlighted) and the one of
+as a ray, the mission's look-at targets (the current one, the last whose window has begun,
+highlighted) and the one of
 setpoint/status, the wind (air velocity) arrow at the vehicle, a time and wind readout, and
 the flown and reference paths (a trail of one point per PATH_SPACING_S).
 
@@ -195,9 +196,11 @@ def frame_shapes(config, state, flown_path=(), reference_path=()):
                         COLORS['reference']))
     shapes.append(_arrow('sensor', 0, position, rotation @ config.sensor_axis_body
                          * config.sensor_ray_m, COLORS['sensor']))
+    # The current target: the last whose window has begun (flown to over [start_s, end_s],
+    # then held until the next one begins).
     t_s = state.stamp_ns * 1e-9
-    windows = config.target_windows_s
-    active = (windows[:, 0] <= t_s) & (t_s <= windows[:, 1]) if len(windows) else []
+    begun = np.flatnonzero(config.target_windows_s[:, 0] <= t_s)
+    active = np.arange(len(config.targets_m)) == (begun[-1] if len(begun) else -1)
     idle = tuple(_point(p) for p, on in zip(config.targets_m, active, strict=True) if not on)
     hot = tuple(_point(p) for p, on in zip(config.targets_m, active, strict=True) if on)
     size = (TARGET_DIAMETER_M,) * 3
