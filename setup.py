@@ -32,6 +32,8 @@ CLI_TOOLS = {
     'vr_uav_tune': 'vr_uav_control.tune:main',
     'vr_uav_compare': 'vr_uav_control.compare:main',
     'vr_uav_bag_recover': 'vr_uav_msgs_py.recover:main',
+    'vr_uav_markers': 'vr_uav_control.add_markers:main',
+    'vr_uav_render': 'vr_uav_control.render:main',
 }
 
 
@@ -77,12 +79,15 @@ setup(
     install_requires=[
         'ros-jazzy-rclpy>=7.1',
         'ros-jazzy-common-interfaces>=5.3',
+        'ros-jazzy-visualization-msgs>=5.3',   # markers (vr_uav_control.marker_msgs)
         'ros-jazzy-rmw-fastrtps-cpp>=8.4',
         'numpy>=1.26',
         'scipy>=1.11',
         'mcap>=1.1',
         'pyyaml>=6.0',
-        'matplotlib>=3.9',
+        'matplotlib>=3.9',      # figures; vr_uav_render's GIF through Pillow (its dependency)
+        'imageio-ffmpeg>=0.5',  # vr_uav_render's MP4: a registry package that ships ffmpeg
+        'foxglove-sdk>=0.30',   # foxglove_node: the Foxglove WebSocket server
     ],
     extras_require={
         # vr_uav_campaign --scheduler: the client and every worker host (test: a LocalCluster).
@@ -90,6 +95,7 @@ setup(
         # `make docs`: the Sphinx + MyST toolchain of doc/ (rosdoc2 layout).
         'docs': ['sphinx>=7.2', 'myst-parser>=2.0'],
         'test': ['pytest>=8.0', 'hypothesis>=6.100', 'ruff>=0.5', 'rosbags>=0.10',
+                 'websockets>=12',     # test_foxglove's client
                  'dask[distributed]>=2024.8'],
     },
     zip_safe=True,

@@ -3,6 +3,9 @@ OUT/metrics.json computed from that bag by the offline runner's code.
 
     vr_uav_bringup --scenario paper_6_3 --controller smc --out out/graph_smc
 
+The visualizer (3D markers on `markers`, recorded) runs beside the six unless `--no-viz`;
+`--foxglove [PORT]` adds foxglove_node (a Foxglove WebSocket server on 127.0.0.1:PORT, 8765).
+
 1. Parameters resolve as in `vr_uav_offline`. What runs, the checks before anything starts
    and the parameter files are graph_plan's, which launch/sim.launch.py uses too: OUT/params/
    receives copies of the base, scenario and extra files, then overrides.yaml (the options,
@@ -39,7 +42,7 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.graph_plan import graph_parser, parameter_files, prepare  # noqa: F401
 from vr_uav_control.offline import write_metrics
 from vr_uav_msgs_py.errors import MsgsError
-from vr_uav_msgs_py.roster import PACKAGE, PRODUCERS, ROLES
+from vr_uav_msgs_py.roster import FOXGLOVE, PACKAGE, PRODUCERS, ROLES, VISUALIZER
 
 # (role, executable) in start order (roster.ROLES); the producers stop before the recorder.
 NODES = tuple((role.name, role.executable) for role in ROLES)
@@ -157,8 +160,8 @@ def stop_graph(graph):
     """The plant (if a failure or an interrupt left it running), the producers, then the
     recorder; returns the sentences of nodes that failed."""
     failures = []
-    for roles in (('plant',), PRODUCERS, ('recorder',)):
-        for role in roles:
+    for roles in (('plant',), PRODUCERS, (VISUALIZER.name, FOXGLOVE.name), ('recorder',)):
+        for role in (role for role in roles if role in graph):
             node = graph[role]
             code, signum = node.stop()
             if signum not in (None, signal.SIGINT):
