@@ -20,8 +20,8 @@ NOT_CORE = ('_node', 'bringup', 'graph_plan', 'recorder', 'player', 'offline', '
             'flight_log', 'analyze', 'campaign', 'tune', 'compare', 'demo', 'figures',
             'report')
 # vr_uav_msgs_py modules that are plain data or plain YAML: cores may read them.
-PURE_MSGS = ('vr_uav_msgs_py.errors', 'vr_uav_msgs_py.params_file', 'vr_uav_msgs_py.parameters',
-             'vr_uav_msgs_py.roster')
+PURE_MSGS = ('vr_uav_msgs_py.errors', 'vr_uav_msgs_py.install', 'vr_uav_msgs_py.params_file',
+             'vr_uav_msgs_py.parameters', 'vr_uav_msgs_py.roster')
 # The core blocker: ROS, the message packages and vr_uav_msgs_py except its pure data modules.
 CORE_BLOCKED = ('rclpy', 'rosidl_runtime_py', 'vr_uav_msgs_py', '_msgs')
 CORE_ALLOWED = ('vr_uav_msgs_py', *PURE_MSGS)

@@ -31,14 +31,13 @@ import sys
 import threading
 import time
 
-from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
 from vr_uav_control.errors import ControlError
 
 # parameter_files: re-exported, the graph tests write their runs' files with it.
 from vr_uav_control.graph_plan import graph_parser, parameter_files, prepare  # noqa: F401
 from vr_uav_control.offline import write_metrics
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.install import default_ament_prefix_path, package_prefix
 from vr_uav_msgs_py.roster import PACKAGE, PRODUCERS, ROLES
 
 # (role, executable) in start order (roster.ROLES); the producers stop before the recorder.
@@ -67,14 +66,12 @@ def child_environment(out_dir):
 
 
 def executable(name):
-    """<prefix>/lib/vr_uav_control/<name>, found through the ament index as `ros2 run` does."""
-    try:
-        path = Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE / name
-    except (PackageNotFoundError, ValueError) as error:
-        raise BringupError(f'package {PACKAGE} is not in the ament index at AMENT_PREFIX_PATH='
-                           f'{os.environ["AMENT_PREFIX_PATH"]} ({error})') from None
+    """<prefix>/lib/vr_uav_control/<name>, found through the ament index as `ros2 run` does
+    (install.package_prefix: then this install's own prefix). An install without it is an
+    environment problem, not a failed graph: MsgsError (exit 2)."""
+    path = package_prefix(PACKAGE) / 'lib' / PACKAGE / name
     if not os.access(path, os.X_OK):
-        raise BringupError(f'executable {path} is missing; reinstall the package')
+        raise MsgsError(f'executable {path} is missing; reinstall the package')
     return path
 
 
@@ -173,6 +170,8 @@ def run(args):
     out_dir = Path(args.out)
     if (out_dir / 'bag').exists():     # graph_plan.check_run says it too; exit code 1 here
         raise BringupError(f'{out_dir / "bag"} already exists; refusing to overwrite a bag')
+    for _, name in NODES:       # the install is complete before anything is written
+        executable(name)
     commands = prepare(args, out_dir / 'bag', out_dir / 'params')
     graph = start_graph(out_dir, commands, child_environment(out_dir))
     try:
@@ -211,12 +210,12 @@ def _interrupt(signum, frame):
 
 def main(argv=None):
     args = graph_parser('vr_uav_bringup', __doc__.split('\n')[0]).parse_args(argv)
-    os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)   # the ament index of this prefix
     # Explicitly: a shell starts a background job with SIGINT ignored, and Python then keeps
     # it ignored; the bring-up must still stop its graph on SIGINT.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
+        default_ament_prefix_path()     # the nodes' ament index: this install's prefix
         metrics = run(args)
     except BringupError as error:   # before its base class: a failed graph is exit 1
         print(f'vr_uav_bringup: {error}', file=sys.stderr)

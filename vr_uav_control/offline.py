@@ -21,6 +21,7 @@ from vr_uav_msgs_py.params_file import (
     description,
     node_parameters,
     read_params_files,
+    refuse_unknown_parameters,
     scenario_files,
 )
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS, SIMULATED_ROLES, VEHICLE_KINDS
@@ -66,8 +67,13 @@ def run_arguments(*args, **options):
 
 
 def resolve_parameters(args):
-    """Merged parameters: base config, scenario, extra files, then the command-line options."""
-    merged = read_params_files(scenario_files(args.scenario) + list(args.params_file))
+    """Merged parameters: base config, scenario, extra files, then the command-line options.
+    MsgsError (one sentence) for a name in any file's any section that no vr_uav node
+    declares, as the nodes refuse it (params_file.refuse_unknown_parameters): every tool's
+    parameters resolve here, so none runs an experiment other than the one written."""
+    files = scenario_files(args.scenario) + list(args.params_file)
+    refuse_unknown_parameters(files, topics.DEFAULT_NAMESPACE)
+    merged = read_params_files(files)
     # Sections as written (params_file keeps rcl's names); the bring-up's overrides.yaml
     # writes the same ones, so both read the options through the same table entries.
     overrides = {'/**/controller': ('controller', args.controller),

@@ -1,6 +1,7 @@
 """Message types by name, as rosbag2 (Jazzy) describes them: the installed .msg text with its
 dependencies (the 'ros2msg' schema of a bag), the RIHS01 type hash, and the rclpy class.
-Looked up in the ament index (AMENT_PREFIX_PATH); MsgsError names a type that is not there.
+Looked up in the ament index (AMENT_PREFIX_PATH, then this install's own prefix:
+install.share_directory); MsgsError names a type that is not there.
 """
 import functools
 import importlib
@@ -8,9 +9,8 @@ import json
 from pathlib import Path
 import re
 
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
 from vr_uav_msgs_py.errors import MsgsError
+from vr_uav_msgs_py.install import share_directory
 
 # The three patterns below are rosbag2_cpp's (jazzy, local_message_definition_source.cpp).
 _TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/|srv/)?([a-zA-Z0-9_]+)$')
@@ -28,10 +28,9 @@ def _msg_file(msg_type):
         raise MsgsError(f"message type '{msg_type}' is not of the form pkg/msg/Type")
     package, name = match.groups()
     try:
-        share = get_package_share_directory(package, print_warning=False)
-    except (PackageNotFoundError, ValueError, OSError):
-        raise MsgsError(f"package '{package}' of message type '{msg_type}' is not in the ament "
-                        'index (check AMENT_PREFIX_PATH)') from None
+        share = share_directory(package)
+    except MsgsError as error:
+        raise MsgsError(f"message type '{msg_type}': {error}") from None
     return Path(share, 'msg', f'{name}.msg')
 
 

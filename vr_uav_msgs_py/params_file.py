@@ -41,6 +41,7 @@ type and rclpy reads bool, integer, double, string, then the arrays, first: `a: 
 PyYAML's (YAML 1.1), and rcl types a few scalars otherwise (`1e3` is a double for rcl, a
 string here: write 1.0e+3).
 """
+import difflib
 import math
 from pathlib import Path
 import re
@@ -48,7 +49,9 @@ import re
 import yaml
 
 from vr_uav_msgs_py.errors import MsgsError
-from vr_uav_msgs_py.roster import PACKAGE
+from vr_uav_msgs_py.install import share_directory
+from vr_uav_msgs_py.parameters import ROS_PARAMETER_PREFIXES, graph_parameter_names
+from vr_uav_msgs_py.roster import PACKAGE, ROLE_NAMES
 
 PARAMS_KEY = 'ros__parameters'
 _TOKEN = re.compile(r'[A-Za-z_]\w*|\*\*?', re.ASCII)
@@ -206,6 +209,45 @@ def read_params_files(paths):
     return merged
 
 
+def unknown_parameter(names, node):
+    """The sentence naming the first of `names` (in sorted order) that no vr_uav node
+    declares (parameters.graph_parameter_names; rclpy's `qos_overrides.*` are never unknown),
+    given to `node`, with the closest declared name suggested; None if every name is known.
+
+    The one check of every entry point: each node (ros_params.declare_parameters) and every
+    tool that reads params files (refuse_unknown_parameters). Only a name unknown to the whole
+    graph is refused: a `/**` section may set another node's parameter.
+    """
+    graph = graph_parameter_names()
+    strays = sorted(name for name in names
+                    if name not in graph and not name.startswith(ROS_PARAMETER_PREFIXES))
+    if not strays:
+        return None
+    close = difflib.get_close_matches(strays[0], sorted(graph), n=1)
+    hint = f'; did you mean {close[0]}?' if close else ''
+    return f'unknown parameter {strays[0]} given to node {node}: no vr_uav node declares it{hint}'
+
+
+def section_node(section, namespace):
+    """How unknown_parameter names the receiver of `section`: the one vr_uav node of
+    `namespace` it applies to, else the section as written (`/**`, or a name that matches
+    none of them)."""
+    nodes = [node for node in ROLE_NAMES
+             if section_applies(section, fully_qualified_name(node, namespace))]
+    return nodes[0] if len(nodes) == 1 else section
+
+
+def refuse_unknown_parameters(paths, namespace):
+    """MsgsError (one sentence, naming the file) for the first parameter of any section of
+    `paths` that no vr_uav node declares, whichever node the section is for: what the nodes
+    refuse at start-up (unknown_parameter), refused by the tools before any run starts."""
+    for path in paths:
+        for section, params in read_params_files([path]).items():
+            problem = unknown_parameter(params, section_node(section, namespace))
+            if problem is not None:
+                raise MsgsError(f'parameter file {path}: {problem}')
+
+
 # rcl's ROS-argument flags that take the next word as their value (rcl/arguments.h,
 # rcl_parse_arguments): -p/--param, -r/--remap, --params-file, -e/--enclave, --log-level,
 # --log-config-file, --log-file-name.
@@ -285,17 +327,12 @@ def finite_or_inf(value, zero_means_inf=True):
 
 def config_dir():
     """The package's config/ folder: the source tree's when run from a checkout, else the
-    installed share dir (found through the ament index, as ros2 does)."""
+    installed share dir (install.share_directory: the ament index, then this install's own
+    prefix, so AMENT_PREFIX_PATH need not be set); MsgsError (one sentence) if neither."""
     source = Path(__file__).resolve().parent.parent / 'config'
     if (source / 'vr_uav.yaml').is_file():
         return source
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-    try:
-        return Path(get_package_share_directory(PACKAGE)) / 'config'
-    except (PackageNotFoundError, ValueError, KeyError) as error:
-        raise MsgsError(f'cannot find the {PACKAGE} config folder: not in a source '
-                        'checkout and not in the ament index (is AMENT_PREFIX_PATH set to '
-                        f'the install prefix?): {error}') from None
+    return share_directory(PACKAGE) / 'config'
 
 
 def scenario_files(scenario):

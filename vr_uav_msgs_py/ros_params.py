@@ -22,7 +22,6 @@ the namespaced controller, whose node prefix rcl resolves to /controller) or one
 parameter of another role.
 """
 from array import array
-import difflib
 import math
 from pathlib import Path
 import re
@@ -45,7 +44,6 @@ from vr_uav_msgs_py.parameters import (
     ROS_PARAMETERS,
     STRING,
     STRINGS,
-    graph_parameter_names,
 )
 from vr_uav_msgs_py.params_file import (
     command_line_rules,
@@ -54,6 +52,7 @@ from vr_uav_msgs_py.params_file import (
     read_params_files,
     rule_target,
     section_applies,
+    unknown_parameter,
     yaml_where,
 )
 
@@ -115,24 +114,17 @@ def declare_parameters(node, role):
 
 
 def _refuse_unknown(node, role, specs):
-    """MsgsError naming an override (-p or --params-file) that no vr_uav node declares.
+    """MsgsError naming an override (-p or --params-file) that no vr_uav node declares
+    (params_file.unknown_parameter, the check the tools make of their params files too).
 
     Files may set `/**` values for other nodes, so only a name unknown to the whole graph is
     refused: a misspelt gain would otherwise be ignored silently and the default flown.
     """
-    given = set(rclpy_private.parameter_overrides(node))
     known = {spec.name for spec in specs}
-    unknown = sorted(name for name in given - known
-                     if not name.startswith(ROS_PARAMETER_PREFIXES))
-    if not unknown:
-        return
-    graph = graph_parameter_names()
-    strays = [name for name in unknown if name not in graph]
-    if strays:
-        close = difflib.get_close_matches(strays[0], sorted(graph), n=1)
-        hint = f'; did you mean {close[0]}?' if close else ''
-        raise MsgsError(f'unknown parameter {strays[0]} given to node {role}: no vr_uav node '
-                        f'declares it{hint}')
+    given = set(rclpy_private.parameter_overrides(node)) - known
+    problem = unknown_parameter(given, role)
+    if problem is not None:
+        raise MsgsError(problem)
 
 
 def command_line_arguments(argv):
