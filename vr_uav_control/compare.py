@@ -42,7 +42,7 @@ from vr_uav_control.campaign_executors import make_executor, source_fingerprint
 from vr_uav_control.campaign_report import confidence_interval
 from vr_uav_control.errors import ControlError
 from vr_uav_control.tune_objective import run_objective
-from vr_uav_control.tune_runs import default_set_file, load_run_set
+from vr_uav_control.tune_runs import check_runs, default_set_file, load_run_set
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.params_file import config_dir
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS
@@ -391,6 +391,9 @@ def main(argv=None):
             raise ControlError('--set labels must be distinct')
         runs = load_run_set(options.test or default_set_file('test'), options.seeds)
         train = load_run_set(options.train or default_set_file('train'))
+        for gain_set in sets:
+            check_runs(runs, gain_set.controller,
+                       [gain_set.gains_file] if gain_set.gains_file else [])
         jobs = plan(options, sets, runs, train)
         results = execute(options, jobs)
         write_outputs(options, sets, runs, results)

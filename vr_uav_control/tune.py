@@ -47,7 +47,12 @@ from vr_uav_control.tune_objective import (
     run_objective,
     stop_options,
 )
-from vr_uav_control.tune_runs import CONTROLLER_SECTION, default_set_file, load_run_set
+from vr_uav_control.tune_runs import (
+    CONTROLLER_SECTION,
+    check_runs,
+    default_set_file,
+    load_run_set,
+)
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.parameters import GAINS
 from vr_uav_msgs_py.roster import CONTROLLER_KINDS
@@ -273,6 +278,7 @@ def tune(options):
     """Run the search; returns the tuning document (also written to OUT)."""
     runs = load_run_set(options.train)
     knobs = SEARCH[options.controller]
+    check_runs(runs, options.controller)
     base = base_gains(options.controller, runs[0])
     check_plan(options, plan_document(options, runs))
     size = population_size(options.budget, len(knobs))

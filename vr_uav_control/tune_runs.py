@@ -51,6 +51,19 @@ class RunSpec:
         return merged
 
 
+def check_runs(runs, controller, params_files=()):
+    """Resolve the parameters of every distinct run of `runs` flown by `controller` with the
+    extra `params_files`, so that a bad file of any run (an unknown parameter, a YAML error:
+    offline.resolve_parameters) is one sentence before OUT is claimed, not after the first
+    batches."""
+    seen = set()
+    for run in runs:
+        key = (run.scenario, run.params_files, run.vehicle)
+        if key not in seen:
+            seen.add(key)
+            run.merged(controller, params_files=params_files)
+
+
 def default_set_file(name):
     """config/tuning/<name>.yaml of the installed package."""
     return config_dir() / 'tuning' / f'{name}.yaml'
