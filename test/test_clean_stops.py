@@ -321,7 +321,10 @@ def test_the_whole_graph_interrupted_mid_run_stops_cleanly_and_closes_the_bag(
             process.kill()
             process.communicate()
     assert process.returncode == 130, errors
-    assert 'vr_uav_bringup: interrupted; the graph was stopped' in errors
+    # the bring-up names the sender: this test process, its parent
+    assert (f'vr_uav_bringup: interrupted by SIGINT from pid {os.getpid()} (its parent, '
+            in errors), errors
+    assert '; the graph was stopped' in errors
     assert 'did not stop within' not in errors
     stopped = json.loads(output.splitlines()[-1])
     assert stopped == {'codes': dict.fromkeys(GRAPH_ROLES, 0), 'failures': []}, errors

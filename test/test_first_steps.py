@@ -142,12 +142,17 @@ def tool_commands(tmp_path, bad, out):
     }
 
 
-@pytest.mark.parametrize('section, params, name, node', UNKNOWN[:2])
-@pytest.mark.parametrize('which', ['vr_uav_offline', 'vr_uav_campaign', 'vr_uav_tune',
-                                   'vr_uav_compare', 'vr_uav_compare (a run set)',
-                                   'vr_uav_bringup'])
-def test_every_tool_refuses_an_unknown_name_with_exit_2_before_any_run(
-        tmp_path, which, section, params, name, node):
+# Each tool with a group no node declares, `faults.*` in the plant's section or `faultz` in
+# `/**` (the check itself is the same function for all: every section is tested above).
+TOOL_CASES = [('vr_uav_offline', UNKNOWN[0]), ('vr_uav_offline', UNKNOWN[1]),
+              ('vr_uav_campaign', UNKNOWN[1]), ('vr_uav_tune', UNKNOWN[0]),
+              ('vr_uav_compare', UNKNOWN[1]), ('vr_uav_compare (a run set)', UNKNOWN[0]),
+              ('vr_uav_bringup', UNKNOWN[0]), ('vr_uav_bringup', UNKNOWN[1])]
+
+
+@pytest.mark.parametrize('which, case', TOOL_CASES)
+def test_every_tool_refuses_an_unknown_name_with_exit_2_before_any_run(tmp_path, which, case):
+    section, params, name, node = case
     bad = write_params(tmp_path / 'experiment.yaml', section, params)
     out = tmp_path / 'out'
     module, argv = tool_commands(tmp_path, bad, out)[which]
@@ -239,3 +244,15 @@ def test_a_missing_install_is_one_sentence_exit_2(tmp_path, monkeypatch):
                                     f'installed in any prefix looked in ({tmp_path}: '), (
         result.stderr)
     assert result.stderr.count('\n') == 1 and not out.exists()
+
+
+def test_the_launch_files_check_refuses_it_too(tmp_path):
+    """launch/sim.launch.py runs graph_plan.check_run on its arguments before any node."""
+    from vr_uav_control import graph_plan
+    bad = write_params(tmp_path / 'experiment.yaml', '/**', {'faultz': 3})
+    options, bag = graph_plan.launch_options({'scenario': 'paper_6_3', 'params_file': str(bad),
+                                              'bag': str(tmp_path / 'bag')})
+    with pytest.raises(MsgsError) as refused:
+        graph_plan.check_run(options, bag)
+    assert str(refused.value).startswith(the_sentence(bad, 'faultz', '/**'))
+    assert not bag.exists()

@@ -20,8 +20,15 @@ OUT/metrics.json computed from that bag by the offline runner's code.
    named in one sentence on stderr.
 4. A node that exits early or with an error ends the run: one sentence naming it and its
    last output line, exit code 1.
+5. SIGINT or SIGTERM stops the graph (exit 130) and the bring-up names the sender: the two
+   signals are blocked in every thread and taken by one thread (`SignalWatch`, sigwaitinfo),
+   which knows the sending pid and reads its command line, then raises them in the main
+   thread as before; a stray signal (issue 24: a clean test run ended "interrupted") says
+   where it came from.
 """
+import _thread
 from collections import deque
+from contextlib import contextmanager
 import json
 import os
 from pathlib import Path
@@ -31,15 +38,16 @@ import sys
 import threading
 import time
 
+# Light imports only: main() blocks SIGINT and SIGTERM (SignalWatch) before graph_plan and
+# offline load numpy, whose threads inherit the mask then; a thread made before it (OpenBLAS')
+# would take a stop signal without its sender.
 from vr_uav_control.errors import ControlError
-
-# parameter_files: re-exported, the graph tests write their runs' files with it.
-from vr_uav_control.graph_plan import graph_parser, parameter_files, prepare  # noqa: F401
-from vr_uav_control.offline import write_metrics
 from vr_uav_msgs_py.errors import MsgsError
 from vr_uav_msgs_py.install import default_ament_prefix_path, package_prefix
 from vr_uav_msgs_py.roster import PACKAGE, PRODUCERS, ROLES
 
+# graph_plan's, re-exported (the graph tests write their runs' files with parameter_files).
+_FROM_GRAPH_PLAN = ('graph_parser', 'parameter_files', 'prepare')
 # (role, executable) in start order (roster.ROLES); the producers stop before the recorder.
 NODES = tuple((role.name, role.executable) for role in ROLES)
 STOP_GRACE_S = {'recorder': 10.0}   # SIGINT -> exit, s; others STOP_GRACE_DEFAULT_S
@@ -48,6 +56,14 @@ ESCALATION_GRACE_S = 3.0            # SIGTERM -> exit, s
 POLL_S = 0.05
 SUMMARY_KEYS = ('scenario', 'controller', 'vehicle', 'rms_position_error_m',
                 'rms_attitude_error_deg', 'max_horizontal_drift_m')
+
+
+def __getattr__(name):
+    """graph_plan's graph_parser, parameter_files and prepare, imported on first use."""
+    if name in _FROM_GRAPH_PLAN:
+        from vr_uav_control import graph_plan
+        return getattr(graph_plan, name)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
 class BringupError(ControlError):
@@ -75,15 +91,71 @@ def executable(name):
     return path
 
 
+STOP_SIGNALS = frozenset((signal.SIGINT, signal.SIGTERM))
+SI_KERNEL = 0x80                    # siginfo si_code of a signal the kernel sent (a tty's ^C)
+
+
+class SignalWatch:
+    """SIGINT and SIGTERM, with their sender: blocked in every thread (start() runs before
+    any other thread exists, and threads inherit the mask), taken by one thread with
+    sigwaitinfo, which records who sent it (`sender`) and raises it in the main thread
+    (_thread.interrupt_main: the Python handler runs there, KeyboardInterrupt wherever the
+    main thread is, exactly as an unblocked signal would)."""
+
+    def __init__(self):
+        self.sender = None     # words naming the first signal and its sender; None before
+
+    def start(self):
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        threading.Thread(target=self._watch, name='signal watch', daemon=True).start()
+        return self
+
+    def _watch(self):
+        while True:
+            info = signal.sigwaitinfo(STOP_SIGNALS)
+            if self.sender is None:
+                self.sender = sender_words(info)
+            _thread.interrupt_main(info.si_signo)
+
+
+def sender_words(info):
+    """'SIGTERM from pid 123 (pkill -f vr_uav_bringup)' of a siginfo (signal.sigwaitinfo)."""
+    name = signal.Signals(info.si_signo).name
+    if info.si_code == SI_KERNEL:
+        return f"{name} from the kernel (a terminal's Ctrl-C)"
+    try:
+        words = Path(f'/proc/{info.si_pid}/cmdline').read_bytes().replace(b'\0', b' ')
+        command = words.decode(errors='replace').strip()[:160] or 'no command line'
+    except OSError:
+        command = 'exited since'
+    parent = 'its parent, ' if info.si_pid == os.getppid() else ''
+    return f'{name} from pid {info.si_pid} ({parent}{command})'
+
+
+@contextmanager
+def _children_take_stop_signals():
+    """A child started here gets this thread's signal mask: with SIGINT and SIGTERM
+    unblocked, if a SignalWatch blocked them (a node must take its stop signals)."""
+    blocked = STOP_SIGNALS & signal.pthread_sigmask(signal.SIG_BLOCK, ())
+    if blocked:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, blocked)
+    try:
+        yield
+    finally:
+        if blocked:
+            signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+
+
 class NodeProcess:
     """One node's process, its output copied to a log file by a reader thread."""
 
     def __init__(self, role, command, env, log_path, echo):
         self.role = role
         self.lines = deque(maxlen=20)
-        self.process = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL,
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                        text=True, start_new_session=True)
+        with _children_take_stop_signals():
+            self.process = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL,
+                                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                            text=True, start_new_session=True)
         self._reader = threading.Thread(target=self._copy, args=(log_path, echo), daemon=True)
         self._reader.start()
 
@@ -172,6 +244,8 @@ def run(args):
         raise BringupError(f'{out_dir / "bag"} already exists; refusing to overwrite a bag')
     for _, name in NODES:       # the install is complete before anything is written
         executable(name)
+    from vr_uav_control.graph_plan import prepare
+    from vr_uav_control.offline import write_metrics
     commands = prepare(args, out_dir / 'bag', out_dir / 'params')
     graph = start_graph(out_dir, commands, child_environment(out_dir))
     try:
@@ -209,11 +283,15 @@ def _interrupt(signum, frame):
 
 
 def main(argv=None):
-    args = graph_parser('vr_uav_bringup', __doc__.split('\n')[0]).parse_args(argv)
+    """The bring-up's process (it keeps SIGINT and SIGTERM blocked for the watch: run it in
+    a process of its own, as the console script and the tests do)."""
     # Explicitly: a shell starts a background job with SIGINT ignored, and Python then keeps
     # it ignored; the bring-up must still stop its graph on SIGINT.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
+    watch = SignalWatch().start()   # before numpy's threads (graph_plan imports it)
+    from vr_uav_control.graph_plan import graph_parser
+    args = graph_parser('vr_uav_bringup', __doc__.split('\n')[0]).parse_args(argv)
     try:
         default_ament_prefix_path()     # the nodes' ament index: this install's prefix
         metrics = run(args)
@@ -224,7 +302,8 @@ def main(argv=None):
         print(f'vr_uav_bringup: {error}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print('vr_uav_bringup: interrupted; the graph was stopped', file=sys.stderr)
+        by = f' by {watch.sender}' if watch.sender else ''
+        print(f'vr_uav_bringup: interrupted{by}; the graph was stopped', file=sys.stderr)
         return 130
     print(json.dumps({key: metrics[key] for key in SUMMARY_KEYS}))
     return 0
