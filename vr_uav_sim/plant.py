@@ -10,13 +10,20 @@ State x (13,): position p (world, m), velocity v (world, m/s), attitude quaterni
 
 F_i is the squared rotor speed; the allocator commands thrust in newtons through the nominal
 s_f, so F_i = thrust_cmd / s_f,nominal and the true thrust is s_f,true(t) F_i.
+
+RotorParams and GroundParams (vr_uav_sim.rotor_physics) add what a real vector-rotor has:
+rotor gyroscopics, spin-up and tilt reactions, motor speed dynamics (the rotor speeds become
+four more RK4 states), rotor drag and flapping, and the ground. All off by default: the plant
+then takes exactly the path above.
 """
 import numpy as np
 
+from vr_uav_sim import rotor_physics
 from vr_uav_sim.actuators import ActuatorModel, ActuatorParams
 from vr_uav_sim.aero import DragParams, drag_wrench_values
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.lanes import SCALAR, matvec3_transposed, rotation_values
+from vr_uav_sim.rotor_physics import GroundParams, RotorParams
 from vr_uav_sim.sensors import Measurement
 from vr_uav_sim.uncertainty import UncertaintyProfile, check_positive, nominal_profile
 from vr_uav_sim.vehicle import REACTION_SIGNS, VehicleParams, require_finite
@@ -39,7 +46,8 @@ class Plant:
     def __init__(self, vehicle: VehicleParams, *, dt_s=1e-3, vehicle_kind='vr_uav',
                  uncertainty: UncertaintyProfile | None = None,
                  actuators: ActuatorParams | None = None, drag: DragParams | None = None,
-                 state=None):
+                 state=None, rotor: RotorParams | None = None,
+                 ground: GroundParams | None = None):
         self.dt_s = require_finite('plant.dt_s', dt_s, low=0.0, low_open=True)
         self.vehicle = vehicle
         self.uncertainty = uncertainty or nominal_profile(vehicle)
@@ -66,6 +74,18 @@ class Plant:
         constant = self._truth
         # The truth RK4 reads at t: fixed for a nominal plant (looked up once, not per step).
         self._truth_at = (lambda _t_s: constant) if self._constant_truth else self._truth_values
+        self.rotor = rotor or RotorParams()
+        self.ground = ground or GroundParams()
+        self.physical = self.rotor.enabled
+        self.crash = None      # (t_s, touch-down speed m/s) of a crash on the ground
+        rotor_params = self.rotor
+        self._speed_limits = (rotor_params.speed_min_radps, rotor_params.speed_max_radps)
+        self._rotor_values = rotor_params.values()
+        self._spins = [-sign for sign in self._signs]   # s_i = -eps_i (rotor_physics)
+        start = rotor_physics.speed_command(SCALAR, 0.0, self._inv_nominal_sf,
+                                            *self._speed_limits)
+        self._speeds = [start] * 4                      # Omega_i, rad/s (physical path)
+        self._tilt_rates = ([0.0] * 4, [0.0] * 4)       # last step's alpha, beta rates
 
     @property
     def time_s(self):
@@ -107,6 +127,10 @@ class Plant:
         """
         disturbance = (_floats(wind.force_world_n), _floats(wind.torque_world_nm),
                        _floats(wind.air_velocity_world_mps))
+        if self.physical or self.ground.enabled:
+            for _ in range(steps):
+                self._physical_step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad, disturbance)
+            return
         ideal = self._ideal_actuators
         actuators = self.actuators
         for index in range(steps):
@@ -114,6 +138,44 @@ class Plant:
                 thrust_n, alpha, beta = actuators.step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad)
                 rotor_sums = self._rotor_sums(thrust_n, alpha, beta)
             self._rk4(rotor_sums, disturbance)
+
+    def _physical_step(self, thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad, disturbance):
+        """One plant step with the rotor physics and/or the ground (rotor_physics)."""
+        if self.crash is not None:   # the run is over: the wreck stays where it hit
+            self.actuators.step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad)
+            self.step_index += 1
+            return
+        start_alpha = self.actuators.alpha_rad.tolist()
+        start_beta = self.actuators.beta_rad.tolist()
+        thrust_n, alpha, beta = self.actuators.step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad)
+        if self.physical:
+            commands, held, self._tilt_rates = physical_inputs(
+                SCALAR, self._rotor_positions_list, self._spins, self._inv_nominal_sf,
+                self._speed_limits, thrust_n.tolist(), (start_alpha, start_beta),
+                (alpha.tolist(), beta.tolist()), self._tilt_rates, self.dt_s)
+            if self._rotor_values[2] == 0.0:   # ideal motor: the speed is the command
+                self._speeds = list(commands)
+            x = rotor_physics.rk4_step(SCALAR, self._x + self._speeds, self.time_s, self.dt_s,
+                                       self._truth_at, held, disturbance,
+                                       self.drag_values, self._gravity_mps2,
+                                       self._rotor_values)
+            self._x, self._speeds = x[:STATE_SIZE], x[STATE_SIZE:]
+            self.step_index += 1
+        else:
+            self._rk4(self._rotor_sums(thrust_n, alpha, beta), disturbance)
+        if self.ground.enabled:
+            self._x, touched, speed = rotor_physics.ground_contact(SCALAR, self._x,
+                                                                   self.ground.height_m)
+            if touched and speed > self.ground.crash_speed_mps:
+                self.crash = (self.time_s, speed)
+
+    @property
+    def rotor_speeds_radps(self):
+        """Omega_i (4,) rad/s: the motor model's speeds (physical path), else sqrt(F_i) of
+        the realized thrust through the nominal s_f."""
+        if self.physical:
+            return np.array(self._speeds)
+        return np.sqrt(np.maximum(self.actuators.thrust_n, 0.0) * self._inv_nominal_sf)
 
     def _rotor_sums(self, thrust_n, alpha, beta):
         return rotor_sums(SCALAR, self._rotor_positions_list, self._signs, self._inv_nominal_sf,
@@ -140,6 +202,23 @@ class Plant:
         return (0.5 * mass_kg * velocity @ velocity
                 + 0.5 * omega @ (np.asarray((jxx, jyy, jzz)) * omega)
                 + mass_kg * self.vehicle.gravity_mps2 * state[_P][2])
+
+
+def physical_inputs(ops, positions, spins, inv_nominal_sf, speed_limits, thrust_n, start_tilts,
+                    end_tilts, last_rates, dt_s):
+    """(speed commands (4), rotor_physics.derivative's `held`, this step's tilt rates) of one
+    plant step: the tilts move linearly from start_tilts to end_tilts ((alpha (4), beta (4))
+    rad), their acceleration is the change of rate from last_rates over the step."""
+    commands = [rotor_physics.speed_command(ops, thrust, inv_nominal_sf, *speed_limits)
+                for thrust in thrust_n]
+    inverse_dt = 1.0 / dt_s
+    rates = tuple([(end - start) * inverse_dt for start, end in zip(starts, ends, strict=True)]
+                  for starts, ends in zip(start_tilts, end_tilts, strict=True))
+    accelerations = tuple([(rate - last) * inverse_dt
+                           for rate, last in zip(now, before, strict=True)]
+                          for now, before in zip(rates, last_rates, strict=True))
+    held = (positions, spins, commands, tuple(start_tilts), rates, accelerations)
+    return commands, held, rates
 
 
 def drag_terms(drag: DragParams):
