@@ -46,6 +46,27 @@
       air_density_kgpm3: 1.225  # kg/m^3, ISA sea level
       cd_area_m2: [0.0, 0.0, 0.0]   # m^2, Cd*A per body axis; 0 = no drag (paper)
       center_of_pressure_m: [0.0, 0.0, 0.05]  # m, body axes, above the CoM; ours
+    # Rotor physics the control model (Eq. 14) lacks (vr_uav_sim/rotor_physics.py); all 0 =
+    # off (the paper). config/scenarios/paper_6_3_physical.yaml turns them on with:
+    #   inertia 2.0e-4 (estimate: a 15-inch, ~25 g two-blade prop, I ~ m R^2 / 4 with
+    #   R = 0.19 m, 1.8e-4, plus an outrunner bell ~60 g at 2.5 cm, 0.4e-4), tilt inertia
+    #   3.0e-4 (estimate: ~0.2 kg motor + mount 3 cm off the tilt axes, 1.8e-4, plus the prop
+    #   about a diameter ~1e-4), motor 0.03 s (the realistic scenario's rotor lag, now on
+    #   speed; RotorPy uses 0.005-0.072 s), drag 4.7e-4 (RotorPy's AscTec Hummingbird k_d
+    #   1.19e-4 N/(rad/s m/s) scaled by (s_f / k_eta)^(3/4) = 3.92: H ~ rho A R Omega v,
+    #   thrust ~ rho A R^2 Omega^2), flap 0 (RotorPy ships k_flap = 0 for every vehicle).
+    rotor:
+      inertia_kg_m2: 0.0        # kg m^2, I_r of rotor + bell (gyroscopic, spin-up); 0 = none
+      tilt_inertia_kg_m2: 0.0   # kg m^2, I_t of each tilting assembly (servo reaction); 0 = none
+      motor_time_constant_s: 0.0   # s, tau_m, first order on rotor speed; 0 = ideal
+      speed_min_radps: 0.0      # rad/s, motor model speed floor
+      speed_max_radps: 0.0      # rad/s, motor model speed ceiling; 0 = none
+      drag_coeff: 0.0           # N/((rad/s)(m/s)), k_d, H-force per rotor; 0 = none (RotorPy form)
+      flap_coeff: 0.0           # N m/((rad/s)(m/s)), k_flap, flapping moment; 0 = none (RotorPy form)
+    ground:                     # a rule (rotor_physics): rest, take-off, landing, crash; ours
+      enabled: false            # false: free space (the paper)
+      height_m: 0.0             # m, world z of the ground
+      crash_speed_mps: 2.0      # m/s, faster touch-down = crash (skid gear rating); ours
     # Lockstep input loss (ours, README "Reliability"): an input of tick k missing this long
     # (wall time) is declared lost; `continue` flies on (zero wind; hover-hold m g / 4 per
     # rotor, tilts 0, for actuator_cmd), paced at real time, reports ERROR and lets the input

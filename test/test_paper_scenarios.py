@@ -96,6 +96,8 @@ def test_metrics_keys_and_shapes(runs):
     assert arcfc['scenario'] == 'paper_6_3' and arcfc['seed'] == 0
     assert arcfc['wind_scale'] == 1.0 and arcfc['control_rate_hz'] == 250.0
     assert arcfc['duration_s'] == 20.0
+    assert arcfc['crashed'] is False and arcfc['crash_s'] is None   # always present (no ground)
+    assert arcfc['crash_speed_mps'] is None
     for key, size in (('rms_position_error_m', 3), ('rms_attitude_error_deg', 3),
                       ('max_position_error_m', 3), ('max_attitude_error_deg', 3),
                       ('thrust_hf_rms_n', 4), ('thrust_total_variation_n_per_s', 4)):

@@ -50,9 +50,10 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import generalized_state_lanes
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.model import body_wrench_values, inverse_dynamics_values, term_lanes
+from vr_uav_sim import rotor_physics
 from vr_uav_sim.actuators import rotor_lag, servo
 from vr_uav_sim.lanes import LANES, matvec3_transposed, norm, rotation_values
-from vr_uav_sim.plant import rk4_step, rotor_sums
+from vr_uav_sim.plant import physical_inputs, rk4_step, rotor_sums
 from vr_uav_sim.sensors import noisy_values
 from vr_uav_sim.vehicle import REACTION_SIGNS, clip
 
@@ -84,13 +85,15 @@ class RunRecord:
     unallocated: np.ndarray
     failsafe: np.ndarray = None
     stopped_tick: int | None = None
+    crash: tuple | None = None   # (tick of plant/crash, crash s, touch-down speed m/s)
 
     def head(self, ticks):
         """The record of the first `ticks` ticks."""
         return RunRecord(self.position_m[:ticks], self.quaternion_wxyz[:ticks],
                          self.thrust_n[:ticks], self.eta_hat[:ticks], self.unallocated[:ticks],
                          None if self.failsafe is None else self.failsafe[:ticks],
-                         self.stopped_tick)
+                         self.stopped_tick,
+                         self.crash if self.crash is None or self.crash[0] < ticks else None)
 
 
 class BatchLoop:
@@ -149,10 +152,33 @@ class BatchLoop:
         self.perfect = np.array([s.perfect for s in sensors])
         self.delay_steps = np.array([s.delay_steps for s in sensors])
         depth = int(self.delay_steps.max()) + 1
+        self._stack_physics(plants)
         self.history = np.zeros((depth, 13, self.size))     # ring of true samples
         self.history[0] = np.array([_sample_values(s.oldest) for s in sensors]).T
         self.pushes = 1
         self._steps = 0   # plant steps taken (t = steps x plant_dt_s, as Plant.time_s)
+
+    def _stack_physics(self, plants):
+        """The rotor physics and ground lanes (vr_uav_sim.rotor_physics; Plant._physical_step)."""
+        self.physical = np.array([p.physical for p in plants])
+        self.grounded = np.array([p.ground.enabled for p in plants])
+        self.any_physics = bool(self.physical.any() or self.grounded.any())
+        self.rotor_values = tuple(stack(values) for values in zip(
+            *(p.rotor.values() for p in plants), strict=True))
+        self.ideal_motor = self.rotor_values[2] == 0.0
+        self.speed_limits = tuple(stack(values) for values in zip(
+            *(p._speed_limits for p in plants), strict=True))
+        self.spins = [-sign for sign in self.signs]
+        self.speeds = list(np.array([p._speeds for p in plants]).T)       # 4 lanes, rad/s
+        self.tilt_rates = tuple(list(np.array([p._tilt_rates[axis] for p in plants]).T)
+                                for axis in (0, 1))
+        self.ground_height = stack([p.ground.height_m if p.ground.enabled else np.nan
+                                    for p in plants])
+        self.crash_speed = stack([p.ground.crash_speed_mps for p in plants])
+        self.crashed = np.zeros(self.size, dtype=bool)
+        self.crash_tick = np.full(self.size, -1)   # the tick plant/crash is stamped at
+        self.crash_s = np.full(self.size, np.nan)
+        self.crash_speed_mps = np.full(self.size, np.nan)
 
     def _stack_control(self):
         controllers = [loop.controller for loop in self.loops]
@@ -225,6 +251,8 @@ class BatchLoop:
                 saturated = _saturated(unallocated)
                 saturated_ticks += saturated
                 self._advance(index, thrust, alpha, beta)
+                self.crash_tick = np.where(self.crashed & (self.crash_tick < 0), index + 1,
+                                           self.crash_tick)
         records = []
         for lane in range(self.size):
             stop = int(stopped[lane]) if stopped[lane] >= 0 else None
@@ -233,7 +261,10 @@ class BatchLoop:
             if stop is not None:
                 for values in rows:
                     values[stop:] = np.nan
-            records.append(RunRecord(*rows, record['failsafe'][:, lane], stop))
+            crash = (None if self.crash_tick[lane] < 0 else (
+                int(self.crash_tick[lane]), float(self.crash_s[lane]),
+                float(self.crash_speed_mps[lane])))
+            records.append(RunRecord(*rows, record['failsafe'][:, lane], stop, crash))
         return records
 
     def _measure(self, index):
@@ -329,6 +360,12 @@ class BatchLoop:
         disturbance = (tuple(wind[0:3]), tuple(wind[3:6]), tuple(wind[6:9]))
         thrust_cmd, alpha_cmd, beta_cmd = thrust_cmd.T, alpha_cmd.T, beta_cmd.T   # (N, 4)
         record_every_step = not self.perfect.all()
+        if self.any_physics:
+            for step in range(self.timing.substeps):
+                self._physical_step(thrust_cmd, alpha_cmd, beta_cmd, disturbance)
+                if record_every_step or step == self.timing.substeps - 1:
+                    self._push()
+            return
         for step in range(self.timing.substeps):
             if step == 0 or not self.all_ideal:
                 realized = self._actuators(thrust_cmd, alpha_cmd, beta_cmd)
@@ -342,6 +379,44 @@ class BatchLoop:
                 self._push()
 
     _active = True   # lanes not retired by an early stop (run)
+
+    def _physical_step(self, thrust_cmd, alpha_cmd, beta_cmd, disturbance):
+        """Plant._physical_step on lanes (a batch with some physical or grounded run): every
+        lane takes the paper step, physical lanes the rotor_physics step in its place, then
+        the ground rule; a crashed lane's truth stays frozen."""
+        dt_s = self.timing.plant_dt_s
+        start_tilts = (list(self.realized[1].T), list(self.realized[2].T))
+        realized = self._actuators(thrust_cmd, alpha_cmd, beta_cmd)
+        thrust, alpha, beta = (list(values.T) for values in realized)
+        sums = rotor_sums(LANES, self.rotor_positions, self.signs, self.inv_sf, thrust, alpha,
+                          beta)
+        t0_s = self._steps * dt_s
+        before = self.x
+        x = rk4_step(LANES, before, t0_s, dt_s, self._truth_at, sums, disturbance, self.drag,
+                     self.gravity)
+        if self.physical.any():
+            commands, held, rates = physical_inputs(
+                LANES, self.rotor_positions, self.spins, self.inv_sf, self.speed_limits,
+                thrust, start_tilts, (alpha, beta), self.tilt_rates, dt_s)
+            speeds = [np.where(self.ideal_motor, command, speed)
+                      for command, speed in zip(commands, self.speeds, strict=True)]
+            physical = rotor_physics.rk4_step(LANES, before + speeds, t0_s, dt_s,
+                                              self._truth_at, held, disturbance, self.drag,
+                                              self.gravity, self.rotor_values)
+            x = [np.where(self.physical, p, o) for p, o in zip(physical[:13], x, strict=True)]
+            self.speeds = [np.where(self.physical, p, o) for p, o in zip(
+                physical[13:], self.speeds, strict=True)]
+            self.tilt_rates = rates
+        if self.grounded.any():
+            x, touched, speed = rotor_physics.ground_contact(LANES, x, self.ground_height)
+            crash = touched & (speed > self.crash_speed) & ~self.crashed
+            self.crash_s = np.where(crash, (self._steps + 1) * dt_s, self.crash_s)
+            self.crash_speed_mps = np.where(crash, speed, self.crash_speed_mps)
+            frozen = self.crashed
+            self.crashed = self.crashed | crash
+            x = [np.where(frozen, old, new) for old, new in zip(before, x, strict=True)]
+        self.x = x
+        self._steps += 1
 
     def _actuators(self, thrust_cmd, alpha_cmd, beta_cmd):
         """ActuatorModel.step on (N, 4) arrays; returns the realized (thrust, alpha, beta)."""

@@ -36,7 +36,10 @@ def run_flight_log(loop: LockstepLoop, record: RunRecord, reference, namespace):
                      reference=Series(stamps, reference_rows(reference_columns)),
                      thrust_cmd=Series(stamps, record.thrust_n),
                      eta_hat=Series(stamps, record.eta_hat[:, None]),
-                     unallocated=Series(stamps, record.unallocated))
+                     unallocated=Series(stamps, record.unallocated),
+                     crash=None if record.crash is None else Series(
+                         np.array([record.crash[0] * timing.period_ns], dtype=np.int64),
+                         np.array([[record.crash[1], record.crash[2], 0.0]])))
 
 
 def batch_metrics(batch: BatchLoop, records, namespace):

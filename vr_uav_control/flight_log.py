@@ -56,6 +56,7 @@ _FIELDS = {
     topics.ETA_HAT: {'data': 'data'},
 }
 _FIELDS[topics.WIND_WRENCH] = _FIELDS[topics.UNALLOCATED]
+_FIELDS[topics.CRASH] = {**_STAMP, **{axis: f'vector.{axis}' for axis in 'xyz'}}
 _READ = (*_FIELDS, topics.ACTUATOR_CMD)
 # Topics whose reader (the plant) refuses a non-finite message (wire_guard.finite).
 _FINITE = (topics.ACTUATOR_CMD, topics.WIND_WRENCH)
@@ -70,7 +71,8 @@ def _wrench(columns):
 
 
 _BUILDS = {topics.ODOM: pose_rows, topics.REFERENCE: reference_rows, topics.UNALLOCATED: _wrench,
-           topics.WIND_WRENCH: _wrench, topics.ETA_HAT: lambda columns: columns['data'][:, None]}
+           topics.WIND_WRENCH: _wrench, topics.ETA_HAT: lambda columns: columns['data'][:, None],
+           topics.CRASH: lambda columns: np.column_stack([columns[k] for k in 'xyz'])}
 
 
 def _namespace(topic_names):
@@ -184,7 +186,8 @@ def load_flight(bag_dir):
     return FlightLog(str(bag_dir), namespace, _descriptions(reader, namespace),
                      one.get(topics.ODOM), one.get(topics.REFERENCE), thrust, tilt,
                      one.get(topics.ETA_HAT), one.get(topics.UNALLOCATED),
-                     one.get(topics.WIND_WRENCH), dict(reader.message_counts), skipped)
+                     one.get(topics.WIND_WRENCH), dict(reader.message_counts), skipped,
+                     crash=one.get(topics.CRASH))
 
 
 def _descriptions(reader, namespace):

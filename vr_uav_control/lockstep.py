@@ -29,6 +29,7 @@ class ActuatorState:
     alpha_rad: np.ndarray       # (4,)
     beta_rad: np.ndarray        # (4,)
     tilt_rate_radps: np.ndarray  # (2, 4) alpha and beta rates
+    rotor_speed_radps: np.ndarray = None  # (4,) Plant.rotor_speeds_radps (motor model or sqrt F_i)
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ class LockstepLoop:
             allocation = allocate(control.force_body_n, control.torque_body_nm)
             saturated = allocation.saturated
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
-                                  realized.tilt_rate_radps)
+                                  realized.tilt_rate_radps, plant.rotor_speeds_radps)
             yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)
             advance(plant, sensors, allocation.thrust_n, allocation.alpha_rad,
                     allocation.beta_rad, wind, substeps)

@@ -99,6 +99,10 @@ def compute_metrics(log: FlightLog):
     unallocated = log.unallocated
     metrics['saturated_fraction'] = (None if unallocated is None else float(np.mean(
         np.max(np.abs(unallocated.values), axis=1) > SATURATION_TOLERANCE)))
+    crash = log.crash   # the plant's plant/crash message (vr_uav_sim.rotor_physics)
+    metrics['crashed'] = crash is not None
+    metrics['crash_s'] = None if crash is None else float(crash.values[0, 0])
+    metrics['crash_speed_mps'] = None if crash is None else float(crash.values[0, 1])
     return metrics
 
 

@@ -12,7 +12,7 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.flight_log import load_flight
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.metrics import compute_metrics, finite_or_none
-from vr_uav_control.tick_messages import resolve, tick_messages
+from vr_uav_control.tick_messages import crash_message, resolve, tick_messages
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagWriter
@@ -91,9 +91,18 @@ def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
             document = description(node, node_parameters(merged, node, namespace))
             bag.write_msg(resolve(namespace, topics.DESCRIPTION),
                           conv.description_to_msg(document), 0)
+        crash_topic, crash_sent = resolve(namespace, topics.CRASH), False
+        stamp_ns = 0
         for tick in loop.ticks():
+            stamp_ns = tick.stamp_ns
+            if not crash_sent and loop.plant.crash is not None:   # as plant_node sends it
+                bag.write_msg(crash_topic, crash_message(stamp_ns, loop.plant.crash), stamp_ns)
+                crash_sent = True
             for topic, msg in tick_messages(tick, thrust_coeff):
                 bag.write_msg(resolve(namespace, topic), msg, tick.stamp_ns)
+        if not crash_sent and loop.plant.crash is not None:   # in the last period
+            stamp_ns += loop.timing.period_ns
+            bag.write_msg(crash_topic, crash_message(stamp_ns, loop.plant.crash), stamp_ns)
     return write_metrics(out_dir)
 
 

@@ -22,7 +22,7 @@ def tick_messages(tick, thrust_coeff):
                                        odometry.angular_velocity_body_radps)),
         (topics.ACTUATOR_STATE, conv.actuators_to_msg(
             stamp, realized.thrust_n, realized.alpha_rad, realized.beta_rad,
-            rotor_speed_radps(realized.thrust_n, thrust_coeff), realized.tilt_rate_radps)),
+            realized.rotor_speed_radps, realized.tilt_rate_radps)),
         (topics.WIND_WRENCH, conv.wrench_to_msg(stamp, tick.wind.force_world_n,
                                                 tick.wind.torque_world_nm, topics.WORLD_FRAME)),
         (topics.WIND_VELOCITY, conv.vector3_to_msg(stamp, tick.wind.air_velocity_world_mps,
@@ -38,6 +38,11 @@ def tick_messages(tick, thrust_coeff):
         (topics.UNALLOCATED, conv.wrench_to_msg(stamp, allocation.unallocated[:3],
                                                 allocation.unallocated[3:], topics.BODY_FRAME)),
     ]
+
+
+def crash_message(stamp_ns, crash):
+    """plant/crash of Plant.crash = (t_s, speed m/s), stamped at the first tick after it."""
+    return conv.vector3_to_msg(stamp_ns, (crash[0], crash[1], 0.0), topics.WORLD_FRAME)
 
 
 def resolve(namespace, topic):

@@ -104,6 +104,26 @@ DRAG = _rows('drag.', (         # quadratic drag of the air-relative velocity (p
     ('air_density_kgpm3', DOUBLE, 'kg/m^3', 'air density', 0.0, None),
     ('cd_area_m2', DOUBLES, 'm^2', 'Cd*A per body axis; 0 = no drag', None, None),
     ('center_of_pressure_m', DOUBLES, 'm', 'centre of pressure, body axes', None, None)))
+ROTOR = _rows('rotor.', (       # rotor physics beyond Eqs. 6-13 (plant; vr_uav_sim.rotor_physics)
+    ('inertia_kg_m2', DOUBLE, 'kg m^2', 'I_r, spinning rotor + motor bell about its axis '
+     '(gyroscopic and spin-up torques); 0 = none', 0.0, None),
+    ('tilt_inertia_kg_m2', DOUBLE, 'kg m^2', 'I_t, each tilting assembly about its tilt axes '
+     '(servo reaction torques); 0 = none', 0.0, None),
+    ('motor_time_constant_s', DOUBLE, 's', 'tau_m, first-order motor lag on rotor speed; '
+     '0 = ideal', 0.0, None),
+    ('speed_min_radps', DOUBLE, 'rad/s', 'rotor speed floor of the motor model', 0.0, None),
+    ('speed_max_radps', DOUBLE, 'rad/s', 'rotor speed ceiling of the motor model; 0 = none',
+     0.0, None),
+    ('drag_coeff', DOUBLE, 'N/((rad/s)(m/s))', 'k_d, rotor drag (H-force) -k_d Omega v_inplane '
+     'per rotor; 0 = none', 0.0, None),
+    ('flap_coeff', DOUBLE, 'N m/((rad/s)(m/s))', 'k_flap, blade flapping moment -k_flap Omega '
+     '(v x n) per rotor; 0 = none', 0.0, None)))
+GROUND = (                      # the ground rule (plant; vr_uav_sim.rotor_physics)
+    ParamSpec('ground.enabled', BOOL, '', 'a ground at ground.height_m: rest, take-off, '
+              'landing, crash'),
+    ParamSpec('ground.height_m', DOUBLE, 'm', 'world z of the ground'),
+    ParamSpec('ground.crash_speed_mps', DOUBLE, 'm/s', 'touch-down speed above which the run '
+              'is a crash (ended, marked in metrics)', low=0.0))
 # What the plant does with an input missing for lockstep_timeout_s (vr_uav_sim.input_book).
 LOST_INPUT_POLICIES = ('continue', 'abort')
 # What the setpoint does with an infeasible mission pose (vr_uav_control.scenario).
@@ -113,7 +133,7 @@ PLANT = (
     SCENARIO, NICE, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING,
     *VEHICLE, *ACTUATORS,
     ParamSpec('uncertainty_profile', STRING, '', 'truth vs nominal: none or paper_6_3'),
-    *SENSORS, *DRAG,
+    *SENSORS, *DRAG, *ROTOR, *GROUND,
     MODE,
     ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input of a tick may be missing',
               low=0.001),

@@ -29,6 +29,9 @@ ETA_HAT = 'controller/eta_hat'
 CONSTRAINT_ERROR = 'controller/constraint_error'
 UNALLOCATED = 'allocator/unallocated'
 DESCRIPTION = 'description'
+# Once, at the first tick after a crash on the ground (vr_uav_sim.rotor_physics): vector.x =
+# crash time s, vector.y = touch-down speed m/s, vector.z = 0.
+CRASH = 'plant/crash'
 DIAGNOSTICS = '/diagnostics'
 
 # Fixed frame of poses, references, wind; body frame of twists, wrench commands.
@@ -58,6 +61,7 @@ TOPIC_CLASSES = {
     CONSTRAINT_ERROR: Float64MultiArray,
     UNALLOCATED: WrenchStamped,
     DESCRIPTION: String,
+    CRASH: Vector3Stamped,
     DIAGNOSTICS: DiagnosticArray,
 }
 
@@ -94,6 +98,7 @@ SENSOR_QOS = QoSProfile(
 
 TOPIC_QOS = {name: LOCKSTEP_QOS for name in TOPIC_CLASSES}
 TOPIC_QOS[DESCRIPTION] = DESCRIPTION_QOS
+TOPIC_QOS[CRASH] = DESCRIPTION_QOS          # latched: sent once
 TOPIC_QOS[SETPOINT_STATUS] = DESCRIPTION_QOS    # latched: a late client gets the goal flown
 TOPIC_QOS[DIAGNOSTICS] = DEFAULT_QOS
 

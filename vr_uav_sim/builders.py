@@ -9,12 +9,13 @@ import math
 
 import numpy as np
 
-from vr_uav_msgs_py.parameters import ACTUATORS, DRAG, SENSORS, section_keys
+from vr_uav_msgs_py.parameters import ACTUATORS, DRAG, GROUND, ROTOR, SENSORS, section_keys
 from vr_uav_msgs_py.params_file import finite_or_inf, nest
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.aero import DragParams
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.plant import Plant, initial_state
+from vr_uav_sim.rotor_physics import GroundParams, RotorParams
 from vr_uav_sim.sensors import SensorModel, SensorParams
 from vr_uav_sim.uncertainty import make_profile
 from vr_uav_sim.vehicle import VehicleParams, refuse_unknown, require_finite
@@ -104,6 +105,31 @@ def drag_params(params):
                                                                  (0.0, 0.0, 0.0))))
 
 
+def rotor_params(params):
+    """RotorParams from `rotor.*` (0 = none for the speed ceiling; absent = off)."""
+    config = nest(params, 'rotor')
+    refuse_unknown(config, section_keys(ROTOR, 'rotor'), 'rotor')
+    return RotorParams(
+        inertia_kg_m2=float(config.get('inertia_kg_m2', 0.0)),
+        tilt_inertia_kg_m2=float(config.get('tilt_inertia_kg_m2', 0.0)),
+        motor_time_constant_s=float(config.get('motor_time_constant_s', 0.0)),
+        speed_min_radps=float(config.get('speed_min_radps', 0.0)),
+        speed_max_radps=finite_or_inf(config.get('speed_max_radps', 0.0)),
+        drag_coeff=float(config.get('drag_coeff', 0.0)),
+        flap_coeff=float(config.get('flap_coeff', 0.0)))
+
+
+def ground_params(params):
+    """GroundParams from `ground.*` (absent = no ground)."""
+    config = nest(params, 'ground')
+    refuse_unknown(config, section_keys(GROUND, 'ground'), 'ground')
+    enabled = config.get('enabled', False)
+    if not isinstance(enabled, bool):
+        raise SimError(f'ground.enabled must be true or false (got {enabled!r})')
+    return GroundParams(enabled=enabled, height_m=float(config.get('height_m', 0.0)),
+                        crash_speed_mps=float(config.get('crash_speed_mps', 2.0)))
+
+
 def seeds(params):
     """Independent child seeds (wind, sensors) from the root `seed`."""
     seed = int(params.get('seed', 0))
@@ -120,7 +146,8 @@ def build_plant(params):
     plant = Plant(config, dt_s=time.plant_dt_s, vehicle_kind=params.get('vehicle_kind', 'vr_uav'),
                   uncertainty=make_profile(params.get('uncertainty_profile', 'none'), config),
                   actuators=actuator_params(params), drag=drag_params(params),
-                  state=initial_state(params.get('initial_position_m', (0.0, 0.0, 0.0))))
+                  state=initial_state(params.get('initial_position_m', (0.0, 0.0, 0.0))),
+                  rotor=rotor_params(params), ground=ground_params(params))
     sensors = SensorModel(sensor_params(params), time.plant_dt_s, seeds(params)[1])
     sensors.push(plant.measurement())
     return plant, sensors

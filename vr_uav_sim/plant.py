@@ -25,6 +25,7 @@ from vr_uav_sim.errors import SimError
 from vr_uav_sim.lanes import SCALAR, matvec3_transposed, rotation_values
 from vr_uav_sim.rotor_physics import GroundParams, RotorParams
 from vr_uav_sim.sensors import Measurement
+from vr_uav_sim.stepping import rotor_speed_radps
 from vr_uav_sim.uncertainty import UncertaintyProfile, check_positive, nominal_profile
 from vr_uav_sim.vehicle import REACTION_SIGNS, VehicleParams, require_finite
 
@@ -175,7 +176,7 @@ class Plant:
         the realized thrust through the nominal s_f."""
         if self.physical:
             return np.array(self._speeds)
-        return np.sqrt(np.maximum(self.actuators.thrust_n, 0.0) * self._inv_nominal_sf)
+        return rotor_speed_radps(self.actuators.thrust_n, self.vehicle.thrust_coeff)
 
     def _rotor_sums(self, thrust_n, alpha, beta):
         return rotor_sums(SCALAR, self._rotor_positions_list, self._signs, self._inv_nominal_sf,

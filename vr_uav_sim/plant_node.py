@@ -78,7 +78,7 @@ from vr_uav_msgs_py.ros_params import declare_parameters
 from vr_uav_msgs_py.wire_guard import finite
 from vr_uav_sim.builders import build_plant, timing
 from vr_uav_sim.input_book import InputBook, Level, plant_inputs
-from vr_uav_sim.stepping import advance, rotor_speed_radps
+from vr_uav_sim.stepping import advance
 from vr_uav_sim.wind import WindSample
 
 GATE_PERIOD_S = 0.02        # start-gate poll
@@ -131,6 +131,10 @@ class PlantNode(RoleNode):
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP_QOS)
         self._odom_pub = self.create_publisher(Odometry, topics.ODOM, LOCKSTEP_QOS)
         self._state_pub = self.create_publisher(JointState, topics.ACTUATOR_STATE, LOCKSTEP_QOS)
+        self._crash_pub = (self.create_publisher(Vector3Stamped, topics.CRASH,
+                                                 topics.qos_for(topics.CRASH))
+                           if self.plant.ground.enabled else None)
+        self._crash_sent = False
         self._description_pub = publish_description(self, self.ROLE, self.params)
         # Inputs arrive as CDR bytes and outputs leave as CDR bytes (vr_uav_msgs_py.cdr).
         self._inputs = {topic: self.subscribe_raw(msg_class, topic, finite(decode, topic),
@@ -262,8 +266,7 @@ class PlantNode(RoleNode):
         self._odom_pub.publish(odom)
         self._state_pub.publish(cdr.encode_actuators(
             stamp_ns, realized.thrust_n, realized.alpha_rad, realized.beta_rad,
-            rotor_speed_radps(realized.thrust_n, self.plant.vehicle.thrust_coeff),
-            realized.tilt_rate_radps))
+            self.plant.rotor_speeds_radps, realized.tilt_rate_radps))
 
     def _lockstep_step(self):
         """Step to the next tick once the book hands out this one's inputs."""
@@ -316,6 +319,12 @@ class PlantNode(RoleNode):
         """Step the plant through one control period; the book's tick has moved on."""
         advance(self.plant, self.sensors, *command, WindSample(*wrench, velocity),
                 self.timing.substeps)
+        if self.plant.crash is not None and not self._crash_sent:   # once, at the next tick
+            self._crash_sent = True
+            self._crash_pub.publish(cdr.encode_vector3(
+                self.book.stamp_ns, (*self.plant.crash, 0.0), topics.WORLD_FRAME))
+            self.get_logger().error(f'crashed on the ground at t = {self.plant.crash[0]:.3f} s '
+                                    f'at {self.plant.crash[1]:.2f} m/s: the truth is frozen')
         tick = self.book.tick
         if tick % max(1, round(self.timing.control_rate_hz)) == 0:
             self.get_logger().info(f'progress: t = {tick * self.timing.control_dt_s:.1f} '
