@@ -12,7 +12,10 @@ from vr_uav_control.batch import BatchLoop
 from vr_uav_control.batch_results import batch_metrics
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.offline import resolve_parameters, run_arguments
+from vr_uav_msgs_py.parameters import GROUND, ROTOR
+from vr_uav_msgs_py.params_file import description, node_parameters
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
+from vr_uav_sim.builders import build_plant
 
 DURATION_S = 4.0   # on the ground, the take-off and the start of the position transition
 
@@ -32,7 +35,8 @@ RUNS = {
     'physical_crash': _merged('paper_6_3_physical', duration_s=2.0, controller='smc', extra={
         '/**': {'initial_position_m': [0.0, 0.0, 2.0], 'actuators.thrust_max_n': 5.0,
                 'actuators.thrust_min_n': 0.0},
-        '/**/setpoint': {'mission.z_m': [2.0, 5.0, 5.0, 5.0, 2.0]}}),
+        '/**/setpoint': {'mission.z_m': [2.0, 5.0, 5.0, 5.0, 2.0],
+                         'mission_feasibility': 'warn'}}),
 }
 
 
@@ -88,3 +92,14 @@ def test_crash_metrics_from_the_bag_equal_the_batch_s(batched, tmp_path):
     assert metrics['physical_crash']['crashed'] is True
     assert metrics['physical_crash']['crash_speed_mps'] > 4.0
     assert metrics['paper_cfc']['crashed'] is False and metrics['paper_cfc']['crash_s'] is None
+
+
+def test_the_plant_description_carries_every_new_coefficient():
+    """An independent checker rebuilds the same truth from the bag's description alone."""
+    params = node_parameters(RUNS['physical_arcfc'], 'plant', DEFAULT_NAMESPACE)
+    described = json.loads(json.dumps(description('plant', params)))['parameters']
+    assert {spec.name for spec in (*ROTOR, *GROUND)} <= set(described)
+    original, _ = build_plant(params)
+    rebuilt, _ = build_plant(described)
+    assert rebuilt.rotor == original.rotor and rebuilt.ground == original.ground
+    assert original.rotor.inertia_kg_m2 == 2.0e-4 and original.ground.enabled
