@@ -225,6 +225,7 @@ def test_topic_types_follow_interfaces_table():
         'controller/constraint_error': 'std_msgs/msg/Float64MultiArray',
         'allocator/unallocated': 'geometry_msgs/msg/WrenchStamped',
         'description': 'std_msgs/msg/String',
+        'plant/crash': 'geometry_msgs/msg/Vector3Stamped',
         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     }
     assert set(topics.TOPIC_CLASSES) == set(topics.TOPIC_TYPES) == set(topics.TOPIC_QOS)
