@@ -12,7 +12,9 @@ equations of the scalar cores (`vr_uav_sim.lanes`) on arrays of shape (N,):
   drawn ahead);
 - the closed loop is vectorized: sensors (delay, noise), Euler kinematics, the supervisor's
   checks, the three control laws (and the QUAV's collective thrust), the pseudo-inverse and
-  QUAV allocation, actuator dynamics, RK4 with drag and the time-varying truth;
+  QUAV allocation, actuator dynamics, RK4 with drag and the time-varying truth, and for
+  runs that have them the rotor physics and the ground (vr_uav_sim.rotor_physics: a batch
+  with such a run steps every lane both ways and keeps each lane's own);
 - a tick where the pseudo-inverse answer of a run breaks a limit is solved for that run alone
   by its own `Allocator.allocate_limited` (the scalar solver, same inputs).
 

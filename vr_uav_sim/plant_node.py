@@ -7,7 +7,9 @@ Lockstep (default, `mode: lockstep`), tick k at t_k = k * period:
      "latest");
   3. step the plant `substeps` RK4 steps to t_{k+1} holding them (stepping.advance,
      the pattern of LockstepLoop.ticks), then tick k+1.
-It exits by itself after `duration_s` (code 0). The per-stamp bookkeeping is
+It exits by itself after `duration_s` (code 0). With `ground.enabled`, a crash on the ground
+(vr_uav_sim.rotor_physics) is sent once on plant/crash (latched; stamped at the next tick)
+and logged; the truth stays frozen to the end. The per-stamp bookkeeping is
 vr_uav_sim.input_book.InputBook (pure, tested in-process); this node wires timers, publishing,
 logging and /diagnostics to it. Refused, each counted and said on the log and /diagnostics
 ('plant: wire', vr_uav_msgs_py.wire_guard) with its stamp and the current tick: an input
