@@ -10,6 +10,7 @@ import pytest
 from vr_uav_control import offline
 from vr_uav_control.batch import BatchLoop
 from vr_uav_control.batch_results import batch_metrics
+from vr_uav_control.kinematics import euler_from_quaternion
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.offline import resolve_parameters, run_arguments
 from vr_uav_msgs_py.parameters import GROUND, ROTOR
@@ -103,3 +104,30 @@ def test_the_plant_description_carries_every_new_coefficient():
     rebuilt, _ = build_plant(described)
     assert rebuilt.rotor == original.rotor and rebuilt.ground == original.ground
     assert original.rotor.inertia_kg_m2 == 2.0e-4 and original.ground.enabled
+
+
+def test_a_full_physical_run_takes_off_flies_the_profile_and_lands():
+    """The whole 34 s of paper_6_3_physical (ARCFC, seed 0): at rest on the ground, the
+    take-off, the paper's position and attitude profile, the landing; no crash."""
+    merged = resolve_parameters(run_arguments('paper_6_3_physical', '/unused',
+                                              controller='arcfc'))
+    loop = LockstepLoop(merged, DEFAULT_NAMESPACE)
+    period_s = loop.timing.control_dt_s
+    rows = []
+    for _tick in loop.ticks():
+        truth = loop.plant   # the odometry is noisy: read the truth
+        rows.append((*truth.position_m, *euler_from_quaternion(truth.quaternion_wxyz)))
+    rows = np.array(rows)
+
+    def at(t_s):
+        return rows[int(round(t_s / period_s))]
+
+    assert len(rows) == 34 * 250
+    assert 0.0 <= at(0.9)[2] < 0.01                # on the ground before the take-off
+    assert abs(at(4.0)[2] - 2.0) < 0.05            # take-off to 2 m
+    np.testing.assert_allclose(at(16.0)[:3], (10.0, 10.0, 5.0), atol=0.05)
+    np.testing.assert_allclose(np.degrees(at(16.0)[3:]), (15.0, 25.0, 0.0), atol=1.0)
+    landed = rows[int(30.5 / period_s):, 2]        # landed, on the ground to the end
+    assert landed.min() >= 0.0 and landed.max() < 0.01
+    np.testing.assert_allclose(rows[-1, :2], (10.0, 10.0), atol=0.05)
+    assert loop.plant.crash is None
