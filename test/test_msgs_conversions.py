@@ -226,6 +226,7 @@ def test_topic_types_follow_interfaces_table():
         'allocator/unallocated': 'geometry_msgs/msg/WrenchStamped',
         'description': 'std_msgs/msg/String',
         'markers': 'visualization_msgs/msg/MarkerArray',
+        'plant/crash': 'geometry_msgs/msg/Vector3Stamped',
         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     }
     assert set(topics.TOPIC_CLASSES) == set(topics.TOPIC_TYPES) == set(topics.TOPIC_QOS)

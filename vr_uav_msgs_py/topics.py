@@ -33,6 +33,9 @@ DESCRIPTION = 'description'
 # The 3D scene (visualization_msgs/MarkerArray, every marker stamped at its frame's sim time):
 # the visualizer's output, not a lockstep input (vr_uav_control.markers).
 MARKERS = 'markers'
+# Once, at the first tick after a crash on the ground (vr_uav_sim.rotor_physics): vector.x =
+# crash time s, vector.y = touch-down speed m/s, vector.z = 0.
+CRASH = 'plant/crash'
 DIAGNOSTICS = '/diagnostics'
 
 # Fixed frame of poses, references, wind; body frame of twists, wrench commands.
@@ -63,6 +66,7 @@ TOPIC_CLASSES = {
     UNALLOCATED: WrenchStamped,
     DESCRIPTION: String,
     MARKERS: MarkerArray,
+    CRASH: Vector3Stamped,
     DIAGNOSTICS: DiagnosticArray,
 }
 
@@ -99,6 +103,7 @@ SENSOR_QOS = QoSProfile(
 
 TOPIC_QOS = {name: LOCKSTEP_QOS for name in TOPIC_CLASSES}
 TOPIC_QOS[DESCRIPTION] = DESCRIPTION_QOS
+TOPIC_QOS[CRASH] = DESCRIPTION_QOS          # latched: sent once
 TOPIC_QOS[SETPOINT_STATUS] = DESCRIPTION_QOS    # latched: a late client gets the goal flown
 TOPIC_QOS[DIAGNOSTICS] = DEFAULT_QOS
 TOPIC_QOS[MARKERS] = DEFAULT_QOS     # a viewer's topic: a slow reader never holds it up
