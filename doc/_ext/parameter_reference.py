@@ -44,6 +44,15 @@ ROLE_TITLES = {
     'controller': ('controller', '`arcfc_node`: ARCFC, CFC or SMC'),
     'allocator': ('allocator', '`allocator_node`: wrench -> rotor thrusts and tilts'),
     'setpoint': ('setpoint', '`setpoint_node`: the mission, goals and look-at targets'),
+    'visualizer': ('visualizer', '`visualizer_node`: the 3D markers on `markers`, off the '
+                   'lockstep chain (started unless `--no-viz` / `viz:=false`)'),
+    'foxglove': ('foxglove', '`foxglove_node`: the Foxglove WebSocket server, unauthenticated, '
+                 'loopback by default (started with `--foxglove [PORT]` / `foxglove:=true`)'),
+}
+
+# Parameters whose unset value means something other than "a scenario gives it": shown as such.
+UNSET_DEFAULTS = {
+    ('foxglove', 'topics'): 'unset: every vr_uav topic of the namespace, /clock, /diagnostics',
 }
 
 
@@ -130,6 +139,8 @@ def render():
                 default = _value(values[spec.name])
             elif spec.default is not None:
                 default = _value(spec.default)
+            elif (role, spec.name) in UNSET_DEFAULTS:
+                default = UNSET_DEFAULTS[role, spec.name]
             else:
                 default = '(scenario)'
             lines.append('| ' + ' | '.join(_cell(cell) for cell in (
