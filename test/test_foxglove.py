@@ -1,5 +1,5 @@
-"""foxglove_node (run inside /work/tools/iso): a WebSocket client (the `websockets` package,
-subprotocol foxglove.websocket.v1) on 127.0.0.1 sees /vr_uav/odom advertised with a ros2msg
+"""foxglove_node: a WebSocket client (the `websockets` package,
+subprotocols foxglove.sdk.v1 and foxglove.websocket.v1) on 127.0.0.1 sees /vr_uav/odom advertised with a ros2msg
 schema, subscribes, and decodes what it receives into the odometry the bag holds for those
 stamps; the server's time follows /clock. Fed by bag_player (a bag replayed) and by the graph
 (vr_uav_bringup --foxglove)."""

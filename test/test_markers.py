@@ -1,6 +1,6 @@
 """vr_uav_control.markers / marker_msgs: the 3D scene every bag carries on `markers`.
 
-Checked in an offline bag (the graph's bag: test_visualizer.py, inside /work/tools/iso):
+Checked in an offline bag (the graph's bag: test_visualizer.py):
 frames at rate_hz of sim time, logged at their stamp; each rotor disc's normal is the thrust
 direction of the recorded actuator_state tilts of that stamp (1e-6); the body marker's pose is
 odom's; the rate's limits.

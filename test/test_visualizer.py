@@ -1,4 +1,4 @@
-"""visualizer_node in the graph (run inside /work/tools/iso): the graph's bag carries
+"""visualizer_node in the graph: the graph's bag carries
 `markers` at rate_hz of sim time, rotor discs by the recorded actuator_state tilts, the body at
 odom, and the same frames as the offline runner's bag of the same parameter files."""
 import json

@@ -1,5 +1,5 @@
 """`foxglove_node` (node 'foxglove'): the graph live in Foxglove, over its WebSocket protocol
-(the foxglove-sdk server, subprotocol foxglove.websocket.v1).
+(the foxglove-sdk server, subprotocol foxglove.sdk.v1 in foxglove-sdk 0.30).
 
 Each forwarded topic is one channel with a `ros2msg` schema (the message definition the bags
 carry, vr_uav_msgs_py.msg_definitions) and `cdr` messages: the bytes as they were on the wire
