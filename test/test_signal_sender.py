@@ -26,8 +26,8 @@ watch = bringup.SignalWatch().start()
 with bringup._children_take_stop_signals():
     child = subprocess.Popen(['sleep', '600'])
 blocked = [line for line in open(f'/proc/{child.pid}/status') if line.startswith('SigBlk')]
-print('child', child.pid, int(blocked[0].split()[1], 16), flush=True)
-try:
+try:   # before the line the test waits for: its signal may land while print returns
+    print('child', child.pid, int(blocked[0].split()[1], 16), flush=True)
     while True:
         time.sleep(0.05)
 except KeyboardInterrupt:
