@@ -80,6 +80,7 @@ setup(
         'ros-jazzy-rmw-fastrtps-cpp>=8.4',
         'numpy>=1.26',
         'scipy>=1.11',
+        'daqp>=0.11',   # the allocator's QP solver (vr_uav_control.allocation_qp)
         'mcap>=1.1',
         'pyyaml>=6.0',
         'matplotlib>=3.9',

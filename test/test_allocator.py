@@ -6,7 +6,6 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from vr_uav_control import allocator as allocator_module
 from vr_uav_control.allocator import PRIORITY_WEIGHTS, Allocator, effectiveness_matrix
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import rotation_from_euler
@@ -83,24 +82,6 @@ def test_saturated_allocation_is_the_best_reachable():
     assert allocation.unallocated[0] == pytest.approx(0.8 * WEIGHT - t * best_z, rel=1e-4)
     assert allocation.unallocated[2] == pytest.approx(WEIGHT - best_z, rel=1e-3)
     np.testing.assert_allclose(allocation.unallocated[3:], 0.0, atol=1e-6)
-
-
-@pytest.mark.parametrize('thrust_max_n', [30.0, math.inf])
-def test_the_lean_slsqp_loop_gives_minimize_s_answer_bit_for_bit(monkeypatch, thrust_max_n):
-    """The allocator's own SLSQP loop (slsqp_inequalities) against scipy's minimize driving
-    the same C step: every actuator value equal, on saturating wrenches of every size."""
-    limits = ActuatorParams(thrust_min_n=0.5, thrust_max_n=thrust_max_n,
-                            tilt_max_rad=math.radians(35.0))
-    rng = np.random.default_rng(11)
-    wrenches = rng.uniform(-1.0, 1.0, (40, 6)) * [200, 200, 200, 20, 20, 20] + [0, 0, WEIGHT,
-                                                                                  0, 0, 0]
-    lean = [Allocator(VEHICLE, limits).allocate(w[:3], w[3:]) for w in wrenches]
-    monkeypatch.setattr(allocator_module, '_slsqp_step', None)
-    reference = [Allocator(VEHICLE, limits).allocate(w[:3], w[3:]) for w in wrenches]
-    assert sum(allocation.saturated for allocation in reference) >= 30
-    for ours, theirs in zip(lean, reference, strict=True):
-        for name in ('thrust_n', 'alpha_rad', 'beta_rad', 'unallocated'):
-            np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name))
 
 
 def test_quav_cannot_make_horizontal_force():

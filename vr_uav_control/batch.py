@@ -13,8 +13,9 @@ equations of the scalar cores (`vr_uav_sim.lanes`) on arrays of shape (N,):
 - the closed loop is vectorized: sensors (delay, noise), Euler kinematics, the supervisor's
   checks, the three control laws (and the QUAV's collective thrust), the pseudo-inverse and
   QUAV allocation, actuator dynamics, RK4 with drag and the time-varying truth;
-- a tick where the pseudo-inverse answer of a run breaks a limit is solved for that run alone
-  by its own `Allocator.allocate_limited` (the scalar solver, same inputs).
+- a tick where the pseudo-inverse answer of a run breaks a limit (the allocator's inner
+  approximation, `allocation_qp.inside_lanes` on lanes) is solved for that run alone by its own
+  `Allocator.allocate_limited` (the same QP solver and warm-start state as the scalar run).
 
 So lane i is bit-for-bit the scalar run i (test/test_batch.py). Every run of a batch must
 share the timing (control rate, plant step, duration). A lane's RunRecord gives its
@@ -31,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vr_uav_control.allocation_qp import inside_lanes
 from vr_uav_control.allocator import (
     SATURATION_TOLERANCE,
     AllocationRows,
@@ -182,7 +184,11 @@ class BatchLoop:
             for name in ('pinv', 'effectiveness', 'quav_inverse', 'quav_map')))
         self.alloc_thrust = (stack([a.limits.thrust_min_n for a in allocators]),
                              stack([a.limits.thrust_max_n for a in allocators]))
-        self.alloc_tilt = stack([a.limits.tilt_max_rad for a in allocators])
+        groups = {}
+        for lane, allocator in enumerate(allocators):
+            groups.setdefault(allocator.limits, (allocator.limit_rows, []))[1].append(lane)
+        self.limit_groups = [(rows, np.isin(np.arange(self.size), lanes))
+                             for rows, lanes in groups.values()]
 
     # --- the loop ---------------------------------------------------------------------
 
@@ -301,12 +307,12 @@ class BatchLoop:
         """Allocator.allocate on lanes: (thrust, alpha, beta (4, N) each, unallocated (6, N))."""
         wrench = list(np.concatenate((force, torque)))
         u, (thrust, alpha, beta), unallocated = pinv_allocation_lanes(LANES, self.rows, wrench)
+        within = np.zeros(self.size, dtype=bool)
+        for limit_rows, lanes in self.limit_groups:   # Allocator.allocate's own test
+            within = np.where(lanes, inside_lanes(LANES, limit_rows, u, thrust), within)
         thrust, alpha, beta, unallocated = (np.array(v) for v in (thrust, alpha, beta,
                                                                    unallocated))
         low, high = self.alloc_thrust
-        tilt = np.maximum(np.abs(alpha).max(axis=0), np.abs(beta).max(axis=0))
-        within = (thrust.min(axis=0) >= low) & (thrust.max(axis=0) <= high) & (
-            tilt <= self.alloc_tilt)
         if self.is_quav.any():
             quav_thrust, quav_unallocated = quav_allocation_lanes(LANES, self.rows, wrench,
                                                                   low, high)
