@@ -67,6 +67,10 @@
       enabled: false            # false: free space (the paper)
       height_m: 0.0             # m, world z of the ground
       crash_speed_mps: 2.0      # m/s, faster touch-down = crash (skid gear rating); ours
+    faults:                     # rotor fault in the truth (ours, issue 21; run-time settable)
+      rotor: 0                  # PX4 numbering 1-4 of the rotor that fails; 0 = none
+      at_s: 0.0                 # s, sim time from which it fails
+      thrust_fraction: 0.0      # share of commanded thrust and drag torque left; 0 = total loss
     # Lockstep input loss (ours, README "Reliability"): an input of tick k missing this long
     # (wall time) is declared lost; `continue` flies on (zero wind; hover-hold m g / 4 per
     # rotor, tilts 0, for actuator_cmd), paced at real time, reports ERROR and lets the input
@@ -141,6 +145,10 @@
 
 /**/allocator:
   ros__parameters:
+    # Rotors flown without (ours, issue 21): PX4 numbers 1-4, no repeats, run-time settable
+    # (annunciated failure); rotors the allocator detects from actuator_state are added.
+    # Default [] (all four; ParamSpec default: rcl cannot type an empty list in a file):
+    # failed_rotors: [2]
     nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours
     # Realtime mode (ours): no wrench_cmd this long (wall) -> hover-hold actuator_cmd
     # (m g / 4 N per rotor, tilts 0) at the control rate, ERROR on /diagnostics, until it returns.

@@ -122,14 +122,25 @@ def limit_rows(thrust_min_n, thrust_max_n, tilt_max_rad):
                      math.degrees(delta))
 
 
-def inside_lanes(ops, limits: LimitRows, u, thrust):
+def without_rotors(limits: LimitRows, failed):
+    """The LimitRows of the rotors not in `failed` (0-based indices), over their columns of u
+    only (3 per remaining rotor, in order): the degraded allocator's QP (issue 21)."""
+    keep_rows = ~np.isin(limits.rotor, list(failed))
+    columns = [3 * r + k for r in range(ROTOR_COUNT) if r not in failed for k in range(3)]
+    return LimitRows(limits.A[keep_rows][:, columns], limits.lower[keep_rows],
+                     limits.upper[keep_rows], limits.rotor[keep_rows], limits.flag[keep_rows],
+                     limits.tan_alpha, limits.tan_beta, limits.thrust_min_n, limits.ceiling_n,
+                     limits.ceiling_normals, limits.ceiling_loss_deg)
+
+
+def inside_lanes(ops, limits: LimitRows, u, thrust, rotors=range(ROTOR_COUNT)):
     """True where u (12 numbers: floats or lanes) satisfies every row of `limits`; thrust:
     the 4 magnitudes |u_i|. Elementwise, the same operations on floats and on lanes (the
     batched engine decides its fast path with it). The ceiling planes are only evaluated
     where |u_i| > the ceiling (n_k . u <= |u_i| otherwise)."""
     inside = True
     tan_alpha, tan_beta = limits.tan_alpha, limits.tan_beta
-    for rotor in range(ROTOR_COUNT):
+    for rotor in rotors:
         ux, uy, uz = u[3 * rotor:3 * rotor + 3]
         alpha_room, beta_room = tan_alpha * uz, tan_beta * uz
         inside = inside & (uz >= limits.thrust_min_n) & (ux <= alpha_room) & (

@@ -24,8 +24,9 @@ import math
 
 import numpy as np
 
-from vr_uav_control.allocation_qp import AllocationQp, inside_lanes, limit_rows
+from vr_uav_control.allocation_qp import AllocationQp, inside_lanes, limit_rows, without_rotors
 from vr_uav_control.errors import ControlError
+from vr_uav_control.rotor_fault import RotorFaultDetector, check_failed_rotors
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.lanes import SCALAR, clamp, dot
@@ -35,6 +36,11 @@ from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip,
 # attitude (torque) first, then vertical force, then lateral force.
 PRIORITY_WEIGHTS = np.array([1.0, 1.0, 10.0, 100.0, 100.0, 100.0])
 SATURATION_TOLERANCE = 1e-6  # |unallocated| (N, N m) above which the allocator is saturated
+# Singular values of the remaining rotors' W below this share of the largest are axes the set
+# cannot reach (given up, never inverted). Measured: one rotor out leaves 0.230 / 1.737 = 0.13,
+# a diagonal pair out leaves an exact zero (1e-16).
+REACH_RCOND = 1e-6
+WRENCH_AXES = ('F_x', 'F_y', 'F_z', 'tau_x', 'tau_y', 'tau_z')
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,101 @@ class Allocator:
         self.qp = AllocationQp(self.W, self.W_pinv, PRIORITY_WEIGHTS, self.limit_rows)
         self.fallbacks = 0            # limited solves that gave the safe answer
         self.last_status = 'exact'    # the latest allocate()'s status (Allocation.status)
+        self._vehicle = vehicle
+        self._healthy = (self.W_pinv, self.rows, self.qp)
+        self.failed_rotors = ()       # 1-based rotors out of the allocation (issue 21)
+        self.lost_axes = ()           # wrench axes the remaining rotors cannot reach
+        self.capability = 'all four rotors'   # one sentence of what the vehicle can still do
+        self.detector = None          # RotorFaultDetector once `enable_detection` ran
+        self.detected = []            # [(t_s, rotor)] of detections
+        self.last_thrust_n = None     # the previous allocate()'s thrust command (N)
+
+    def enable_detection(self, control_dt_s):
+        """Judge rotors from actuator_state in `observe` (vr_uav_control.rotor_fault)."""
+        self.detector = RotorFaultDetector(self._vehicle.thrust_coeff, control_dt_s)
+
+    def observe(self, t_s, rotor_speed_radps):
+        """Tick t_s's realized rotor speeds (actuator_state) against the previous command:
+        the rotors newly judged failed (1-based, tuple), already excluded from W."""
+        if self.detector is None or self.last_thrust_n is None:
+            return ()
+        new = self.detector.update(self.last_thrust_n, rotor_speed_radps)
+        if not new.any():
+            return ()
+        rotors = tuple(int(i) + 1 for i in np.flatnonzero(new))
+        self.detected += [(t_s, rotor) for rotor in rotors]
+        self.set_failed_rotors(sorted(set(self.failed_rotors) | set(rotors)))
+        return rotors
+
+    def set_failed_rotors(self, rotors):
+        """Fly without `rotors` (1-based; () = all four): their columns out of W (thrust 0),
+        the rank and conditioning of the rest checked (an axis they cannot reach is named in
+        `lost_axes` and given up, never a near-singular inverse), the QP's limits unchanged
+        for the others. Bad entries raise ControlError (one sentence)."""
+        rotors = check_failed_rotors(rotors, ControlError)
+        self.failed_rotors = rotors
+        if self.detector is not None:
+            self.detector.reset([r in rotors for r in range(1, ROTOR_COUNT + 1)])
+        if not rotors:
+            self.W_pinv, self.rows, self.qp = self._healthy
+            self.lost_axes, self.capability = (), 'all four rotors'
+            return
+        failed = [r - 1 for r in rotors]
+        columns = [3 * r + k for r in range(ROTOR_COUNT) if r not in failed for k in range(3)]
+        W_rest = self.W[:, columns]
+        U, singular, _ = np.linalg.svd(W_rest) if columns else (np.eye(6), np.zeros(0), None)
+        top = singular[0] if len(singular) else 0.0
+        reached = int(np.sum(singular > REACH_RCOND * top)) if len(singular) else 0
+        lost = U[:, reached:]
+        self.lost_axes = tuple(sorted({WRENCH_AXES[int(np.argmax(np.abs(lost[:, j])))]
+                                       for j in range(lost.shape[1])}))
+        pinv = np.zeros((3 * ROTOR_COUNT, 6))
+        if columns:
+            pinv[columns] = np.linalg.pinv(W_rest, rcond=REACH_RCOND)
+        quav_inverse = np.linalg.pinv(self._quav_map[2:] * np.array(
+            [0.0 if r in failed else 1.0 for r in range(ROTOR_COUNT)]), rcond=REACH_RCOND)
+        self.W_pinv = pinv
+        self.rows = AllocationRows(pinv.tolist(), self.W.tolist(), quav_inverse.tolist(),
+                                   self._quav_map.tolist())
+        self._columns = columns
+        self.qp = (AllocationQp(W_rest, pinv[columns], PRIORITY_WEIGHTS,
+                                without_rotors(self.limit_rows, failed)) if columns else None)
+        self.capability = self._capability(reached)
+
+    def _capability(self, reached):
+        """One sentence: what the remaining rotors can no longer do (from W and the limits)."""
+        parts = [f'rotors {", ".join(map(str, self.failed_rotors))} out: rank {reached} of 6']
+        if self.lost_axes:
+            parts.append(f'cannot make {" / ".join(self.lost_axes)} (given up)')
+        weight = self._vehicle.mass_kg * self._vehicle.gravity_mps2
+        thrust, alpha, beta = _actuator_values(self.W_pinv @ np.array([0, 0, weight, 0, 0, 0]))
+        lim = self.limits
+        hover_tilt = float(max(np.abs(alpha).max(), np.abs(beta).max())) if len(alpha) else 0.0
+        worst = float(max(thrust)) if len(thrust) else 0.0
+        if worst > lim.thrust_max_n or hover_tilt > lim.tilt_max_rad:
+            parts.append(f'cannot hover level within the limits (needs {worst:.1f} N per '
+                         f'rotor against {lim.thrust_max_n:.1f} N, tilt '
+                         f'{math.degrees(hover_tilt):.1f} deg against '
+                         f'{math.degrees(lim.tilt_max_rad):.1f} deg): best effort by priority')
+        else:
+            parts.append(f'hovers level at up to {worst:.1f} N per rotor, tilt '
+                         f'{math.degrees(hover_tilt):.1f} deg')
+        return '; '.join(parts)
+
+    def hover_hold(self):
+        """(thrust N, alpha, beta rad; (4,) each) of level hover (m g, no torque) on the
+        rotors that remain (the failsafe): m g / 4, tilts 0 with all four; else the
+        minimum-norm answer of the remaining rotors (failed rotors 0 thrust)."""
+        weight = self._vehicle.mass_kg * self._vehicle.gravity_mps2
+        if not self.failed_rotors:
+            return (np.full(ROTOR_COUNT, self._vehicle.hover_thrust_n), np.zeros(ROTOR_COUNT),
+                    np.zeros(ROTOR_COUNT))
+        u = self.W_pinv @ np.array([0.0, 0.0, weight, 0.0, 0.0, 0.0])
+        thrust, alpha, beta = _actuator_values(u)
+        lim = self.limits
+        return (np.minimum(thrust, lim.thrust_max_n), clip(alpha, -lim.tilt_max_rad,
+                                                          lim.tilt_max_rad),
+                clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad))
 
     def forward(self, thrust_n, alpha_rad, beta_rad):
         """Body wrench (6,) [F_B; tau_B] produced by actuator values (Eqs. 9, 12)."""
@@ -107,6 +208,11 @@ class Allocator:
 
     def allocate(self, force_body_n, torque_body_nm):
         """Actuator commands for a body wrench; non-finite input raises ControlError."""
+        allocation = self._allocate(force_body_n, torque_body_nm)
+        self.last_thrust_n = allocation.thrust_n
+        return allocation
+
+    def _allocate(self, force_body_n, torque_body_nm):
         wrench = np.concatenate((force_body_n, torque_body_nm))
         if not all(map(math.isfinite, wrench.tolist())):   # 6 floats: cheaper than np.isfinite
             raise ControlError('wrench_cmd must be finite (got NaN or inf)')
@@ -116,8 +222,15 @@ class Allocator:
             thrust, unallocated = quav_allocation_lanes(SCALAR, self.rows, values,
                                                         lim.thrust_min_n, lim.thrust_max_n)
             zeros = np.zeros(ROTOR_COUNT)
+            if self.failed_rotors:
+                thrust = np.array(thrust)
+                thrust[[r - 1 for r in self.failed_rotors]] = 0.0
+                return Allocation(thrust, zeros, zeros.copy(),
+                                  wrench - self.forward(thrust, zeros, zeros))
             return Allocation(np.array(thrust), zeros, zeros.copy(), np.array(unallocated))
         u, (thrust, alpha, beta), unallocated = pinv_allocation_lanes(SCALAR, self.rows, values)
+        if self.failed_rotors:
+            return self._allocate_degraded(wrench, u, thrust, alpha, beta, unallocated)
         if inside_lanes(SCALAR, self.limit_rows, u, thrust):
             self.last_status = 'exact'
             return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
@@ -141,6 +254,42 @@ class Allocator:
         thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
         alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
         beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
+        self.last_status = status
+        binding = _ALL_FLAGS if solution.u is None else solution.binding
+        return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta),
+                          binding, status)
+
+    def _allocate_degraded(self, wrench, u, thrust, alpha, beta, unallocated):
+        """allocate() with failed rotors: W^+ of the remaining rotors where it is inside
+        their limits (an unreachable axis stays unallocated), else their QP; failed rotors
+        get 0 thrust and tilts 0."""
+        failed = [r - 1 for r in self.failed_rotors]
+        remaining = [r for r in range(ROTOR_COUNT) if r not in failed]
+        zero_failed = np.ones(ROTOR_COUNT)
+        zero_failed[failed] = 0.0
+        if not remaining:
+            zeros = np.zeros(ROTOR_COUNT)
+            return Allocation(zeros, zeros.copy(), zeros.copy(), wrench.copy(), _ALL_FLAGS,
+                              'no rotor left')
+        if inside_lanes(SCALAR, self.limit_rows, u, thrust, remaining):
+            self.last_status = 'exact'
+            return Allocation(np.array(thrust) * zero_failed, np.array(alpha) * zero_failed,
+                              np.array(beta) * zero_failed, np.array(unallocated), _NO_FLAGS,
+                              'exact')
+        solution = self.qp.solve(wrench)
+        if solution.u is None:
+            self.fallbacks += 1
+            status = f'fallback: {solution.status}'
+            vectors = np.array(u)
+        else:
+            status = solution.status
+            vectors = np.zeros(3 * ROTOR_COUNT)
+            vectors[self._columns] = solution.u
+        thrust, alpha, beta = _actuator_values(vectors)
+        lim = self.limits
+        thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n) * zero_failed
+        alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
+        beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
         self.last_status = status
         binding = _ALL_FLAGS if solution.u is None else solution.binding
         return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta),

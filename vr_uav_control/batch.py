@@ -54,11 +54,13 @@ from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import generalized_state_lanes
 from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.model import body_wrench_values, inverse_dynamics_values, term_lanes
+from vr_uav_control.rotor_fault import RotorFaultDetector
 from vr_uav_sim import rotor_physics
 from vr_uav_sim.actuators import rotor_lag, servo
 from vr_uav_sim.lanes import LANES, matvec3_transposed, norm, rotation_values
 from vr_uav_sim.plant import physical_inputs, rk4_step, rotor_sums
 from vr_uav_sim.sensors import noisy_values
+from vr_uav_sim.stepping import rotor_speed_radps
 from vr_uav_sim.vehicle import REACTION_SIGNS, clip
 
 
@@ -157,6 +159,7 @@ class BatchLoop:
         self.delay_steps = np.array([s.delay_steps for s in sensors])
         depth = int(self.delay_steps.max()) + 1
         self._stack_physics(plants)
+        self._stack_faults(plants)
         self.history = np.zeros((depth, 13, self.size))     # ring of true samples
         self.history[0] = np.array([_sample_values(s.oldest) for s in sensors]).T
         self.pushes = 1
@@ -183,6 +186,25 @@ class BatchLoop:
         self.crash_tick = np.full(self.size, -1)   # the tick plant/crash is stamped at
         self.crash_s = np.full(self.size, np.nan)
         self.crash_speed_mps = np.full(self.size, np.nan)
+
+    def _stack_faults(self, plants):
+        """The rotor fault lanes (vr_uav_sim.faults; Plant._faulted): rotor (N,), at_s (N,),
+        thrust_fraction (N,)."""
+        faults = [p.fault for p in plants]
+        self.any_fault = any(f.enabled for f in faults)
+        self.fault_rotor = np.array([f.rotor for f in faults])[:, None]          # (N, 1)
+        self.fault_at = np.array([f.at_s for f in faults])[:, None]
+        self.fault_fraction = np.array([f.thrust_fraction for f in faults])[:, None]
+        self.fault_factors = np.ones((self.size, 4))
+
+    def _faulted(self, thrust):
+        """Plant._faulted on (N, 4) realized thrusts at the current plant step."""
+        if not self.any_fault:
+            return thrust
+        t_s = self._steps * self.timing.plant_dt_s
+        hit = (self.fault_rotor == np.arange(1, 5)[None, :]) & (t_s >= self.fault_at)
+        self.fault_factors = np.where(hit, self.fault_fraction, 1.0)
+        return thrust * self.fault_factors
 
     def _stack_control(self):
         controllers = [loop.controller for loop in self.loops]
@@ -212,6 +234,16 @@ class BatchLoop:
             for name in ('pinv', 'effectiveness', 'quav_inverse', 'quav_map')))
         self.alloc_thrust = (stack([a.limits.thrust_min_n for a in allocators]),
                              stack([a.limits.thrust_max_n for a in allocators]))
+        # Rotor failure detection (vr_uav_control.rotor_fault) on (4, N) lanes; a lane with
+        # failed rotors (detected or annunciated) is allocated by its own scalar allocator.
+        self.thrust_coeff = stack([loop.plant.vehicle.thrust_coeff for loop in self.loops])
+        self.detector = RotorFaultDetector(
+            stack([a._vehicle.thrust_coeff for a in allocators]),
+            self.timing.control_dt_s, shape=(4, self.size))
+        self.degraded = np.array([bool(a.failed_rotors) for a in allocators])
+        for lane, allocator in enumerate(allocators):
+            self.detector.failed[:, lane] = [r in allocator.failed_rotors for r in range(1, 5)]
+        self.previous_thrust = None
         groups = {}
         for lane, allocator in enumerate(allocators):
             groups.setdefault(allocator.limits, (allocator.limit_rows, []))[1].append(lane)
@@ -253,7 +285,9 @@ class BatchLoop:
                                                        rate, saturated)
                 record['eta_hat'][index] = eta_out
                 record['failsafe'][index] = self.failsafe
+                self._observe(index)
                 thrust, alpha, beta, unallocated = self._allocate(force, torque)
+                self.previous_thrust = thrust
                 record['thrust'][index] = thrust
                 record['unallocated'][index] = unallocated
                 saturated = _saturated(unallocated)
@@ -336,6 +370,24 @@ class BatchLoop:
         self.failsafe = ~healthy   # the tick's hover-hold lanes (RunRecord.failsafe)
         return force, torque, published
 
+    def _observe(self, index):
+        """Allocator.observe on lanes: actuator_state(t_k)'s realized speeds (Plant.
+        rotor_speeds_radps) against the command of tick k-1."""
+        if self.previous_thrust is None:
+            return
+        speed = rotor_speed_radps(self.realized[0].T * self.fault_factors.T, self.thrust_coeff)
+        if self.physical.any():
+            speed = np.where(self.physical, np.array(self.speeds), speed)
+        new = self.detector.update(self.previous_thrust, speed)
+        for lane in np.flatnonzero(new.any(axis=0)):
+            allocator = self.allocators[lane]
+            rotors = tuple(int(i) + 1 for i in np.flatnonzero(new[:, lane]))
+            allocator.detected += [(index * self.timing.period_ns * 1e-9, r) for r in rotors]
+            allocator.set_failed_rotors(sorted(set(allocator.failed_rotors) | set(rotors)))
+            self.detector.failed[:, lane] = [r in allocator.failed_rotors for r in range(1, 5)]
+            self.detector.counts[:, lane] = 0
+            self.degraded[lane] = True
+
     def _allocate(self, force, torque):
         """Allocator.allocate on lanes: (thrust, alpha, beta (4, N) each, unallocated (6, N))."""
         wrench = list(np.concatenate((force, torque)))
@@ -353,7 +405,12 @@ class BatchLoop:
             alpha = np.where(self.is_quav, 0.0, alpha)
             beta = np.where(self.is_quav, 0.0, beta)
             unallocated = np.where(self.is_quav, np.array(quav_unallocated), unallocated)
-        for lane in np.flatnonzero(~within & ~self.is_quav & self._active):
+        for lane in np.flatnonzero(self.degraded & self._active):   # Allocator.allocate
+            degraded = self.allocators[lane].allocate(force[:, lane], torque[:, lane])
+            thrust[:, lane], alpha[:, lane], beta[:, lane] = (
+                degraded.thrust_n, degraded.alpha_rad, degraded.beta_rad)
+            unallocated[:, lane] = degraded.unallocated
+        for lane in np.flatnonzero(~within & ~self.is_quav & self._active & ~self.degraded):
             limited = self.allocators[lane].allocate_limited(
                 np.array([value[lane] for value in wrench]), np.array([v[lane] for v in u]))
             thrust[:, lane], alpha[:, lane], beta[:, lane] = (
@@ -375,10 +432,11 @@ class BatchLoop:
                     self._push()
             return
         for step in range(self.timing.substeps):
-            if step == 0 or not self.all_ideal:
-                realized = self._actuators(thrust_cmd, alpha_cmd, beta_cmd)
+            if step == 0 or not self.all_ideal or self.any_fault:
+                thrust, alpha, beta = self._actuators(thrust_cmd, alpha_cmd, beta_cmd)
                 sums = rotor_sums(LANES, self.rotor_positions, self.signs, self.inv_sf,
-                                  *(list(values.T) for values in realized))
+                                  *(list(values.T) for values in (self._faulted(thrust),
+                                                                  alpha, beta)))
             dt_s = self.timing.plant_dt_s
             self.x = rk4_step(LANES, self.x, self._steps * dt_s, dt_s, self._truth_at, sums,
                               disturbance, self.drag, self.gravity)
@@ -394,8 +452,8 @@ class BatchLoop:
         the ground rule; a crashed lane's truth stays frozen."""
         dt_s = self.timing.plant_dt_s
         start_tilts = (list(self.realized[1].T), list(self.realized[2].T))
-        realized = self._actuators(thrust_cmd, alpha_cmd, beta_cmd)
-        thrust, alpha, beta = (list(values.T) for values in realized)
+        thrust, alpha, beta = self._actuators(thrust_cmd, alpha_cmd, beta_cmd)
+        thrust, alpha, beta = (list(values.T) for values in (self._faulted(thrust), alpha, beta))
         sums = rotor_sums(LANES, self.rotor_positions, self.signs, self.inv_sf, thrust, alpha,
                           beta)
         t0_s = self._steps * dt_s

@@ -72,6 +72,7 @@ class LockstepLoop:
         substeps, measure = self.timing.substeps, sensors.measure
         sample_wind, sample_reference = self.wind.sample, self.trajectory.sample
         update, allocate = self.controller.update, self.allocator.allocate
+        observe = self.allocator.observe
         realized = plant.actuators
         for index in range(self.timing.tick_count):
             stamp_ns = index * period_ns
@@ -83,10 +84,12 @@ class LockstepLoop:
                                          odometry.velocity_body_mps,
                                          odometry.angular_velocity_body_radps)
             control, _ = update(q, q_dot, reference_from_wire(*wire), saturated)
+            speeds = plant.rotor_speeds_radps
+            observe(t_s, speeds)   # actuator_state(t_k) against the command of tick k-1
             allocation = allocate(control.force_body_n, control.torque_body_nm)
             saturated = allocation.saturated
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
-                                  realized.tilt_rate_radps, plant.rotor_speeds_radps)
+                                  realized.tilt_rate_radps, speeds)
             yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)
             advance(plant, sensors, allocation.thrust_n, allocation.alpha_rad,
                     allocation.beta_rad, wind, substeps)

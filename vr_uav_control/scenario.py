@@ -63,8 +63,15 @@ def build_supervised_controller(params):
 
 
 def build_allocator(params):
-    return Allocator(vehicle(params), actuator_params(params),
-                     params.get('vehicle_kind', 'vr_uav'))
+    """The allocator with rotor-failure detection on (vr_uav_control.rotor_fault) and the
+    annunciated `failed_rotors` out of its W."""
+    allocator = Allocator(vehicle(params), actuator_params(params),
+                          params.get('vehicle_kind', 'vr_uav'))
+    allocator.enable_detection(timing(params).control_dt_s)
+    failed = params.get('failed_rotors', [])
+    if failed:
+        allocator.set_failed_rotors(failed)
+    return allocator
 
 
 def mission_poses(params):

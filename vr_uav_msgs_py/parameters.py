@@ -19,6 +19,7 @@ INTEGER = 'integer'
 STRING = 'string'
 BOOL = 'bool'
 DOUBLES = 'double_array'
+INTEGERS = 'integer_array'
 STRINGS = 'string_array'
 
 
@@ -124,6 +125,14 @@ GROUND = (                      # the ground rule (plant; vr_uav_sim.rotor_physi
     ParamSpec('ground.height_m', DOUBLE, 'm', 'world z of the ground'),
     ParamSpec('ground.crash_speed_mps', DOUBLE, 'm/s', 'touch-down speed above which the run '
               'is a crash (ended, marked in metrics)', low=0.0))
+FAULTS = (                      # rotor fault injection in the truth (plant; vr_uav_sim.faults)
+    ParamSpec('faults.rotor', INTEGER, '', 'rotor that fails (PX4 numbering 1-4); 0 = none',
+              low=0, high=4, read_only=False),
+    ParamSpec('faults.at_s', DOUBLE, 's', 'sim time from which the rotor fails', low=0.0,
+              read_only=False),
+    ParamSpec('faults.thrust_fraction', DOUBLE, '1', 'share of the commanded thrust (and drag '
+              'torque) the failed rotor still makes; 0 = total loss', low=0.0, high=1.0,
+              read_only=False))
 # What the plant does with an input missing for lockstep_timeout_s (vr_uav_sim.input_book).
 LOST_INPUT_POLICIES = ('continue', 'abort')
 # What the setpoint does with an infeasible mission pose (vr_uav_control.scenario).
@@ -133,7 +142,7 @@ PLANT = (
     SCENARIO, NICE, SEED, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING,
     *VEHICLE, *ACTUATORS,
     ParamSpec('uncertainty_profile', STRING, '', 'truth vs nominal: none or paper_6_3'),
-    *SENSORS, *DRAG, *ROTOR, *GROUND,
+    *SENSORS, *DRAG, *ROTOR, *GROUND, *FAULTS,
     MODE,
     ParamSpec('lockstep_timeout_s', DOUBLE, 's', 'wall time an input of a tick may be missing',
               low=0.001),
@@ -223,6 +232,9 @@ ALLOCATOR = (
     SCENARIO, NICE, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, *TIMING, *VEHICLE, *ACTUATORS,
     ParamSpec('wrench_timeout_s', DOUBLE, 's', 'realtime: wall time without wrench_cmd '
               'before the hover-hold failsafe', low=0.001),
+    ParamSpec('failed_rotors', INTEGERS, '', 'rotors (PX4 numbering 1-4, no repeats) flown '
+              'without (annunciated failure; detected ones are added); [] = all four',
+              low=1, high=4, read_only=False, default=[]),
 )
 
 # The columns of `mission.*` (segment i moves the pose over [start_s, end_s]) and their units.

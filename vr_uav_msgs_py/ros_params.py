@@ -39,6 +39,7 @@ from vr_uav_msgs_py.parameters import (
     DOUBLE,
     DOUBLES,
     INTEGER,
+    INTEGERS,
     RECORDER_PARAMETERS,
     ROLE_SPECS,
     ROS_PARAMETER_PREFIXES,
@@ -59,11 +60,12 @@ from vr_uav_msgs_py.params_file import (
 
 ROS_TYPES = {DOUBLE: Parameter.Type.DOUBLE, INTEGER: Parameter.Type.INTEGER,
              STRING: Parameter.Type.STRING, BOOL: Parameter.Type.BOOL,
-             DOUBLES: Parameter.Type.DOUBLE_ARRAY, STRINGS: Parameter.Type.STRING_ARRAY}
+             DOUBLES: Parameter.Type.DOUBLE_ARRAY,
+             INTEGERS: Parameter.Type.INTEGER_ARRAY, STRINGS: Parameter.Type.STRING_ARRAY}
 _TYPE_WORDS = {DOUBLE: 'a floating-point number (write 1.0, not 1)', INTEGER: 'an integer',
                STRING: 'a string', BOOL: 'true or false',
                DOUBLES: 'a list of floating-point numbers (write 1.0, not 1)',
-               STRINGS: 'a list of strings'}
+               INTEGERS: 'a list of integers', STRINGS: 'a list of strings'}
 
 
 def descriptor(spec):

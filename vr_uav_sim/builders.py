@@ -14,6 +14,7 @@ from vr_uav_msgs_py.params_file import finite_or_inf, nest
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.aero import DragParams
 from vr_uav_sim.errors import SimError
+from vr_uav_sim.faults import fault_from_config
 from vr_uav_sim.plant import Plant, initial_state
 from vr_uav_sim.rotor_physics import GroundParams, RotorParams
 from vr_uav_sim.sensors import SensorModel, SensorParams
@@ -130,6 +131,11 @@ def ground_params(params):
                         crash_speed_mps=float(config.get('crash_speed_mps', 2.0)))
 
 
+def fault_params(params):
+    """RotorFault from `faults.*` (absent = none; vr_uav_sim.faults)."""
+    return fault_from_config(nest(params, 'faults'))
+
+
 def seeds(params):
     """Independent child seeds (wind, sensors) from the root `seed`."""
     seed = int(params.get('seed', 0))
@@ -147,7 +153,8 @@ def build_plant(params):
                   uncertainty=make_profile(params.get('uncertainty_profile', 'none'), config),
                   actuators=actuator_params(params), drag=drag_params(params),
                   state=initial_state(params.get('initial_position_m', (0.0, 0.0, 0.0))),
-                  rotor=rotor_params(params), ground=ground_params(params))
+                  rotor=rotor_params(params), ground=ground_params(params),
+                  fault=fault_params(params))
     sensors = SensorModel(sensor_params(params), time.plant_dt_s, seeds(params)[1])
     sensors.push(plant.measurement())
     return plant, sensors

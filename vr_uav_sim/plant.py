@@ -15,6 +15,9 @@ RotorParams and GroundParams (vr_uav_sim.rotor_physics) add what a real vector-r
 rotor gyroscopics, spin-up and tilt reactions, motor speed dynamics (the rotor speeds become
 four more RK4 states), rotor drag and flapping, and the ground. All off by default: the plant
 then takes exactly the path above.
+
+A RotorFault (vr_uav_sim.faults, `faults.*`) multiplies a rotor's realized thrust from its
+time on; `rotor_speeds_radps` (actuator_state, ESC telemetry) reports what the rotor makes.
 """
 import numpy as np
 
@@ -22,6 +25,7 @@ from vr_uav_sim import rotor_physics
 from vr_uav_sim.actuators import ActuatorModel, ActuatorParams
 from vr_uav_sim.aero import DragParams, drag_wrench_values
 from vr_uav_sim.errors import SimError
+from vr_uav_sim.faults import RotorFault
 from vr_uav_sim.lanes import SCALAR, matvec3_transposed, rotation_values
 from vr_uav_sim.rotor_physics import GroundParams, RotorParams
 from vr_uav_sim.sensors import Measurement
@@ -48,7 +52,7 @@ class Plant:
                  uncertainty: UncertaintyProfile | None = None,
                  actuators: ActuatorParams | None = None, drag: DragParams | None = None,
                  state=None, rotor: RotorParams | None = None,
-                 ground: GroundParams | None = None):
+                 ground: GroundParams | None = None, fault: RotorFault | None = None):
         self.dt_s = require_finite('plant.dt_s', dt_s, low=0.0, low_open=True)
         self.vehicle = vehicle
         self.uncertainty = uncertainty or nominal_profile(vehicle)
@@ -87,6 +91,21 @@ class Plant:
                                             *self._speed_limits)
         self._speeds = [start] * 4                      # Omega_i, rad/s (physical path)
         self._tilt_rates = ([0.0] * 4, [0.0] * 4)       # last step's alpha, beta rates
+        self.fault = fault or RotorFault()
+        self._factors = [1.0] * 4     # the fault's thrust multipliers of the latest step
+
+    def set_fault(self, fault: RotorFault):
+        """Inject (or clear) a rotor fault; it acts from the next plant step at or after
+        fault.at_s (vr_uav_sim.faults)."""
+        self.fault = fault
+        self._factors = [1.0] * 4
+
+    def _faulted(self, thrust_n):
+        """thrust_n (4,) as the rotors make it at this step (the fault's factors)."""
+        if not self.fault.enabled:
+            return thrust_n
+        self._factors = self.fault.factors(self.time_s)
+        return thrust_n * np.array(self._factors)
 
     @property
     def time_s(self):
@@ -132,12 +151,12 @@ class Plant:
             for _ in range(steps):
                 self._physical_step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad, disturbance)
             return
-        ideal = self._ideal_actuators
+        ideal = self._ideal_actuators and not self.fault.enabled
         actuators = self.actuators
         for index in range(steps):
             if index == 0 or not ideal:
                 thrust_n, alpha, beta = actuators.step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad)
-                rotor_sums = self._rotor_sums(thrust_n, alpha, beta)
+                rotor_sums = self._rotor_sums(self._faulted(thrust_n), alpha, beta)
             self._rk4(rotor_sums, disturbance)
 
     def _physical_step(self, thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad, disturbance):
@@ -149,6 +168,7 @@ class Plant:
         start_alpha = self.actuators.alpha_rad.tolist()
         start_beta = self.actuators.beta_rad.tolist()
         thrust_n, alpha, beta = self.actuators.step(thrust_cmd_n, alpha_cmd_rad, beta_cmd_rad)
+        thrust_n = self._faulted(thrust_n)
         if self.physical:
             commands, held, self._tilt_rates = physical_inputs(
                 SCALAR, self._rotor_positions_list, self._spins, self._inv_nominal_sf,
@@ -176,7 +196,10 @@ class Plant:
         the realized thrust through the nominal s_f."""
         if self.physical:
             return np.array(self._speeds)
-        return rotor_speed_radps(self.actuators.thrust_n, self.vehicle.thrust_coeff)
+        thrust = self.actuators.thrust_n
+        if self.fault.enabled:
+            thrust = thrust * np.array(self._factors)
+        return rotor_speed_radps(thrust, self.vehicle.thrust_coeff)
 
     def _rotor_sums(self, thrust_n, alpha, beta):
         return rotor_sums(SCALAR, self._rotor_positions_list, self._signs, self._inv_nominal_sf,
