@@ -103,7 +103,37 @@ def compute_metrics(log: FlightLog):
     metrics['crashed'] = crash is not None
     metrics['crash_s'] = None if crash is None else float(crash.values[0, 0])
     metrics['crash_speed_mps'] = None if crash is None else float(crash.values[0, 1])
+    metrics.update(fault_metrics(log, stamps, position_error, attitude_deg))
     return metrics
+
+
+def fault_metrics(log: FlightLog, stamps, position_error, attitude_deg):
+    """rotor_fault_s (the plant's configured faults.at_s; null without a fault),
+    rotor_fault_detected_s (the first tick from then on the allocator commands the failed
+    rotor exactly 0 N, i.e. has excluded it; null when it never does) and the max position
+    (m) and attitude (deg) errors per axis from the fault on (issue 21)."""
+    rotor = int(log.parameter('faults.rotor', 0, node='plant') or 0)
+    result = {'rotor_fault': rotor or None, 'rotor_fault_s': None,
+              'rotor_fault_detected_s': None, 'max_position_error_after_fault_m': None,
+              'max_attitude_error_after_fault_deg': None}
+    if not rotor:
+        return result
+    at_s = float(log.parameter('faults.at_s', 0.0, node='plant'))
+    result['rotor_fault_s'] = at_s
+    times = np.asarray(stamps, dtype=float) * 1e-9
+    after = times >= at_s - 1e-12
+    if after.any():
+        result['max_position_error_after_fault_m'] = np.max(
+            np.abs(position_error[after]), axis=0).tolist()
+        result['max_attitude_error_after_fault_deg'] = np.max(
+            np.abs(attitude_deg[after]), axis=0).tolist()
+    thrust = log.thrust_cmd
+    if thrust is not None:
+        thrust_s = np.asarray(thrust.stamp_ns, dtype=float) * 1e-9
+        excluded = (thrust_s >= at_s - 1e-12) & (thrust.values[:, rotor - 1] == 0.0)
+        if excluded.any():
+            result['rotor_fault_detected_s'] = float(thrust_s[np.argmax(excluded)])
+    return result
 
 
 def _rms(values):
