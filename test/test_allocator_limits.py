@@ -9,6 +9,7 @@ from scipy import optimize
 from vr_uav_control import allocation_qp
 from vr_uav_control.allocation_qp import ALPHA, BETA, CEILING, FLOOR, describe_flags
 from vr_uav_control.allocator import Allocator
+from vr_uav_control.errors import ControlError
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.vehicle import VehicleParams
 
@@ -210,3 +211,11 @@ def test_a_solve_breaking_a_constraint_is_a_failure(monkeypatch):
     allocation = allocator.allocate(wrench[:3], wrench[3:])
     assert allocation.status.startswith('fallback: optimal but infeasible by')
     assert allocator.fallbacks == 1
+
+
+def test_a_floor_above_the_modelled_ceiling_is_refused():
+    limits = ActuatorParams(thrust_min_n=39.5, thrust_max_n=40.0, tilt_max_rad=1.0)
+    with pytest.raises(ControlError, match=r'actuators.thrust_min_n must stay below the '
+                       r'modelled thrust ceiling T_max cos\(delta\) = 39\.\d+ N '
+                       r'\(got 39.5 N\)'):
+        Allocator(VEHICLE, limits)

@@ -34,6 +34,7 @@ from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip,
 # Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:
 # attitude (torque) first, then vertical force, then lateral force.
 PRIORITY_WEIGHTS = np.array([1.0, 1.0, 10.0, 100.0, 100.0, 100.0])
+FALLBACK = 'fallback: '    # Allocation.status prefix of the safe answer to a failed solve
 SATURATION_TOLERANCE = 1e-6  # |unallocated| (N, N m) above which the allocator is saturated
 
 
@@ -44,6 +45,7 @@ class Allocation:
     beta_rad: np.ndarray         # (4,) tilt about the intermediate x, rad
     unallocated: np.ndarray      # (6,) [force; torque] refused, base_link, N and N m
     binding: np.ndarray = field(default=None)   # (4,) int allocation_qp flags per rotor
+    # (None: not judged, i.e. the QUAV or a failed solve)
     status: str = 'exact'        # 'exact' (W^+ w), the QP's status, or 'fallback: <status>'
 
     @property
@@ -52,7 +54,13 @@ class Allocation:
 
 
 _NO_FLAGS = np.zeros(ROTOR_COUNT, dtype=int)
-_ALL_FLAGS = np.full(ROTOR_COUNT, -1)   # a fallback: which limit binds is unknown
+
+
+def fallback_sentence(solver_status, stamp_ns, fallbacks):
+    """The WARN sentence of a failed limited solve at stamp_ns (the node logs and publishes
+    it; the offline bag carries the same)."""
+    return (f'allocator QP failed ({solver_status}) at t = {stamp_ns * 1e-9:.3f} s: sent '
+            f'W^+ w clipped into the limits ({fallbacks} fallbacks so far)')
 
 
 def is_saturated(unallocated):
@@ -96,6 +104,10 @@ class Allocator:
                                    self._quav_inverse.tolist(), self._quav_map.tolist())
         self.limit_rows = limit_rows(limits.thrust_min_n, limits.thrust_max_n,
                                      limits.tilt_max_rad)
+        if self.limit_rows.thrust_min_n >= self.limit_rows.ceiling_n:
+            raise ControlError('actuators.thrust_min_n must stay below the modelled thrust '
+                               f'ceiling T_max cos(delta) = {self.limit_rows.ceiling_n:.3f} N '
+                               f'(got {limits.thrust_min_n} N)')
         self.qp = AllocationQp(self.W, self.W_pinv, PRIORITY_WEIGHTS, self.limit_rows)
         self.fallbacks = 0            # limited solves that gave the safe answer
         self.last_status = 'exact'    # the latest allocate()'s status (Allocation.status)
@@ -131,7 +143,7 @@ class Allocator:
         solution = self.qp.solve(wrench)
         if solution.u is None:
             self.fallbacks += 1
-            status = f'fallback: {solution.status}'
+            status = FALLBACK + solution.status
             vectors = u
         else:
             status = solution.status
@@ -142,9 +154,8 @@ class Allocator:
         alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
         beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
         self.last_status = status
-        binding = _ALL_FLAGS if solution.u is None else solution.binding
         return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta),
-                          binding, status)
+                          solution.binding, status)
 
     def hold_margin(self, force_body_n):
         """Smallest share of a limit left when force_body_n (N, base_link) is made with no

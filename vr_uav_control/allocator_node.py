@@ -10,6 +10,14 @@ A non-finite wrench_cmd never reaches the rotors: the node publishes the hover-h
 sentence and reports it on /diagnostics ('allocator: wrench_cmd', ERROR) when the fault
 starts (and OK when it clears).
 
+A limited solve that fails (allocator.FALLBACK: the QP's status was not optimal, its
+iterations ran out, or its answer broke a constraint) sends the safe answer (W^+ w clipped into
+the limits), logs a warning and publishes a /diagnostics WARN 'allocator: solver' with the
+solver's status and the allocator's count `allocator_fallbacks` (metrics.json reads it). Which
+limit binds per rotor (thrust floor, thrust ceiling, alpha, beta) is published as the
+/diagnostics status 'allocator: saturation' whenever it changes (PX4 control_allocator_status
+style: one key/value per rotor).
+
 In realtime mode a wall-clock watchdog publishes the same hover-hold at the control rate,
 stamped with the latest /clock, once no wrench_cmd has come for wrench_timeout_s
 ('allocator: wrench_cmd stale' ERROR), until wrench_cmd returns (OK); it arms at the first
@@ -20,13 +28,17 @@ lost_input_policy).
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 
+from vr_uav_control.allocation_qp import FLAG_NAMES, describe_flags
+from vr_uav_control.allocator import FALLBACK, fallback_sentence
 from vr_uav_control.errors import ControlError
 from vr_uav_control.safety import Watchdog
 from vr_uav_control.scenario import build_allocator
 from vr_uav_msgs_py import cdr, topics
+from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
 from vr_uav_msgs_py.ros_params import declare_parameters
 from vr_uav_sim.builders import timing, vehicle
@@ -55,6 +67,9 @@ class AllocatorNode(RoleNode):
                                                       LOCKSTEP_QOS)
         self._diagnostics = Diagnostics(self, STATUS)
         self._stale_diagnostics = Diagnostics(self, STALE_STATUS)
+        self._status_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                 topics.qos_for(topics.DIAGNOSTICS))
+        self._binding = None    # the per-rotor saturation flags last published
         self._watchdog = Watchdog(self.params['wrench_timeout_s'])
         if self.params['mode'] == 'realtime':
             self._watchdog_timer = self.wall_timer(timing(self.params).control_dt_s,
@@ -104,6 +119,28 @@ class AllocatorNode(RoleNode):
             self._diagnostics.report(Diagnostics.OK, 'wrench_cmd is finite again')
         self._publish(stamp_ns, allocation.thrust_n, allocation.alpha_rad, allocation.beta_rad,
                       allocation.unallocated[:3], allocation.unallocated[3:])
+        if allocation.status.startswith(FALLBACK):
+            self._report_fallback(stamp_ns, allocation.status.removeprefix(FALLBACK))
+        if allocation.binding is not None:
+            self._report_binding(stamp_ns, allocation.binding)
+
+    def _report_fallback(self, stamp_ns, solver_status):
+        fallbacks = self.allocator.fallbacks
+        sentence = fallback_sentence(solver_status, stamp_ns, fallbacks)
+        self.get_logger().warning(sentence, throttle_duration_sec=1.0)
+        self._status_pub.publish(conv.allocator_fallback_to_msg(
+            stamp_ns, sentence, solver_status, fallbacks, self.get_namespace()))
+
+    def _report_binding(self, stamp_ns, flags):
+        """The per-rotor saturation status, when it changed since the last one."""
+        binding = tuple(int(flag) for flag in flags)
+        if binding == self._binding:
+            return
+        self._binding = binding
+        rotor_limits = [' + '.join(name for bit, name in FLAG_NAMES if flag & bit)
+                        for flag in binding]
+        self._status_pub.publish(conv.allocator_saturation_to_msg(
+            stamp_ns, describe_flags(binding), rotor_limits, self.get_namespace()))
 
     def _hold_hover(self, stamp_ns, force, torque, error):
         thrust, alpha, beta = self._hover

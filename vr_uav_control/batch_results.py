@@ -36,7 +36,8 @@ def run_flight_log(loop: LockstepLoop, record: RunRecord, reference, namespace):
                      reference=Series(stamps, reference_rows(reference_columns)),
                      thrust_cmd=Series(stamps, record.thrust_n),
                      eta_hat=Series(stamps, record.eta_hat[:, None]),
-                     unallocated=Series(stamps, record.unallocated))
+                     unallocated=Series(stamps, record.unallocated),
+                     allocator_fallbacks=loop.allocator.fallbacks)
 
 
 def batch_metrics(batch: BatchLoop, records, namespace):

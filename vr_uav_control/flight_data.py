@@ -39,6 +39,7 @@ class FlightLog:
     counts: dict = field(default_factory=dict)  # topic -> message count
     # absolute topic name -> {reason: messages left out} (a bag's foreign or malformed ones)
     skipped: dict = field(default_factory=dict)
+    allocator_fallbacks: int = 0   # limited solves that failed (the allocator's safe answer)
 
     def parameter(self, name, default=None, node=None):
         """A resolved parameter from the description of `node` (or any node)."""

@@ -30,6 +30,7 @@ import numpy as np
 
 from vr_uav_control.flight_data import FlightLog, Series, pose_rows, reference_rows
 from vr_uav_msgs_py import cdr, topics
+from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.bag import BagReader
 from vr_uav_msgs_py.columnar import extract_valid
 from vr_uav_msgs_py.msg_definitions import message_class
@@ -184,7 +185,17 @@ def load_flight(bag_dir):
     return FlightLog(str(bag_dir), namespace, _descriptions(reader, namespace),
                      one.get(topics.ODOM), one.get(topics.REFERENCE), thrust, tilt,
                      one.get(topics.ETA_HAT), one.get(topics.UNALLOCATED),
-                     one.get(topics.WIND_WRENCH), dict(reader.message_counts), skipped)
+                     one.get(topics.WIND_WRENCH), dict(reader.message_counts), skipped,
+                     _allocator_fallbacks(reader, namespace))
+
+
+def _allocator_fallbacks(reader, namespace):
+    """The allocator's count of failed limited solves (its /diagnostics WARN statuses of
+    this namespace; the largest count reported), 0 when it reported none."""
+    if topics.DIAGNOSTICS not in reader.topics:
+        return 0
+    return max((conv.allocator_fallbacks_from_msg(msg, namespace)
+                for _, _, msg in reader.messages(topics.DIAGNOSTICS)), default=0)
 
 
 def _descriptions(reader, namespace):

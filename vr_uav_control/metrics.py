@@ -99,6 +99,7 @@ def compute_metrics(log: FlightLog):
     unallocated = log.unallocated
     metrics['saturated_fraction'] = (None if unallocated is None else float(np.mean(
         np.max(np.abs(unallocated.values), axis=1) > SATURATION_TOLERANCE)))
+    metrics['allocator_fallbacks'] = log.allocator_fallbacks
     return metrics
 
 

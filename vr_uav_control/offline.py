@@ -92,7 +92,8 @@ def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
             bag.write_msg(resolve(namespace, topics.DESCRIPTION),
                           conv.description_to_msg(document), 0)
         for tick in loop.ticks():
-            for topic, msg in tick_messages(tick, thrust_coeff):
+            for topic, msg in tick_messages(tick, thrust_coeff, namespace,
+                                            loop.allocator.fallbacks):
                 bag.write_msg(resolve(namespace, topic), msg, tick.stamp_ns)
     return write_metrics(out_dir)
 

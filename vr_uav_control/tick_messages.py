@@ -3,19 +3,22 @@
 Each function here is the conversion the matching node performs, so the offline bag and the
 graph's bag carry the same topics, types, frames and values.
 """
+from vr_uav_control.allocator import FALLBACK, fallback_sentence
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_sim.stepping import rotor_speed_radps
 
 
-def tick_messages(tick, thrust_coeff):
-    """[(topic, msg)] for one tick, in the order the graph produces them."""
+def tick_messages(tick, thrust_coeff, namespace=topics.DEFAULT_NAMESPACE, fallbacks=0):
+    """[(topic, msg)] for one tick, in the order the graph produces them; a tick whose
+    limited solve failed adds the allocator's /diagnostics WARN (`fallbacks`: its count so
+    far, the allocator node's `allocator_fallbacks`)."""
     stamp = tick.stamp_ns
     odometry = tick.odometry
     allocation = tick.allocation
     control = tick.control
     realized = tick.actuator_state
-    return [
+    messages = [
         (topics.CLOCK, conv.clock_to_msg(stamp)),
         (topics.ODOM, conv.odom_to_msg(stamp, odometry.position_m, odometry.quaternion_wxyz,
                                        odometry.velocity_body_mps,
@@ -38,6 +41,12 @@ def tick_messages(tick, thrust_coeff):
         (topics.UNALLOCATED, conv.wrench_to_msg(stamp, allocation.unallocated[:3],
                                                 allocation.unallocated[3:], topics.BODY_FRAME)),
     ]
+    if allocation.status.startswith(FALLBACK):
+        solver_status = allocation.status.removeprefix(FALLBACK)
+        messages.append((topics.DIAGNOSTICS, conv.allocator_fallback_to_msg(
+            stamp, fallback_sentence(solver_status, stamp, fallbacks), solver_status, fallbacks,
+            namespace)))
+    return messages
 
 
 def resolve(namespace, topic):

@@ -321,3 +321,42 @@ def setpoint_status_from_msg(msg):
     status = msg.status[0]
     return (stamp_from_msg(msg.header), status.message,
             {pair.key: pair.value for pair in status.values})
+
+
+ALLOCATOR_SOLVER_STATUS_NAME = 'allocator: solver'
+ALLOCATOR_SATURATION_STATUS_NAME = 'allocator: saturation'
+
+
+def allocator_fallback_to_msg(stamp_ns, message, solver_status, fallbacks, hardware_id=''):
+    """DiagnosticArray stamped stamp_ns with one WARN status ALLOCATOR_SOLVER_STATUS_NAME: a
+    limited solve failed (`message`, a sentence); key/values `solver_status` and
+    `allocator_fallbacks` (the allocator's count so far)."""
+    status = DiagnosticStatus(level=DiagnosticStatus.WARN, name=ALLOCATOR_SOLVER_STATUS_NAME,
+                              message=message, hardware_id=hardware_id,
+                              values=[KeyValue(key='solver_status', value=solver_status),
+                                      KeyValue(key='allocator_fallbacks', value=str(fallbacks))])
+    msg = DiagnosticArray(status=[status])
+    _set_stamp(msg.header.stamp, stamp_ns)
+    return msg
+
+
+def allocator_saturation_to_msg(stamp_ns, message, rotor_limits, hardware_id=''):
+    """DiagnosticArray stamped stamp_ns with one OK status ALLOCATOR_SATURATION_STATUS_NAME
+    (PX4 control_allocator_status style): `message` (a sentence) and one key/value per rotor,
+    `rotor_1` ... `rotor_4`, naming the limits that bind ('' when none)."""
+    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=ALLOCATOR_SATURATION_STATUS_NAME,
+                              message=message, hardware_id=hardware_id,
+                              values=[KeyValue(key=f'rotor_{index}', value=limits)
+                                      for index, limits in enumerate(rotor_limits, start=1)])
+    msg = DiagnosticArray(status=[status])
+    _set_stamp(msg.header.stamp, stamp_ns)
+    return msg
+
+
+def allocator_fallbacks_from_msg(msg, hardware_id):
+    """The largest `allocator_fallbacks` count in the ALLOCATOR_SOLVER_STATUS_NAME statuses of
+    hardware_id (a namespace) in a DiagnosticArray, or 0."""
+    counts = [int(pair.value) for status in msg.status
+              if status.name == ALLOCATOR_SOLVER_STATUS_NAME and status.hardware_id == hardware_id
+              for pair in status.values if pair.key == 'allocator_fallbacks']
+    return max(counts, default=0)
