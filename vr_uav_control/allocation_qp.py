@@ -89,9 +89,9 @@ def _direction(alpha, beta):
                      math.cos(alpha) * math.cos(beta)])
 
 
-def limit_rows(thrust_min_n, thrust_max_n, tilt_max_rad):
+def limit_rows(thrust_min_n, thrust_max_n, tilt_max_rad, grid=CEILING_GRID):
     """The LimitRows of the limits (N, N, rad); the floor is at least 1 mN (a rotor with no
-    thrust has no direction)."""
+    thrust has no direction); grid: the ceiling's normals per tilt axis."""
     tilt = min(tilt_max_rad, TILT_CAP_RAD)
     tan_tilt = math.tan(tilt)
     t_min = max(thrust_min_n, 1e-3)
@@ -106,7 +106,7 @@ def limit_rows(thrust_min_n, thrust_max_n, tilt_max_rad):
         rotor_of.append(rotor)
         flag_of.append(flag)
 
-    normals, delta = (ceiling_polyhedron(tilt) if math.isfinite(thrust_max_n)
+    normals, delta = (ceiling_polyhedron(tilt, grid) if math.isfinite(thrust_max_n)
                       else (np.zeros((0, 3)), 0.0))
     ceiling = thrust_max_n * math.cos(delta) if math.isfinite(thrust_max_n) else math.inf
     for rotor in range(ROTOR_COUNT):
@@ -170,8 +170,15 @@ class AllocationQp:
         upper, lower = np.isfinite(limits.upper), np.isfinite(limits.lower)
         self.G = np.vstack((limits.A[upper], -limits.A[lower]))
         self.h = np.concatenate((limits.upper[upper], -limits.lower[lower]))
-        self._row_rotor = np.concatenate((limits.rotor[upper], limits.rotor[lower]))
-        self._row_flag = np.concatenate((limits.flag[upper], limits.flag[lower]))
+        rotor = np.concatenate((limits.rotor[upper], limits.rotor[lower]))
+        flag = np.concatenate((limits.flag[upper], limits.flag[lower]))
+        # Per row, its flag in its rotor's place: the flags of a set of rows are an OR, here
+        # a sum of distinct bits after the per-(rotor, flag) any().
+        bits = [bit for bit, _ in FLAG_NAMES]
+        self._membership = np.zeros((len(self.h), ROTOR_COUNT * len(bits)))
+        self._membership[np.arange(len(self.h)), rotor * len(bits) + [
+            bits.index(value) for value in flag]] = 1.0
+        self._bit_values = np.array(bits * ROTOR_COUNT).reshape(ROTOR_COUNT, len(bits))
 
     def linear_term(self, wrench):
         return -(self.gain @ wrench)
@@ -204,12 +211,8 @@ class AllocationQp:
         return self._flags(self.slack(u))
 
     def _flags(self, slack):
-        tight = slack < BINDING_TOLERANCE
-        flags = np.zeros(ROTOR_COUNT, dtype=int)
-        for rotor, flag in zip(self._row_rotor[tight].tolist(), self._row_flag[tight].tolist(),
-                               strict=True):
-            flags[rotor] |= flag
-        return flags
+        tight = (slack < BINDING_TOLERANCE) @ self._membership
+        return ((tight.reshape(ROTOR_COUNT, -1) > 0) * self._bit_values).sum(axis=1)
 
 
 def _violation(slack):

@@ -29,7 +29,7 @@ from vr_uav_control.errors import ControlError
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.lanes import SCALAR, clamp, dot
-from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip, thrust_directions
+from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, thrust_directions
 
 # Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:
 # attitude (torque) first, then vertical force, then lateral force.
@@ -139,7 +139,8 @@ class Allocator:
     def allocate_limited(self, wrench, u):
         """The Allocation of `wrench` (6,) when the pseudo-inverse answer u (12,) breaks a
         limit: the QP of allocation_qp, warm-started from this allocator's previous limited
-        solve; a failed solve gives u clipped into the limits (counted in `fallbacks`)."""
+        solve; a failed solve gives u clipped into the limits (counted in `fallbacks`). Lists
+        of floats throughout (numpy's dispatch would cost more than the arithmetic)."""
         solution = self.qp.solve(wrench)
         if solution.u is None:
             self.fallbacks += 1
@@ -148,14 +149,18 @@ class Allocator:
         else:
             status = solution.status
             vectors = solution.u
-        thrust, alpha, beta = _actuator_values(vectors)
+        thrust, alpha, beta = actuator_lanes(SCALAR, vectors.tolist())
         lim = self.limits
-        thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
-        alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
-        beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
+        tilt_max = lim.tilt_max_rad
+        thrust = [min(max(value, lim.thrust_min_n), lim.thrust_max_n) for value in thrust]
+        alpha = [min(max(value, -tilt_max), tilt_max) for value in alpha]
+        beta = [min(max(value, -tilt_max), tilt_max) for value in beta]
+        limited = rotor_vectors(thrust, alpha, beta)
+        unallocated = [w - dot(row, limited)
+                       for w, row in zip(wrench.tolist(), self.rows.effectiveness, strict=True)]
         self.last_status = status
-        return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta),
-                          solution.binding, status)
+        return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
+                          np.array(unallocated), solution.binding, status)
 
     def hold_margin(self, force_body_n):
         """Smallest share of a limit left when force_body_n (N, base_link) is made with no
@@ -230,7 +235,12 @@ def actuator_lanes(ops, u):
     return thrust, alpha, beta
 
 
-def _actuator_values(vectors):
-    """(thrust N, alpha rad, beta rad) arrays (4,) of (4, 3) rotor thrust vectors."""
-    thrust, alpha, beta = actuator_lanes(SCALAR, vectors.reshape(-1).tolist())
-    return np.array(thrust), np.array(alpha), np.array(beta)
+def rotor_vectors(thrust, alpha, beta):
+    """u (12 floats) of lists of 4 thrusts (N) and tilts (rad): T_i n_i (Eq. 6, as
+    vehicle.thrust_directions)."""
+    u = []
+    for magnitude, a, b in zip(thrust, alpha, beta, strict=True):
+        cos_beta = math.cos(b)
+        u += [magnitude * math.sin(a) * cos_beta, -magnitude * math.sin(b),
+              magnitude * math.cos(a) * cos_beta]
+    return u
