@@ -165,6 +165,7 @@ class AllocationQp:
         self._model.settings = {'iter_limit': ITERATION_LIMIT, 'primal_tol': PRIMAL_TOLERANCE,
                                 'eps_prox': 0.0}   # H is positive definite: no proximal term
         self._fresh_sense = np.zeros(len(limits.A), dtype=np.int32)
+        self.last_iterations = 0   # DAQP iterations of the latest solve
         # The rows one-sided, G u <= h (a lower bound negated; public for an independent
         # solver of the same problem): one product gives every slack.
         upper, lower = np.isfinite(limits.upper), np.isfinite(limits.lower)
@@ -187,6 +188,7 @@ class AllocationQp:
         """QpSolution of the demand `wrench` (6,); after a failure the next solve starts cold."""
         self._model.update(f=self.linear_term(wrench))
         x, _, exitflag, info = self._model.solve()
+        self.last_iterations = info['iterations']
         status = DAQP_STATUS.get(exitflag, f'exit flag {exitflag}')
         u = np.array(x, dtype=float)
         if exitflag in (1, 2):
