@@ -30,11 +30,12 @@ from vr_uav_control.rotor_fault import RotorFaultDetector, check_failed_rotors
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.lanes import SCALAR, clamp, dot
-from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip, thrust_directions
+from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, thrust_directions
 
 # Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:
 # attitude (torque) first, then vertical force, then lateral force.
 PRIORITY_WEIGHTS = np.array([1.0, 1.0, 10.0, 100.0, 100.0, 100.0])
+FALLBACK = 'fallback: '    # Allocation.status prefix of the safe answer to a failed solve
 SATURATION_TOLERANCE = 1e-6  # |unallocated| (N, N m) above which the allocator is saturated
 # Singular values of the remaining rotors' W below this share of the largest are axes the set
 # cannot reach (given up, never inverted). Measured: one rotor out leaves 0.230 / 1.737 = 0.13,
@@ -50,6 +51,7 @@ class Allocation:
     beta_rad: np.ndarray         # (4,) tilt about the intermediate x, rad
     unallocated: np.ndarray      # (6,) [force; torque] refused, base_link, N and N m
     binding: np.ndarray = field(default=None)   # (4,) int allocation_qp flags per rotor
+    # (None: not judged, i.e. the QUAV or a failed solve)
     status: str = 'exact'        # 'exact' (W^+ w), the QP's status, or 'fallback: <status>'
 
     @property
@@ -58,7 +60,14 @@ class Allocation:
 
 
 _NO_FLAGS = np.zeros(ROTOR_COUNT, dtype=int)
-_ALL_FLAGS = np.full(ROTOR_COUNT, -1)   # a fallback: which limit binds is unknown
+_UNKNOWN_FLAGS = np.full(ROTOR_COUNT, -1)   # which limit binds is unknown (degraded fallback)
+
+
+def fallback_sentence(solver_status, stamp_ns, fallbacks):
+    """The WARN sentence of a failed limited solve at stamp_ns (the node logs and publishes
+    it; the offline bag carries the same)."""
+    return (f'allocator QP failed ({solver_status}) at t = {stamp_ns * 1e-9:.3f} s: sent '
+            f'W^+ w clipped into the limits ({fallbacks} fallbacks so far)')
 
 
 def is_saturated(unallocated):
@@ -102,6 +111,10 @@ class Allocator:
                                    self._quav_inverse.tolist(), self._quav_map.tolist())
         self.limit_rows = limit_rows(limits.thrust_min_n, limits.thrust_max_n,
                                      limits.tilt_max_rad)
+        if self.limit_rows.thrust_min_n >= self.limit_rows.ceiling_n:
+            raise ControlError('actuators.thrust_min_n must stay below the modelled thrust '
+                               f'ceiling T_max cos(delta) = {self.limit_rows.ceiling_n:.3f} N '
+                               f'(got {limits.thrust_min_n} N)')
         self.qp = AllocationQp(self.W, self.W_pinv, PRIORITY_WEIGHTS, self.limit_rows)
         self.fallbacks = 0            # limited solves that gave the safe answer
         self.last_status = 'exact'    # the latest allocate()'s status (Allocation.status)
@@ -172,7 +185,7 @@ class Allocator:
         if self.lost_axes:
             parts.append(f'cannot make {" / ".join(self.lost_axes)} (given up)')
         weight = self._vehicle.mass_kg * self._vehicle.gravity_mps2
-        thrust, alpha, beta = _actuator_values(self.W_pinv @ np.array([0, 0, weight, 0, 0, 0]))
+        thrust, alpha, beta = _vector_values(self.W_pinv @ np.array([0, 0, weight, 0, 0, 0]))
         lim = self.limits
         hover_tilt = float(max(np.abs(alpha).max(), np.abs(beta).max())) if len(alpha) else 0.0
         worst = float(max(thrust)) if len(thrust) else 0.0
@@ -195,11 +208,11 @@ class Allocator:
             return (np.full(ROTOR_COUNT, self._vehicle.hover_thrust_n), np.zeros(ROTOR_COUNT),
                     np.zeros(ROTOR_COUNT))
         u = self.W_pinv @ np.array([0.0, 0.0, weight, 0.0, 0.0, 0.0])
-        thrust, alpha, beta = _actuator_values(u)
+        thrust, alpha, beta = _vector_values(u)
         lim = self.limits
-        return (np.minimum(thrust, lim.thrust_max_n), clip(alpha, -lim.tilt_max_rad,
+        return (np.minimum(thrust, lim.thrust_max_n), np.clip(alpha, -lim.tilt_max_rad,
                                                           lim.tilt_max_rad),
-                clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad))
+                np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad))
 
     def forward(self, thrust_n, alpha_rad, beta_rad):
         """Body wrench (6,) [F_B; tau_B] produced by actuator values (Eqs. 9, 12)."""
@@ -240,24 +253,28 @@ class Allocator:
     def allocate_limited(self, wrench, u):
         """The Allocation of `wrench` (6,) when the pseudo-inverse answer u (12,) breaks a
         limit: the QP of allocation_qp, warm-started from this allocator's previous limited
-        solve; a failed solve gives u clipped into the limits (counted in `fallbacks`)."""
+        solve; a failed solve gives u clipped into the limits (counted in `fallbacks`). Lists
+        of floats throughout (numpy's dispatch would cost more than the arithmetic)."""
         solution = self.qp.solve(wrench)
         if solution.u is None:
             self.fallbacks += 1
-            status = f'fallback: {solution.status}'
+            status = FALLBACK + solution.status
             vectors = u
         else:
             status = solution.status
             vectors = solution.u
-        thrust, alpha, beta = _actuator_values(vectors)
+        thrust, alpha, beta = actuator_lanes(SCALAR, vectors.tolist())
         lim = self.limits
-        thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
-        alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
-        beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
+        tilt_max = lim.tilt_max_rad
+        thrust = [min(max(value, lim.thrust_min_n), lim.thrust_max_n) for value in thrust]
+        alpha = [min(max(value, -tilt_max), tilt_max) for value in alpha]
+        beta = [min(max(value, -tilt_max), tilt_max) for value in beta]
+        limited = rotor_vectors(thrust, alpha, beta)
+        unallocated = [w - dot(row, limited)
+                       for w, row in zip(wrench.tolist(), self.rows.effectiveness, strict=True)]
         self.last_status = status
-        binding = _ALL_FLAGS if solution.u is None else solution.binding
-        return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta),
-                          binding, status)
+        return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
+                          np.array(unallocated), solution.binding, status)
 
     def _allocate_degraded(self, wrench, u, thrust, alpha, beta, unallocated):
         """allocate() with failed rotors: W^+ of the remaining rotors where it is inside
@@ -269,7 +286,7 @@ class Allocator:
         zero_failed[failed] = 0.0
         if not remaining:
             zeros = np.zeros(ROTOR_COUNT)
-            return Allocation(zeros, zeros.copy(), zeros.copy(), wrench.copy(), _ALL_FLAGS,
+            return Allocation(zeros, zeros.copy(), zeros.copy(), wrench.copy(), _UNKNOWN_FLAGS,
                               'no rotor left')
         if inside_lanes(SCALAR, self.limit_rows, u, thrust, remaining):
             self.last_status = 'exact'
@@ -279,19 +296,19 @@ class Allocator:
         solution = self.qp.solve(wrench)
         if solution.u is None:
             self.fallbacks += 1
-            status = f'fallback: {solution.status}'
+            status = FALLBACK + solution.status
             vectors = np.array(u)
         else:
             status = solution.status
             vectors = np.zeros(3 * ROTOR_COUNT)
             vectors[self._columns] = solution.u
-        thrust, alpha, beta = _actuator_values(vectors)
+        thrust, alpha, beta = _vector_values(vectors)
         lim = self.limits
-        thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n) * zero_failed
-        alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
-        beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
+        thrust = np.clip(thrust, lim.thrust_min_n, lim.thrust_max_n) * zero_failed
+        alpha = np.clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
+        beta = np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
         self.last_status = status
-        binding = _ALL_FLAGS if solution.u is None else solution.binding
+        binding = _UNKNOWN_FLAGS if solution.u is None else solution.binding
         return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta),
                           binding, status)
 
@@ -368,7 +385,18 @@ def actuator_lanes(ops, u):
     return thrust, alpha, beta
 
 
-def _actuator_values(vectors):
-    """(thrust N, alpha rad, beta rad) arrays (4,) of (4, 3) rotor thrust vectors."""
-    thrust, alpha, beta = actuator_lanes(SCALAR, vectors.reshape(-1).tolist())
+def rotor_vectors(thrust, alpha, beta):
+    """u (12 floats) of lists of 4 thrusts (N) and tilts (rad): T_i n_i (Eq. 6, as
+    vehicle.thrust_directions)."""
+    u = []
+    for magnitude, a, b in zip(thrust, alpha, beta, strict=True):
+        cos_beta = math.cos(b)
+        u += [magnitude * math.sin(a) * cos_beta, -magnitude * math.sin(b),
+              magnitude * math.cos(a) * cos_beta]
+    return u
+
+
+def _vector_values(vectors):
+    """(thrust N, alpha rad, beta rad) arrays (4,) of the stacked rotor vectors (12,)."""
+    thrust, alpha, beta = actuator_lanes(SCALAR, np.asarray(vectors, dtype=float).tolist())
     return np.array(thrust), np.array(alpha), np.array(beta)

@@ -40,6 +40,7 @@ class FlightLog:
     # absolute topic name -> {reason: messages left out} (a bag's foreign or malformed ones)
     skipped: dict = field(default_factory=dict)
     crash: Series | None = None       # plant/crash: [crash s, touch-down speed m/s, 0]
+    allocator_fallbacks: int = 0   # limited solves that failed (the allocator's safe answer)
 
     def parameter(self, name, default=None, node=None):
         """A resolved parameter from the description of `node` (or any node)."""

@@ -103,6 +103,7 @@ def compute_metrics(log: FlightLog):
     metrics['crashed'] = crash is not None
     metrics['crash_s'] = None if crash is None else float(crash.values[0, 0])
     metrics['crash_speed_mps'] = None if crash is None else float(crash.values[0, 1])
+    metrics['allocator_fallbacks'] = log.allocator_fallbacks
     metrics.update(fault_metrics(log, stamps, position_error, attitude_deg))
     return metrics
 

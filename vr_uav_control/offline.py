@@ -98,7 +98,8 @@ def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
             if not crash_sent and loop.plant.crash is not None:   # as plant_node sends it
                 bag.write_msg(crash_topic, crash_message(stamp_ns, loop.plant.crash), stamp_ns)
                 crash_sent = True
-            for topic, msg in tick_messages(tick, thrust_coeff):
+            for topic, msg in tick_messages(tick, thrust_coeff, namespace,
+                                            loop.allocator.fallbacks):
                 bag.write_msg(resolve(namespace, topic), msg, tick.stamp_ns)
         if not crash_sent and loop.plant.crash is not None:   # in the last period
             stamp_ns += loop.timing.period_ns
