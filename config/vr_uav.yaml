@@ -147,7 +147,7 @@
   ros__parameters:
     # Rotors flown without (ours, issue 21): PX4 numbers 1-4, no repeats, run-time settable
     # (annunciated failure); rotors the allocator detects from actuator_state are added.
-    # Default [] (all four; ParamSpec default: rcl cannot type an empty list in a file):
+    # Unset = all four (rcl cannot type an empty list in a params file), e.g.:
     # failed_rotors: [2]
     nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours
     # Realtime mode (ours): no wrench_cmd this long (wall) -> hover-hold actuator_cmd

@@ -18,6 +18,14 @@ limit binds per rotor (thrust floor, thrust ceiling, alpha, beta) is published a
 /diagnostics status 'allocator: saturation' whenever it changes (PX4 control_allocator_status
 style: one key/value per rotor).
 
+Rotor failures (issue 21): the node reads actuator_state (the realized rotor speeds, ESC
+telemetry) and judges a rotor failed when its speed stays below the command (rotor_fault,
+the same core as the offline runner and the batched engine); in lockstep wrench_cmd(t_k) is
+answered once actuator_state(t_k) is in. `failed_rotors` (run-time settable, annunciated) sets
+the rotors flown without from the next tick. Each change is one log sentence and a
+/diagnostics ERROR ('allocator: rotors') naming the rotors, the time and what the remaining
+rotors can no longer do; the hover-hold is computed for the rotors that remain.
+
 In realtime mode a wall-clock watchdog publishes the same hover-hold at the control rate,
 stamped with the latest /clock, once no wrench_cmd has come for wrench_timeout_s
 ('allocator: wrench_cmd stale' ERROR), until wrench_cmd returns (OK); it arms at the first
@@ -30,11 +38,13 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import JointState
 
 from vr_uav_control.allocation_qp import FLAG_NAMES, describe_flags
 from vr_uav_control.allocator import FALLBACK, fallback_sentence
 from vr_uav_control.errors import ControlError
+from vr_uav_control.rotor_fault import KEEP_SHARE, WINDOW_S, check_failed_rotors
 from vr_uav_control.safety import Watchdog
 from vr_uav_control.scenario import build_allocator
 from vr_uav_msgs_py import cdr, topics
@@ -42,10 +52,11 @@ from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
 from vr_uav_msgs_py.ros_params import declare_parameters
 from vr_uav_sim.builders import timing, vehicle
-from vr_uav_sim.stepping import hover_hold_command, rotor_speed_radps
+from vr_uav_sim.stepping import rotor_speed_radps
 
 STATUS = 'allocator: wrench_cmd'
 STALE_STATUS = 'allocator: wrench_cmd stale'
+ROTOR_STATUS = 'allocator: rotors'
 
 
 class AllocatorNode(RoleNode):
@@ -58,7 +69,6 @@ class AllocatorNode(RoleNode):
         self.allocator = build_allocator(self.params)
         config = vehicle(self.params)
         self._thrust_coeff = config.thrust_coeff
-        self._hover = hover_hold_command(config)
         self._holding = False
         self._stale = False
         self._pending = []      # wrench_cmd messages held until the output gate opens
@@ -79,6 +89,14 @@ class AllocatorNode(RoleNode):
                            topics.UNALLOCATED: self._unallocated_pub},
                           self.params['wait_for_recorder'], self._allocate_pending)
         self._answered_ns = -1  # lockstep: the newest wrench_cmd stamp answered
+        self._speeds = {}       # lockstep: actuator_state stamp -> realized rotor speeds
+        self._parked = {}       # lockstep: wrench_cmd waiting for its tick's actuator_state
+        self._latest_speed = None
+        self._rotor_diagnostics = Diagnostics(self, ROTOR_STATUS)
+        self.add_on_set_parameters_callback(self._check_failed_rotors)
+        self.add_post_set_parameters_callback(self._apply_failed_rotors)
+        self.subscribe_raw(JointState, topics.ACTUATOR_STATE, cdr.decode_actuators,
+                           self._on_state)
         # wrench_cmd arrives as CDR bytes (decoded in the wire guard) and the outputs leave as
         # CDR bytes (vr_uav_msgs_py.cdr).
         self.subscribe_raw(WrenchStamped, topics.WRENCH_CMD, cdr.decode_wrench, self._on_wrench)
@@ -108,7 +126,68 @@ class AllocatorNode(RoleNode):
             self._allocate(*wrench)
         self._pending.clear()
 
+    def _on_state(self, stamp_ns, thrust, alpha, beta, speed):
+        """actuator_state(t_k): kept for wrench_cmd(t_k) (lockstep) or as the newest."""
+        self._latest_speed = speed
+        if self.params['mode'] != 'lockstep':
+            return
+        self._speeds[stamp_ns] = speed
+        parked = self._parked.pop(stamp_ns, None)
+        if parked is not None:
+            self._allocate(stamp_ns, *parked)
+
+    def _observe(self, stamp_ns, force, torque):
+        """The detector's look at this tick's actuator_state; False: wait for it (lockstep)."""
+        if self.params['mode'] == 'lockstep':
+            speed = self._speeds.pop(stamp_ns, None)
+            for old in [s for s in self._speeds if s < stamp_ns]:
+                del self._speeds[old]
+            if speed is None:
+                self._parked[stamp_ns] = (force, torque)
+                return False
+        else:
+            speed = self._latest_speed
+        if speed is not None:
+            rotors = self.allocator.observe(stamp_ns * 1e-9, speed)
+            if rotors:
+                self._say_rotors(
+                    f'rotor {", ".join(map(str, rotors))} judged failed from actuator_state at '
+                    f't = {stamp_ns * 1e-9:.3f} s (realized thrust below {KEEP_SHARE:g} of the '
+                    f'command for {WINDOW_S:g} s)')
+        return True
+
+    def _say_rotors(self, what):
+        allocator = self.allocator
+        sentence = f'{what}: {allocator.capability}'
+        if allocator.failed_rotors:
+            self.get_logger().error(sentence)
+            self._rotor_diagnostics.report(Diagnostics.ERROR, sentence)
+        else:
+            self.get_logger().info(sentence)
+            self._rotor_diagnostics.report(Diagnostics.OK, sentence)
+
+    def _check_failed_rotors(self, parameters):
+        """On-set: failed_rotors entries within 1-4, no repeats (one sentence if not)."""
+        for parameter in parameters:
+            if parameter.name == 'failed_rotors':
+                try:
+                    check_failed_rotors(list(parameter.value), ControlError)
+                except ControlError as error:
+                    return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_failed_rotors(self, parameters):
+        """Post-set: the allocator flies without them from the next tick."""
+        for parameter in parameters:
+            if parameter.name == 'failed_rotors':
+                self.allocator.set_failed_rotors(list(parameter.value))
+                rotors = list(self.allocator.failed_rotors)
+                self._say_rotors(f'failed_rotors set to {rotors} after t = '
+                                 f'{max(self._answered_ns, 0) * 1e-9:.3f} s')
+
     def _allocate(self, stamp_ns, force, torque):
+        if not self._observe(stamp_ns, force, torque):
+            return
         try:
             allocation = self.allocator.allocate(force, torque)
         except ControlError as error:
@@ -143,24 +222,32 @@ class AllocatorNode(RoleNode):
             stamp_ns, describe_flags(binding), rotor_limits, self.get_namespace()))
 
     def _hold_hover(self, stamp_ns, force, torque, error):
-        thrust, alpha, beta = self._hover
+        thrust, alpha, beta = self.allocator.hover_hold()
         self._publish(stamp_ns, thrust, alpha, beta, force, torque)
-        sentence = (f'{error}: holding hover thrust {thrust[0]:.3f} N per rotor with tilts 0 '
-                    f'at t = {stamp_ns * 1e-9:.3f} s')
+        sentence = f'{error}: holding {self._hover_words()} at t = {stamp_ns * 1e-9:.3f} s'
         self.get_logger().error(sentence, throttle_duration_sec=1.0)
         if not self._holding:
             self._holding = True
             self._diagnostics.report(Diagnostics.ERROR, sentence)
+
+    def _hover_words(self):
+        """'hover thrust 16.489 N per rotor with tilts 0', or the remaining rotors' hover."""
+        thrust, alpha, beta = self.allocator.hover_hold()
+        if not self.allocator.failed_rotors:
+            return f'hover thrust {thrust[0]:.3f} N per rotor with tilts 0'
+        return (f'hover on the remaining rotors (thrust {", ".join(f"{t:.3f}" for t in thrust)} '
+                f'N, alpha {", ".join(f"{a:.3f}" for a in alpha)} rad, beta '
+                f'{", ".join(f"{b:.3f}" for b in beta)} rad)')
 
     def _check_fresh(self):
         """Realtime watchdog: hover-hold while wrench_cmd is older than wrench_timeout_s."""
         now_s = time.monotonic()
         if not self._watchdog.expired(now_s):
             return
-        thrust, alpha, beta = self._hover
+        thrust, alpha, beta = self.allocator.hover_hold()
         sentence = (f'no wrench_cmd for {self._watchdog.age_s(now_s):.2f} s (limit '
-                    f'wrench_timeout_s = {self._watchdog.timeout_s} s): holding hover thrust '
-                    f'{thrust[0]:.3f} N per rotor with tilts 0')
+                    f'wrench_timeout_s = {self._watchdog.timeout_s} s): holding '
+                    f'{self._hover_words()}')
         self.get_logger().error(sentence, throttle_duration_sec=1.0)
         if not self._stale:
             self._stale = True

@@ -233,8 +233,8 @@ ALLOCATOR = (
     ParamSpec('wrench_timeout_s', DOUBLE, 's', 'realtime: wall time without wrench_cmd '
               'before the hover-hold failsafe', low=0.001),
     ParamSpec('failed_rotors', INTEGERS, '', 'rotors (PX4 numbering 1-4, no repeats) flown '
-              'without (annunciated failure; detected ones are added); [] = all four',
-              low=1, high=4, read_only=False, default=[]),
+              'without (annunciated failure; detected ones are added); unset = all four '
+              '(entries within [1, 4], checked by the allocator)', read_only=False),
 )
 
 # The columns of `mission.*` (segment i moves the pose over [start_s, end_s]) and their units.

@@ -61,6 +61,7 @@ import time
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -78,7 +79,8 @@ from vr_uav_msgs_py.ros_node import (
 )
 from vr_uav_msgs_py.ros_params import declare_parameters
 from vr_uav_msgs_py.wire_guard import finite
-from vr_uav_sim.builders import build_plant, timing
+from vr_uav_sim.builders import build_plant, fault_params, timing
+from vr_uav_sim.errors import SimError
 from vr_uav_sim.input_book import InputBook, Level, plant_inputs
 from vr_uav_sim.stepping import advance
 from vr_uav_sim.wind import WindSample
@@ -148,6 +150,40 @@ class PlantNode(RoleNode):
         self._silent_at_start = set()    # realtime: inputs started without (continue)
         self._odom_sent_ns = 0
         self._timer = self.wall_timer(GATE_PERIOD_S, self._check_gate)
+        self._fault_diagnostics = Diagnostics(self, 'plant: faults')
+        self.add_on_set_parameters_callback(self._check_fault)
+        self.add_post_set_parameters_callback(self._apply_fault)
+
+    # --- run-time fault injection (issue 21) ------------------------------------------
+
+    @staticmethod
+    def _fault_changes(parameters):
+        return {p.name: p.value for p in parameters if p.name.startswith('faults.')}
+
+    def _check_fault(self, parameters):
+        """On-set: the new faults.* must make a valid RotorFault (one sentence if not)."""
+        changes = self._fault_changes(parameters)
+        if changes:
+            try:
+                fault_params({**self.params, **changes})
+            except SimError as error:
+                return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_fault(self, parameters):
+        """Post-set: the truth takes the fault from its next plant step at or after at_s."""
+        changes = self._fault_changes(parameters)
+        if not changes:
+            return
+        self.params.update(changes)
+        fault = fault_params(self.params)
+        self.plant.set_fault(fault)
+        sentence = (f'rotor fault set at t = {self.plant.time_s:.3f} s: ' + (
+            f'rotor {fault.rotor} makes {fault.thrust_fraction:g} of its commanded thrust '
+            f'from t = {fault.at_s:.3f} s' if fault.enabled else 'no fault'))
+        self.get_logger().warning(sentence)
+        self._fault_diagnostics.report(Diagnostics.WARN if fault.enabled else Diagnostics.OK,
+                                       sentence)
 
     def spin(self):
         super().spin(until=self.done)
