@@ -124,3 +124,16 @@ def test_failed_rotors_refused_and_rank():
     assert np.max(np.abs(best.unallocated[3:])) < 1.0   # torques first (priority)
     allocator.set_failed_rotors([])
     assert allocator.capability == 'all four rotors'
+
+
+def test_hold_margin_with_three_rotors():
+    allocator = _allocator()
+    weight = VehicleParams().mass_kg * VehicleParams().gravity_mps2
+    level = np.array([0.0, 0.0, weight])
+    healthy = allocator.hold_margin(level)
+    allocator.set_failed_rotors([1])
+    three = allocator.hold_margin(level)
+    assert three == pytest.approx((60.0 - 35.26) / 60.0, abs=0.01) and three < healthy
+    pitch = math.radians(-25.0)  # R^T [0, 0, m g] at pitch -25 deg: beyond 60 deg tilts
+    assert allocator.hold_margin(weight * np.array([-math.sin(pitch), 0.0, math.cos(
+        pitch)])) == pytest.approx(-0.069, abs=0.002)

@@ -319,7 +319,8 @@ class Allocator:
         against their floor and ceiling in units of the mean rotor thrust |F| / 4 (N / N);
         a QUAV force with a lateral part is short by |lateral| / |F|. Holding still at
         attitude R needs F = R^T [0, 0, m g] (reference.check_pose): look_at maximizes this
-        over the free rotation about the sensor axis.
+        over the free rotation about the sensor axis. With failed rotors: judged on the rotors
+        that remain (their W^+; the mean over their count).
         """
         force = np.asarray(force_body_n, dtype=float)
         scale = max(float(np.linalg.norm(force)), 1e-12)
@@ -333,9 +334,14 @@ class Allocator:
         else:
             u = self.W_pinv[:, :3].dot(force)
             thrust, alpha, beta = actuator_lanes(SCALAR, u.tolist())
-            tilts = [abs(angle) for angle in alpha + beta]
+            if self.failed_rotors:   # judged on the rotors that remain (W^+ of them)
+                kept = [r for r in range(ROTOR_COUNT) if r + 1 not in self.failed_rotors]
+                thrust, alpha, beta = ([values[r] for r in kept] for values in
+                                       (thrust, alpha, beta))
+            tilts = [abs(angle) for angle in alpha + beta] or [0.0]
+            thrust = thrust or [0.0]
         tilt_limit = min(lim.tilt_max_rad, 0.5 * math.pi)
-        mean_thrust = scale / ROTOR_COUNT
+        mean_thrust = scale / max(1, ROTOR_COUNT - len(self.failed_rotors))
         margins = [(tilt_limit - max(tilts)) / tilt_limit,
                    (min(thrust) - lim.thrust_min_n) / mean_thrust]
         if math.isfinite(lim.thrust_max_n):
