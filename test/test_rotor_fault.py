@@ -84,13 +84,16 @@ def test_detection_latency_and_no_false_alarm(batched):
             assert allocator.detected == []
             if not fault:
                 assert m['rotor_fault_s'] is None and m['rotor_fault_detected_s'] is None
-    # Total loss at 2.0 s, flown on 3 rotors: still within centimetres 1 s later.
+    # Total loss at 2.0 s, flown on 3 rotors: still within centimetres 1 s later (paper_6_3's
+    # s_m,u is above nominal over 2-3 s; where it falls far below, three rotors are lost:
+    # notes, "Results").
     assert max(metrics[0]['max_position_error_after_fault_m']) < 0.05
 
 
 def test_fault_refuses_bad_input():
     for bad in ({'rotor': 5}, {'rotor': -1}, {'thrust_fraction': 1.5},
-                {'thrust_fraction': -0.1}, {'at_s': -1.0}):
+                {'thrust_fraction': -0.1}, {'at_s': -1.0}, {'rotor': 1.5}, {'rotor': 'two'},
+                {'thrust_fraction': float('nan')}, {'at_s': float('inf')}):
         with pytest.raises(SimError, match='faults'):
             RotorFault(**bad)
     assert RotorFault(2, 1.0).factors(0.999) == [1.0] * 4

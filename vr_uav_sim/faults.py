@@ -22,14 +22,12 @@ class RotorFault:
     thrust_fraction: float = 0.0   # 1, share of the commanded thrust left (0 = total loss)
 
     def __post_init__(self):
-        if isinstance(self.rotor, bool) or int(self.rotor) != self.rotor or not (
-                0 <= self.rotor <= ROTORS):
+        if not _is_integer(self.rotor) or not 0 <= self.rotor <= ROTORS:
             raise SimError(f'faults.rotor must be an integer within [0, {ROTORS}] (0 = none; '
                            f'got {self.rotor!r})')
-        if not math.isfinite(float(self.at_s)) or self.at_s < 0.0:
+        if not _is_number(self.at_s) or not math.isfinite(self.at_s) or self.at_s < 0.0:
             raise SimError(f'faults.at_s must be a finite time >= 0 s (got {self.at_s!r})')
-        if not math.isfinite(float(self.thrust_fraction)) or not (
-                0.0 <= self.thrust_fraction <= 1.0):
+        if not _is_number(self.thrust_fraction) or not 0.0 <= self.thrust_fraction <= 1.0:
             raise SimError(f'faults.thrust_fraction must be within [0, 1] (got '
                            f'{self.thrust_fraction!r})')
         object.__setattr__(self, 'rotor', int(self.rotor))
@@ -50,6 +48,14 @@ class RotorFault:
         if self.active(t_s):
             factors[self.rotor - 1] = self.thrust_fraction
         return factors
+
+
+def _is_integer(value):
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def fault_from_config(config):
