@@ -131,7 +131,9 @@ class AllocatorNode(RoleNode):
         self._latest_speed = speed
         if self.params['mode'] != 'lockstep':
             return
-        self._speeds[stamp_ns] = speed
+        if stamp_ns <= self._answered_ns and stamp_ns not in self._parked:
+            return                               # a tick already answered (stale, replayed)
+        self._speeds.setdefault(stamp_ns, speed)   # the first of a stamp wins
         parked = self._parked.pop(stamp_ns, None)
         if parked is not None:
             self._allocate(stamp_ns, *parked)
