@@ -114,3 +114,11 @@ def test_metrics_without_a_bag_equal_the_bag_s(batched, tmp_path):
     for name in ('smc_wind3_saturating', 'realistic_arcfc', 'quav'):
         from_bag = offline.run(copy.deepcopy(RUNS[name]), tmp_path / name)
         assert json.loads(json.dumps(metrics[name])) == json.loads(json.dumps(from_bag)), name
+
+
+def test_no_rotor_failure_is_detected_in_any_lane(batched):
+    """Issue 21: none of the eight fault-free runs (saturating, noisy, lagging, QUAV) trips
+    the rotor failure detector (vr_uav_control.rotor_fault)."""
+    batch, _ = batched
+    assert [a.detected for a in batch.allocators] == [[]] * len(RUNS)
+    assert not batch.degraded.any()

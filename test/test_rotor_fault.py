@@ -42,6 +42,8 @@ RUNS = {
     'half_rotor4': _merged('paper_6_3', {'faults.rotor': 4, 'faults.at_s': FAULT_S,
                                          'faults.thrust_fraction': 0.5}, controller='smc'),
     'annunciated_4': _merged('paper_6_3', allocator={'failed_rotors': [4]}, controller='cfc'),
+    'annunciated_pair': _merged('paper_6_3', allocator={'failed_rotors': [1, 2]},
+                                controller='arcfc'),
     'realistic_none': _merged('paper_6_3_realistic', controller='smc'),
     'p62_none': _merged('paper_6_2'),
 }
