@@ -11,11 +11,11 @@ import sys
 
 import numpy as np
 
-import vr_uav_sim.uncertainty as uncertainty
 from vr_uav_control.batch import BatchLoop
 from vr_uav_control.batch_results import batch_metrics
 from vr_uav_control.offline import resolve_parameters, run_arguments
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
+import vr_uav_sim.uncertainty as uncertainty
 
 PAPER = uncertainty.paper_6_3_profile
 
