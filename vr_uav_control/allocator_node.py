@@ -147,8 +147,8 @@ class AllocatorNode(RoleNode):
             if speed is None:
                 self._parked[stamp_ns] = (force, torque)
                 return False
-        else:
-            speed = self._latest_speed
+        else:   # realtime: each actuator_state is judged once (a stale one never again)
+            speed, self._latest_speed = self._latest_speed, None
         if speed is not None:
             rotors = self.allocator.observe(stamp_ns * 1e-9, speed)
             if rotors:
