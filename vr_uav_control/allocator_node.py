@@ -15,7 +15,8 @@ iterations ran out, or its answer broke a constraint) sends the safe answer (W^+
 the limits), logs a warning and publishes a /diagnostics WARN 'allocator: solver' with the
 solver's status and the allocator's count `allocator_fallbacks` (metrics.json reads it). Which
 limit binds per rotor (thrust floor, thrust ceiling, alpha, beta) is published as the
-/diagnostics status 'allocator: saturation' whenever it changes (PX4 control_allocator_status
+/diagnostics status 'allocator: saturation' whenever it changes, from the first tick
+a limit binds on (PX4 control_allocator_status
 style: one key/value per rotor).
 
 In realtime mode a wall-clock watchdog publishes the same hover-hold at the control rate,
@@ -69,7 +70,9 @@ class AllocatorNode(RoleNode):
         self._stale_diagnostics = Diagnostics(self, STALE_STATUS)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                  topics.qos_for(topics.DIAGNOSTICS))
-        self._binding = None    # the per-rotor saturation flags last published
+        # The per-rotor saturation flags last published: none bind at the start, so a run
+        # that never saturates publishes no saturation status.
+        self._binding = (0,) * topics.ROTOR_COUNT
         self._watchdog = Watchdog(self.params['wrench_timeout_s'])
         if self.params['mode'] == 'realtime':
             self._watchdog_timer = self.wall_timer(timing(self.params).control_dt_s,
