@@ -44,6 +44,8 @@ RUNS = {
     'annunciated_4': _merged('paper_6_3', allocator={'failed_rotors': [4]}, controller='cfc'),
     'annunciated_pair': _merged('paper_6_3', allocator={'failed_rotors': [1, 2]},
                                 controller='arcfc'),
+    'quav_rotor2': _merged('paper_6_2', {'faults.rotor': 2, 'faults.at_s': FAULT_S},
+                           vehicle='quav'),
     'realistic_none': _merged('paper_6_3_realistic', controller='smc'),
     'p62_none': _merged('paper_6_2'),
 }
@@ -142,3 +144,12 @@ def test_hold_margin_with_three_rotors():
     pitch = math.radians(-25.0)  # R^T [0, 0, m g] at pitch -25 deg: beyond 60 deg tilts
     assert allocator.hold_margin(weight * np.array([-math.sin(pitch), 0.0, math.cos(
         pitch)])) == pytest.approx(-0.069, abs=0.002)
+
+
+def test_a_quav_with_a_rotor_out_says_it_gives_up_an_axis():
+    quav = Allocator(VehicleParams(), ActuatorParams(thrust_max_n=40.0), 'quav')
+    quav.set_failed_rotors([2])
+    assert 'rank 3 of 4' in quav.capability and len(quav.lost_axes) == 1
+    weight = VehicleParams().mass_kg * VehicleParams().gravity_mps2
+    hover = quav.allocate(np.array([0.0, 0.0, weight]), np.zeros(3))
+    assert hover.thrust_n[1] == 0.0

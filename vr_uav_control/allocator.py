@@ -178,6 +178,16 @@ class Allocator:
         self.qp = (AllocationQp(W_rest, pinv[columns], PRIORITY_WEIGHTS,
                                 without_rotors(self.limit_rows, failed)) if columns else None)
         self.capability = self._capability(reached)
+        if self.vehicle_kind == 'quav':   # tilts locked: F_z and the torques from 4 thrusts
+            kept = [r for r in range(ROTOR_COUNT) if r not in failed]
+            U4, s4, _ = np.linalg.svd(self._quav_map[2:, kept]) if kept else (
+                np.eye(4), np.zeros(0), None)
+            rank4 = int(np.sum(s4 > REACH_RCOND * s4[0])) if len(s4) else 0
+            self.lost_axes = tuple(sorted({WRENCH_AXES[2 + int(np.argmax(np.abs(U4[:, j])))]
+                                           for j in range(rank4, 4)}))
+            self.capability = (f'rotors {", ".join(map(str, rotors))} out (QUAV, tilts '
+                               f'locked): rank {rank4} of 4 (F_z, tau_x, tau_y, tau_z); cannot '
+                               f'make {" / ".join(self.lost_axes)} (given up)')
 
     def _capability(self, reached):
         """One sentence: what the remaining rotors can no longer do (from W and the limits)."""
