@@ -53,7 +53,8 @@ class Allocation:
         return is_saturated(self.unallocated)
 
 
-_NO_FLAGS = np.zeros(ROTOR_COUNT, dtype=int)
+_NO_FLAGS = np.zeros(ROTOR_COUNT, dtype=int)   # shared by every exact Allocation: read-only
+_NO_FLAGS.setflags(write=False)
 
 
 def fallback_sentence(solver_status, stamp_ns, fallbacks):
