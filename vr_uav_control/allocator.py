@@ -5,40 +5,43 @@ u (Eqs. 9, 12): [F_B; tau_B] = W u, W = [I3 ...; S(r_i) + eps_i (s_m / s_f) I3 .
 rank 6). Inside the envelope u = W^+ w (W^+ precomputed) and
 F_i = |u_i| / s_f, alpha_i = atan2(n_x, n_z), beta_i = asin(-n_y) (Eq. 6).
 
-Outside it, a small convex problem is solved: minimize the weighted error
+"Inside" is judged against the same inner approximation of the limits the limited problem uses
+(allocation_qp: u_z >= T_min, |u_x| <= tan(alpha_max) u_z, |u_y| <= tan(beta_max) u_z, the
+thrust ceiling's polyhedron), so there is one problem and no branch a demand can fall off:
+outside it, one strictly convex QP (allocation_qp) minimizes the weighted error
 |D (W u - w)|^2 (D = PRIORITY_WEIGHTS: torques first, then vertical force, then lateral force,
-so attitude survives saturation) over the inner
-approximation of the limits u_z >= T_min, |u_x| <= tan(alpha_max) u_z,
-|u_y| <= sin(beta_max) u_z, |u| <= T_max (each implies the true limit). The QUAV has tilts
-locked at 0: only body-z force and the three torques are reachable.
+so attitude survives saturation) plus a small tie-break eps |u - W^+ w|^2; its answer is W^+ w
+where W^+ w is feasible, unique, and continuous in w. A failed, capped or infeasible solve
+gives the safe answer (W^+ w clipped into the limits) and is counted (`fallbacks`,
+`last_status`). The QUAV has tilts locked at 0: only body-z force and the three torques are
+reachable.
 
 `unallocated` = w - W u(actuators): the part of the command the limits refused, computed from
 the limited actuator values themselves, so forward(actuators) + unallocated == w exactly.
 """
-from dataclasses import dataclass
-import functools
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy.optimize import minimize
 
-try:  # scipy >= 1.16: the C SLSQP step that scipy's own driver loop calls
-    from scipy.optimize._slsqplib import slsqp as _slsqp_step
-except ImportError:  # pragma: no cover - older scipy: minimize() drives it
-    _slsqp_step = None
-
+from vr_uav_control.allocation_qp import AllocationQp, inside_lanes, limit_rows, without_rotors
 from vr_uav_control.errors import ControlError
+from vr_uav_control.rotor_fault import RotorFaultDetector, check_failed_rotors
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.lanes import SCALAR, clamp, dot
-from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, clip, thrust_directions
+from vr_uav_sim.vehicle import REACTION_SIGNS, ROTOR_COUNT, VehicleParams, thrust_directions
 
 # Weights of the wrench error when the limits bind: [Fx, Fy, Fz] per N, [tau] per N m. Ours:
 # attitude (torque) first, then vertical force, then lateral force.
 PRIORITY_WEIGHTS = np.array([1.0, 1.0, 10.0, 100.0, 100.0, 100.0])
+FALLBACK = 'fallback: '    # Allocation.status prefix of the safe answer to a failed solve
 SATURATION_TOLERANCE = 1e-6  # |unallocated| (N, N m) above which the allocator is saturated
-SLSQP_MAXITER = 200  # iterations of the limited solve
-SLSQP_FTOL = 1e-12   # SLSQP's accuracy target of the limited solve
+# Singular values of the remaining rotors' W below this share of the largest are axes the set
+# cannot reach (given up, never inverted). Measured: one rotor out leaves 0.230 / 1.737 = 0.13,
+# a diagonal pair out leaves an exact zero (1e-16).
+REACH_RCOND = 1e-6
+WRENCH_AXES = ('F_x', 'F_y', 'F_z', 'tau_x', 'tau_y', 'tau_z')
 
 
 @dataclass(frozen=True)
@@ -47,10 +50,26 @@ class Allocation:
     alpha_rad: np.ndarray        # (4,) tilt about body y, rad
     beta_rad: np.ndarray         # (4,) tilt about the intermediate x, rad
     unallocated: np.ndarray      # (6,) [force; torque] refused, base_link, N and N m
+    binding: np.ndarray = field(default=None)   # (4,) int allocation_qp flags per rotor
+    # (None: not judged, i.e. the QUAV or a failed solve)
+    status: str = 'exact'        # 'exact' (W^+ w), the QP's status, or 'fallback: <status>'
 
     @property
     def saturated(self):
         return is_saturated(self.unallocated)
+
+
+_NO_FLAGS = np.zeros(ROTOR_COUNT, dtype=int)   # shared by every exact Allocation: read-only
+_NO_FLAGS.setflags(write=False)
+_UNKNOWN_FLAGS = np.full(ROTOR_COUNT, -1)   # which limit binds is unknown (degraded fallback)
+_UNKNOWN_FLAGS.setflags(write=False)
+
+
+def fallback_sentence(solver_status, stamp_ns, fallbacks):
+    """The WARN sentence of a failed limited solve at stamp_ns (the node logs and publishes
+    it; the offline bag carries the same)."""
+    return (f'allocator QP failed ({solver_status}) at t = {stamp_ns * 1e-9:.3f} s: sent '
+            f'W^+ w clipped into the limits ({fallbacks} fallbacks so far)')
 
 
 def is_saturated(unallocated):
@@ -92,8 +111,120 @@ class Allocator:
         self._quav_inverse = np.linalg.inv(self._quav_map[2:])
         self.rows = AllocationRows(self.W_pinv.tolist(), self.W.tolist(),
                                    self._quav_inverse.tolist(), self._quav_map.tolist())
-        self._tan_alpha = math.tan(min(limits.tilt_max_rad, 0.5 * math.pi - 1e-6))
-        self._sin_beta = math.sin(min(limits.tilt_max_rad, 0.5 * math.pi))
+        self.limit_rows = limit_rows(limits.thrust_min_n, limits.thrust_max_n,
+                                     limits.tilt_max_rad)
+        if self.limit_rows.thrust_min_n >= self.limit_rows.ceiling_n:
+            raise ControlError('actuators.thrust_min_n must stay below the modelled thrust '
+                               f'ceiling T_max cos(delta) = {self.limit_rows.ceiling_n:.3f} N '
+                               f'(got {limits.thrust_min_n} N)')
+        self.qp = AllocationQp(self.W, self.W_pinv, PRIORITY_WEIGHTS, self.limit_rows)
+        self.fallbacks = 0            # limited solves that gave the safe answer
+        self.last_status = 'exact'    # the latest allocate()'s status (Allocation.status)
+        self._vehicle = vehicle
+        self._healthy = (self.W_pinv, self.rows, self.qp)
+        self.failed_rotors = ()       # 1-based rotors out of the allocation (issue 21)
+        self.lost_axes = ()           # wrench axes the remaining rotors cannot reach
+        self.capability = 'all four rotors'   # one sentence of what the vehicle can still do
+        self.detector = None          # RotorFaultDetector once `enable_detection` ran
+        self.detected = []            # [(t_s, rotor)] of detections
+        self.last_thrust_n = None     # the previous allocate()'s thrust command (N)
+
+    def enable_detection(self, control_dt_s):
+        """Judge rotors from actuator_state in `observe` (vr_uav_control.rotor_fault)."""
+        self.detector = RotorFaultDetector(self._vehicle.thrust_coeff, control_dt_s)
+
+    def observe(self, t_s, rotor_speed_radps):
+        """Tick t_s's realized rotor speeds (actuator_state) against the previous command:
+        the rotors newly judged failed (1-based, tuple), already excluded from W."""
+        if self.detector is None or self.last_thrust_n is None:
+            return ()
+        new = self.detector.update(self.last_thrust_n, rotor_speed_radps)
+        if not new.any():
+            return ()
+        rotors = tuple(int(i) + 1 for i in np.flatnonzero(new))
+        self.detected += [(t_s, rotor) for rotor in rotors]
+        self.set_failed_rotors(sorted(set(self.failed_rotors) | set(rotors)))
+        return rotors
+
+    def set_failed_rotors(self, rotors):
+        """Fly without `rotors` (1-based; () = all four): their columns out of W (thrust 0),
+        the rank and conditioning of the rest checked (an axis they cannot reach is named in
+        `lost_axes` and given up, never a near-singular inverse), the QP's limits unchanged
+        for the others. Bad entries raise ControlError (one sentence)."""
+        rotors = check_failed_rotors(rotors, ControlError)
+        self.failed_rotors = rotors
+        if self.detector is not None:
+            self.detector.reset([r in rotors for r in range(1, ROTOR_COUNT + 1)])
+        if not rotors:
+            self.W_pinv, self.rows, self.qp = self._healthy
+            self.lost_axes, self.capability = (), 'all four rotors'
+            return
+        failed = [r - 1 for r in rotors]
+        columns = [3 * r + k for r in range(ROTOR_COUNT) if r not in failed for k in range(3)]
+        W_rest = self.W[:, columns]
+        U, singular, _ = np.linalg.svd(W_rest) if columns else (np.eye(6), np.zeros(0), None)
+        top = singular[0] if len(singular) else 0.0
+        reached = int(np.sum(singular > REACH_RCOND * top)) if len(singular) else 0
+        lost = U[:, reached:]
+        self.lost_axes = tuple(sorted({WRENCH_AXES[int(np.argmax(np.abs(lost[:, j])))]
+                                       for j in range(lost.shape[1])}))
+        pinv = np.zeros((3 * ROTOR_COUNT, 6))
+        if columns:
+            pinv[columns] = np.linalg.pinv(W_rest, rcond=REACH_RCOND)
+        quav_inverse = np.linalg.pinv(self._quav_map[2:] * np.array(
+            [0.0 if r in failed else 1.0 for r in range(ROTOR_COUNT)]), rcond=REACH_RCOND)
+        self.W_pinv = pinv
+        self.rows = AllocationRows(pinv.tolist(), self.W.tolist(), quav_inverse.tolist(),
+                                   self._quav_map.tolist())
+        self._columns = columns
+        self.qp = (AllocationQp(W_rest, pinv[columns], PRIORITY_WEIGHTS,
+                                without_rotors(self.limit_rows, failed)) if columns else None)
+        self.capability = self._capability(reached)
+        if self.vehicle_kind == 'quav':   # tilts locked: F_z and the torques from 4 thrusts
+            kept = [r for r in range(ROTOR_COUNT) if r not in failed]
+            U4, s4, _ = np.linalg.svd(self._quav_map[2:, kept]) if kept else (
+                np.eye(4), np.zeros(0), None)
+            rank4 = int(np.sum(s4 > REACH_RCOND * s4[0])) if len(s4) else 0
+            self.lost_axes = tuple(sorted({WRENCH_AXES[2 + int(np.argmax(np.abs(U4[:, j])))]
+                                           for j in range(rank4, 4)}))
+            self.capability = (f'rotors {", ".join(map(str, rotors))} out (QUAV, tilts '
+                               f'locked): rank {rank4} of 4 (F_z, tau_x, tau_y, tau_z); cannot '
+                               f'make {" / ".join(self.lost_axes)} (given up)')
+
+    def _capability(self, reached):
+        """One sentence: what the remaining rotors can no longer do (from W and the limits)."""
+        parts = [f'rotors {", ".join(map(str, self.failed_rotors))} out: rank {reached} of 6']
+        if self.lost_axes:
+            parts.append(f'cannot make {" / ".join(self.lost_axes)} (given up)')
+        weight = self._vehicle.mass_kg * self._vehicle.gravity_mps2
+        thrust, alpha, beta = _vector_values(self.W_pinv @ np.array([0, 0, weight, 0, 0, 0]))
+        lim = self.limits
+        hover_tilt = float(max(np.abs(alpha).max(), np.abs(beta).max())) if len(alpha) else 0.0
+        worst = float(max(thrust)) if len(thrust) else 0.0
+        if worst > lim.thrust_max_n or hover_tilt > lim.tilt_max_rad:
+            parts.append(f'cannot hover level within the limits (needs {worst:.1f} N per '
+                         f'rotor against {lim.thrust_max_n:.1f} N, tilt '
+                         f'{math.degrees(hover_tilt):.1f} deg against '
+                         f'{math.degrees(lim.tilt_max_rad):.1f} deg): best effort by priority')
+        else:
+            parts.append(f'hovers level at up to {worst:.1f} N per rotor, tilt '
+                         f'{math.degrees(hover_tilt):.1f} deg')
+        return '; '.join(parts)
+
+    def hover_hold(self):
+        """(thrust N, alpha, beta rad; (4,) each) of level hover (m g, no torque) on the
+        rotors that remain (the failsafe): m g / 4, tilts 0 with all four; else the
+        minimum-norm answer of the remaining rotors (failed rotors 0 thrust)."""
+        weight = self._vehicle.mass_kg * self._vehicle.gravity_mps2
+        if not self.failed_rotors:
+            return (np.full(ROTOR_COUNT, self._vehicle.hover_thrust_n), np.zeros(ROTOR_COUNT),
+                    np.zeros(ROTOR_COUNT))
+        u = self.W_pinv @ np.array([0.0, 0.0, weight, 0.0, 0.0, 0.0])
+        thrust, alpha, beta = _vector_values(u)
+        lim = self.limits
+        return (np.minimum(thrust, lim.thrust_max_n), np.clip(alpha, -lim.tilt_max_rad,
+                                                          lim.tilt_max_rad),
+                np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad))
 
     def forward(self, thrust_n, alpha_rad, beta_rad):
         """Body wrench (6,) [F_B; tau_B] produced by actuator values (Eqs. 9, 12)."""
@@ -102,6 +233,11 @@ class Allocator:
 
     def allocate(self, force_body_n, torque_body_nm):
         """Actuator commands for a body wrench; non-finite input raises ControlError."""
+        allocation = self._allocate(force_body_n, torque_body_nm)
+        self.last_thrust_n = allocation.thrust_n
+        return allocation
+
+    def _allocate(self, force_body_n, torque_body_nm):
         wrench = np.concatenate((force_body_n, torque_body_nm))
         if not all(map(math.isfinite, wrench.tolist())):   # 6 floats: cheaper than np.isfinite
             raise ControlError('wrench_cmd must be finite (got NaN or inf)')
@@ -111,22 +247,82 @@ class Allocator:
             thrust, unallocated = quav_allocation_lanes(SCALAR, self.rows, values,
                                                         lim.thrust_min_n, lim.thrust_max_n)
             zeros = np.zeros(ROTOR_COUNT)
+            if self.failed_rotors:
+                thrust = np.array(thrust)
+                thrust[[r - 1 for r in self.failed_rotors]] = 0.0
+                return Allocation(thrust, zeros, zeros.copy(),
+                                  wrench - self.forward(thrust, zeros, zeros))
             return Allocation(np.array(thrust), zeros, zeros.copy(), np.array(unallocated))
         u, (thrust, alpha, beta), unallocated = pinv_allocation_lanes(SCALAR, self.rows, values)
-        if self._within_limits(thrust, alpha, beta):
+        if self.failed_rotors:
+            return self._allocate_degraded(wrench, u, thrust, alpha, beta, unallocated)
+        if inside_lanes(SCALAR, self.limit_rows, u, thrust):
+            self.last_status = 'exact'
             return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
-                              np.array(unallocated))
+                              np.array(unallocated), _NO_FLAGS, 'exact')
         return self.allocate_limited(wrench, np.array(u))
 
     def allocate_limited(self, wrench, u):
         """The Allocation of `wrench` (6,) when the pseudo-inverse answer u (12,) breaks a
-        limit: the weighted problem of the module docstring, solved for this run alone."""
-        thrust, alpha, beta = _actuator_values(self._solve_limited(wrench, u))
+        limit: the QP of allocation_qp, warm-started from this allocator's previous limited
+        solve; a failed solve gives u clipped into the limits (counted in `fallbacks`). Lists
+        of floats throughout (numpy's dispatch would cost more than the arithmetic)."""
+        solution = self.qp.solve(wrench)
+        if solution.u is None:
+            self.fallbacks += 1
+            status = FALLBACK + solution.status
+            vectors = u
+        else:
+            status = solution.status
+            vectors = solution.u
+        thrust, alpha, beta = actuator_lanes(SCALAR, vectors.tolist())
         lim = self.limits
-        thrust = clip(thrust, lim.thrust_min_n, lim.thrust_max_n)
-        alpha = clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad)
-        beta = clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad)
-        return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta))
+        tilt_max = lim.tilt_max_rad
+        thrust = [min(max(value, lim.thrust_min_n), lim.thrust_max_n) for value in thrust]
+        alpha = [min(max(value, -tilt_max), tilt_max) for value in alpha]
+        beta = [min(max(value, -tilt_max), tilt_max) for value in beta]
+        limited = rotor_vectors(thrust, alpha, beta)
+        unallocated = [w - dot(row, limited)
+                       for w, row in zip(wrench.tolist(), self.rows.effectiveness, strict=True)]
+        self.last_status = status
+        return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
+                          np.array(unallocated), solution.binding, status)
+
+    def _allocate_degraded(self, wrench, u, thrust, alpha, beta, unallocated):
+        """allocate() with failed rotors: W^+ of the remaining rotors where it is inside
+        their limits (an unreachable axis stays unallocated), else their QP; failed rotors
+        get 0 thrust and tilts 0."""
+        failed = [r - 1 for r in self.failed_rotors]
+        remaining = [r for r in range(ROTOR_COUNT) if r not in failed]
+        zero_failed = np.ones(ROTOR_COUNT)
+        zero_failed[failed] = 0.0
+        if not remaining:
+            zeros = np.zeros(ROTOR_COUNT)
+            return Allocation(zeros, zeros.copy(), zeros.copy(), wrench.copy(), _UNKNOWN_FLAGS,
+                              'no rotor left')
+        if inside_lanes(SCALAR, self.limit_rows, u, thrust, remaining):
+            self.last_status = 'exact'
+            return Allocation(np.array(thrust) * zero_failed, np.array(alpha) * zero_failed,
+                              np.array(beta) * zero_failed, np.array(unallocated), _NO_FLAGS,
+                              'exact')
+        solution = self.qp.solve(wrench)
+        if solution.u is None:
+            self.fallbacks += 1
+            status = FALLBACK + solution.status
+            vectors = np.array(u)
+        else:
+            status = solution.status
+            vectors = np.zeros(3 * ROTOR_COUNT)
+            vectors[self._columns] = solution.u
+        thrust, alpha, beta = _vector_values(vectors)
+        lim = self.limits
+        thrust = np.clip(thrust, lim.thrust_min_n, lim.thrust_max_n) * zero_failed
+        alpha = np.clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
+        beta = np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
+        self.last_status = status
+        binding = _UNKNOWN_FLAGS if solution.u is None else solution.binding
+        return Allocation(thrust, alpha, beta, wrench - self.forward(thrust, alpha, beta),
+                          binding, status)
 
     def hold_margin(self, force_body_n):
         """Smallest share of a limit left when force_body_n (N, base_link) is made with no
@@ -135,7 +331,8 @@ class Allocator:
         against their floor and ceiling in units of the mean rotor thrust |F| / 4 (N / N);
         a QUAV force with a lateral part is short by |lateral| / |F|. Holding still at
         attitude R needs F = R^T [0, 0, m g] (reference.check_pose): look_at maximizes this
-        over the free rotation about the sensor axis.
+        over the free rotation about the sensor axis. With failed rotors: judged on the rotors
+        that remain (their W^+; the mean over their count).
         """
         force = np.asarray(force_body_n, dtype=float)
         scale = max(float(np.linalg.norm(force)), 1e-12)
@@ -149,132 +346,19 @@ class Allocator:
         else:
             u = self.W_pinv[:, :3].dot(force)
             thrust, alpha, beta = actuator_lanes(SCALAR, u.tolist())
-            tilts = [abs(angle) for angle in alpha + beta]
+            if self.failed_rotors:   # judged on the rotors that remain (W^+ of them)
+                kept = [r for r in range(ROTOR_COUNT) if r + 1 not in self.failed_rotors]
+                thrust, alpha, beta = ([values[r] for r in kept] for values in
+                                       (thrust, alpha, beta))
+            tilts = [abs(angle) for angle in alpha + beta] or [0.0]
+            thrust = thrust or [0.0]
         tilt_limit = min(lim.tilt_max_rad, 0.5 * math.pi)
-        mean_thrust = scale / ROTOR_COUNT
+        mean_thrust = scale / max(1, ROTOR_COUNT - len(self.failed_rotors))
         margins = [(tilt_limit - max(tilts)) / tilt_limit,
                    (min(thrust) - lim.thrust_min_n) / mean_thrust]
         if math.isfinite(lim.thrust_max_n):
             margins.append((lim.thrust_max_n - max(thrust)) / mean_thrust)
         return min(margins)
-
-    def _within_limits(self, thrust, alpha, beta):
-        """True when lists of 4 floats (N, rad, rad) respect every limit."""
-        lim = self.limits
-        tilt = max(max(alpha), -min(alpha), max(beta), -min(beta))
-        return min(thrust) >= lim.thrust_min_n and max(thrust) <= lim.thrust_max_n and (
-            tilt <= lim.tilt_max_rad)
-
-    def _solve_limited(self, wrench, start):
-        """Weighted least-squares wrench error over the convex inner approximation of the
-        limits (SLSQP; only runs when the pseudo-inverse answer breaks a limit)."""
-        W = self.W
-        weights = PRIORITY_WEIGHTS ** 2
-        constraint, constraint_jacobian = self._limit_constraints
-        x0 = self._feasible_start(start, max(self.limits.thrust_min_n, 1e-3))
-
-        def objective(u):   # np.sum's own reduction, without its dispatch
-            return 0.5 * np.add.reduce(weights * (W @ u - wrench) ** 2)
-
-        def gradient(u):
-            return W.T @ (weights * (W @ u - wrench))
-        if _slsqp_step is None:
-            return minimize(objective, x0, jac=gradient,
-                            constraints=[{'type': 'ineq', 'fun': constraint,
-                                          'jac': constraint_jacobian}],
-                            method='SLSQP', options={'maxiter': SLSQP_MAXITER,
-                                                     'ftol': SLSQP_FTOL}).x.reshape(ROTOR_COUNT, 3)
-        return slsqp_inequalities(objective, gradient, constraint, constraint_jacobian,
-                                  x0).reshape(ROTOR_COUNT, 3)
-
-    @functools.cached_property
-    def _limit_constraints(self):
-        """(g(u), dg/du) of the inner approximation, g >= 0: per rotor u_z >= T_min,
-        |u_x| <= tan(alpha_max) u_z, |u_y| <= sin(beta_max) u_z, then per rotor
-        |u|^2 <= T_max^2 when T_max is finite. One constraint function (SLSQP's Python
-        wrapper costs per function; the stacked values and rows are the same)."""
-        t_min = max(self.limits.thrust_min_n, 1e-3)
-        rows, offsets = [], []
-        for rotor in range(ROTOR_COUNT):
-            x, y, z = 3 * rotor, 3 * rotor + 1, 3 * rotor + 2
-            for coefficients, offset in (({z: 1.0}, -t_min),
-                                         ({z: self._tan_alpha, x: -1.0}, 0.0),
-                                         ({z: self._tan_alpha, x: 1.0}, 0.0),
-                                         ({z: self._sin_beta, y: -1.0}, 0.0),
-                                         ({z: self._sin_beta, y: 1.0}, 0.0)):
-                row = np.zeros(3 * ROTOR_COUNT)
-                for index, value in coefficients.items():
-                    row[index] = value
-                rows.append(row)
-                offsets.append(offset)
-        A_lin, b_lin = np.array(rows), np.array(offsets)
-        if not math.isfinite(self.limits.thrust_max_n):
-            return (lambda u: A_lin @ u + b_lin), (lambda u: A_lin)
-        t_max_sq = self.limits.thrust_max_n ** 2
-
-        def constraint(u):
-            vectors = u.reshape(-1, 3)
-            return np.concatenate((A_lin @ u + b_lin,
-                                   t_max_sq - np.einsum('ij,ij->i', vectors, vectors)))
-
-        # d|u_i|^2/du: rotor i's row holds -2 u_i in its own three columns
-        template = np.vstack((A_lin, np.zeros((ROTOR_COUNT, 3 * ROTOR_COUNT))))
-        ball_rows = len(A_lin) + np.repeat(np.arange(ROTOR_COUNT), 3)
-        ball_columns = np.arange(3 * ROTOR_COUNT)
-
-        def constraint_jacobian(u):
-            jacobian = template.copy()
-            jacobian[ball_rows, ball_columns] = -2.0 * u
-            return jacobian
-        return constraint, constraint_jacobian
-
-    def _feasible_start(self, start, t_min):
-        """Every rotor upright at its unconstrained thrust magnitude (inside the limits)."""
-        hover = np.zeros((ROTOR_COUNT, 3))
-        hover[:, 2] = np.clip(np.linalg.norm(start.reshape(ROTOR_COUNT, 3), axis=1), t_min,
-                              min(self.limits.thrust_max_n, 1e9))
-        return hover.reshape(-1)
-
-
-def slsqp_inequalities(objective, gradient, constraint, constraint_jacobian, x0,
-                       maxiter=None, ftol=None):
-    """x minimizing objective(x) subject to constraint(x) >= 0, from x0: the loop
-    of scipy's `_minimize_slsqp` (scipy 1.16+) for this one problem shape (no bounds, no
-    equality constraints, no callback), calling the same C step in the same order with the
-    same values, so the answer is bit for bit minimize(method='SLSQP')'s (test_allocator
-    checks it) without its per-call and per-iteration Python wrappers (~3x their cost).
-    maxiter, ftol: SLSQP_MAXITER, SLSQP_FTOL by default."""
-    maxiter = SLSQP_MAXITER if maxiter is None else maxiter
-    ftol = SLSQP_FTOL if ftol is None else ftol
-    x = np.array(x0, dtype=np.float64).reshape(-1)
-    n = len(x)
-    first_values = constraint(x)
-    m = len(first_values)
-    state = {'acc': ftol, 'alpha': 0.0, 'f0': 0.0, 'gs': 0.0, 'h1': 0.0, 'h2': 0.0,
-             'h3': 0.0, 'h4': 0.0, 't': 0.0, 't0': 0.0, 'tol': 10.0 * ftol, 'exact': 0,
-             'inconsistent': 0, 'reset': 0, 'iter': 0, 'itermax': int(maxiter), 'line': 0,
-             'm': m, 'meq': 0, 'mode': 0, 'n': n}
-    lower, upper = np.full(n, np.nan), np.full(n, np.nan)    # no bounds
-    indices = np.zeros(max(m + 2 * n + 2, 1), dtype=np.int32)
-    # scipy's worst-case workspace with meq = 0
-    buffer = np.zeros(max(n * (n + 1) // 2 + 3 * m * n + 9 * m + 8 * n * n + 35 * n + 28, 1))
-    mult = np.zeros(max(1, m + 2 * n + 2))
-    fx = objective(x.copy())
-    g = np.atleast_1d(gradient(x.copy()))
-    C = np.zeros((max(1, m), n), order='F')
-    d = np.zeros(max(1, m))
-    C[:m, :] = constraint_jacobian(x)
-    d[:m] = first_values
-    while True:
-        _slsqp_step(state, fx, g, C, d, x, mult, lower, upper, buffer, indices)
-        if state['mode'] == 1:      # objective and constraints at the new x
-            fx = objective(x.copy())
-            d[:m] = constraint(x)
-        if state['mode'] == -1:     # gradients at the new x
-            g = np.atleast_1d(gradient(x.copy()))
-            C[:m, :] = constraint_jacobian(x)
-        if abs(state['mode']) != 1:
-            return x
 
 
 @dataclass(frozen=True)
@@ -319,7 +403,18 @@ def actuator_lanes(ops, u):
     return thrust, alpha, beta
 
 
-def _actuator_values(vectors):
-    """(thrust N, alpha rad, beta rad) arrays (4,) of (4, 3) rotor thrust vectors."""
-    thrust, alpha, beta = actuator_lanes(SCALAR, vectors.reshape(-1).tolist())
+def rotor_vectors(thrust, alpha, beta):
+    """u (12 floats) of lists of 4 thrusts (N) and tilts (rad): T_i n_i (Eq. 6, as
+    vehicle.thrust_directions)."""
+    u = []
+    for magnitude, a, b in zip(thrust, alpha, beta, strict=True):
+        cos_beta = math.cos(b)
+        u += [magnitude * math.sin(a) * cos_beta, -magnitude * math.sin(b),
+              magnitude * math.cos(a) * cos_beta]
+    return u
+
+
+def _vector_values(vectors):
+    """(thrust N, alpha rad, beta rad) arrays (4,) of the stacked rotor vectors (12,)."""
+    thrust, alpha, beta = actuator_lanes(SCALAR, np.asarray(vectors, dtype=float).tolist())
     return np.array(thrust), np.array(alpha), np.array(beta)

@@ -39,7 +39,8 @@ def run_flight_log(loop: LockstepLoop, record: RunRecord, reference, namespace):
                      unallocated=Series(stamps, record.unallocated),
                      crash=None if record.crash is None else Series(
                          np.array([record.crash[0] * timing.period_ns], dtype=np.int64),
-                         np.array([[record.crash[1], record.crash[2], 0.0]])))
+                         np.array([[record.crash[1], record.crash[2], 0.0]])),
+                     allocator_fallbacks=loop.allocator.fallbacks)
 
 
 def batch_metrics(batch: BatchLoop, records, namespace):

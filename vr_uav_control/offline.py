@@ -108,7 +108,7 @@ def run(merged, out_dir, namespace=topics.DEFAULT_NAMESPACE):
             if not crash_sent and loop.plant.crash is not None:   # as plant_node sends it
                 bag.write_msg(crash_topic, crash_message(stamp_ns, loop.plant.crash), stamp_ns)
                 crash_sent = True
-            messages = tick_messages(tick, thrust_coeff)
+            messages = tick_messages(tick, thrust_coeff, namespace, loop.allocator.fallbacks)
             for topic, msg in messages:
                 bag.write_msg(resolve(namespace, topic), msg, tick.stamp_ns)
             if feed.wants(tick.stamp_ns):
