@@ -148,11 +148,18 @@ def test_allocator_never_passes_a_non_finite_wrench_to_the_rotors(probe):
     diagnostics = Listener(node, DiagnosticArray, topics.DIAGNOSTICS,
                            topics.qos_for(topics.DIAGNOSTICS))
     wrench_pub = node.create_publisher(WrenchStamped, topics.WRENCH_CMD, LOCKSTEP_QOS)
+    # In lockstep wrench_cmd(t_k) is answered once the plant's actuator_state(t_k) is in (the
+    # rotor-failure detector reads it): a healthy hover state at every stamp, as the plant's.
+    state_pub = node.create_publisher(JointState, topics.ACTUATOR_STATE, LOCKSTEP_QOS)
+    hover = np.full(4, WEIGHT_N / 4)
     wrenches = [np.array([0.0, math.inf, WEIGHT_N]), np.array([math.nan, 0.0, WEIGHT_N]),
                 np.array([1.0, 0.0, WEIGHT_N])]
     try:
-        spin_until(executor, lambda: wrench_pub.get_subscription_count() > 0)
+        spin_until(executor, lambda: wrench_pub.get_subscription_count() > 0
+                   and state_pub.get_subscription_count() > 0)
         for index, force in enumerate(wrenches):
+            state_pub.publish(conv.actuators_to_msg(index * PERIOD_NS, hover, np.zeros(4),
+                                                    np.zeros(4), np.sqrt(hover / 3.447e-5)))
             wrench_pub.publish(conv.wrench_to_msg(index * PERIOD_NS, force, np.zeros(3),
                                                   topics.BODY_FRAME))
             spin_until(executor, lambda n=index + 1: len(commands.messages) >= n)
