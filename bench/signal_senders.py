@@ -1,6 +1,7 @@
 """Who signalled whom in a test run (not a test: it prints figures; issue 24, item 3).
 
-    /work/tools/iso strace -f -q --seccomp-bpf -tt -s 300 \\
+    unshare -nm sh -c 'mount -t tmpfs tmpfs /dev/shm && ip link set lo up && exec "$@"' iso \\
+        strace -f -q --seccomp-bpf -tt -s 300 \\
         -e trace=kill,tgkill,tkill,pidfd_send_signal,rt_sigqueueinfo,rt_tgsigqueueinfo,\\
 wait4,waitid,clone,clone3,fork,vfork,execve,setsid,setpgid \\
         -e signal=SIGINT,SIGTERM,SIGKILL,SIGHUP -o trace .venv/bin/python -m pytest -q test/...
