@@ -219,3 +219,159 @@ def test_a_floor_above_the_modelled_ceiling_is_refused():
                        r'modelled thrust ceiling T_max cos\(delta\) = 39\.\d+ N '
                        r'\(got 39.5 N\)'):
         Allocator(VEHICLE, limits)
+
+
+# The servo rate box (paper_6_3_realistic: 300 deg/s at 250 Hz).
+RATE = math.radians(300.0)
+DT = 0.004
+STEP = RATE * DT
+REALISTIC_RATE = ActuatorParams(thrust_min_n=0.5, thrust_max_n=35.0,
+                                tilt_max_rad=math.radians(45.0), tilt_rate_limit_radps=RATE)
+
+
+def _tilts(allocation):
+    return np.concatenate((allocation.alpha_rad, allocation.beta_rad))
+
+
+def test_a_far_demand_moves_each_tilt_by_at_most_rate_dt_and_the_rate_flag_binds():
+    """From hover, a demand asking 30-40 deg tilts: every call moves each tilt by at most
+    r dt (1.2 deg), the first calls by the whole box (alpha exactly, beta within the stated
+    0.1 % loss), with the RATE flag on every rotor; the tilts arrive at the demand's answer
+    (exact) after the servo could have moved there."""
+    allocator = Allocator(VEHICLE, REALISTIC_RATE, control_dt_s=DT)
+    previous = _tilts(allocator.allocate(np.array([0.0, 0.0, WEIGHT]), np.zeros(3)))
+    far = np.array([0.6 * WEIGHT, -0.5 * WEIGHT, WEIGHT])
+    moved = []
+    for call in range(60):
+        allocation = allocator.allocate(far, np.zeros(3))
+        tilts = _tilts(allocation)
+        assert np.max(np.abs(tilts - previous)) <= STEP + 1e-12
+        moved.append(np.abs(tilts - previous))
+        if call < 10:
+            assert allocation.status == 'optimal'
+            assert np.all(allocation.binding & allocation_qp.RATE)
+            np.testing.assert_allclose(moved[-1][:4], STEP, rtol=1e-9)
+            assert np.all(moved[-1][4:] >= 0.998 * STEP)
+        produced = allocator.forward(allocation.thrust_n, allocation.alpha_rad,
+                                     allocation.beta_rad)
+        np.testing.assert_allclose(produced + allocation.unallocated, _wrench(far), atol=1e-9)
+        previous = tilts
+    assert allocation.status == 'exact' and not allocation.saturated
+    free = Allocator(VEHICLE, REALISTIC).allocate(far, np.zeros(3))
+    np.testing.assert_allclose(_tilts(allocation), _tilts(free), atol=1e-12)
+    assert allocator.fallbacks == 0
+
+
+def test_sweeping_through_the_rate_limit_nothing_jumps():
+    """A lateral demand ramped from slow to 3 x faster than the servo (the hover-tilt rate
+    crosses r): the tilts stay within r dt of each other per call and change continuously
+    with the ramp (no step larger than r dt, no flip of sign), the RATE flag binding only
+    once the ramp outruns the servo."""
+    allocator = Allocator(VEHICLE, REALISTIC_RATE, control_dt_s=DT)
+    angle, previous, rates, bound = math.radians(-38.0), None, [], []
+    for k in range(51):
+        rate = RATE * 2.5 * k / 50         # the ramp's own tilt rate, rad/s
+        angle += rate * DT                 # -38 deg .. +37.5 deg
+        wrench = _wrench((WEIGHT * math.tan(angle), 0.0, WEIGHT))
+        allocation = allocator.allocate(wrench[:3], wrench[3:])
+        tilts = _tilts(allocation)
+        if previous is not None:
+            assert np.max(np.abs(tilts - previous)) <= STEP + 1e-12
+            rates.append(rate)
+            bound.append(bool(np.any(allocation.binding & allocation_qp.RATE)))
+        previous = tilts
+    rates, bound = np.array(rates), np.array(bound)
+    assert not bound[rates < 0.95 * RATE].any()
+    assert bound[rates > 1.05 * RATE].all()
+    assert allocator.fallbacks == 0
+
+
+def test_without_a_rate_limit_or_a_period_nothing_changes():
+    """inf rate (the paper's scenarios) or no period: bit for bit the allocator without a box."""
+    demands = _saturated_demands(80, 11)
+    reference = Allocator(VEHICLE, REALISTIC)
+    others = [Allocator(VEHICLE, REALISTIC, control_dt_s=DT),
+              Allocator(VEHICLE, REALISTIC_RATE)]
+    for allocator in others:
+        assert allocator.tilt_step_rad is None
+    for wrench in demands:
+        ours = reference.allocate(wrench[:3], wrench[3:])
+        for allocator in others:
+            theirs = allocator.allocate(wrench[:3], wrench[3:])
+            for name in ('thrust_n', 'alpha_rad', 'beta_rad', 'unallocated', 'binding'):
+                assert np.array_equal(getattr(ours, name), getattr(theirs, name))
+
+
+def _kkt_residual_all(qp, wrench, u):
+    G, h = qp.constraints()
+    active = np.flatnonzero(h - G @ u < 1e-7)
+    gradient = qp.hessian @ u + qp.linear_term(wrench)
+    if len(active) == 0:
+        return float(np.linalg.norm(gradient))
+    return optimize.nnls(G[active].T, -gradient)[1]
+
+
+def test_kkt_holds_with_the_rate_box_and_the_box_is_kept():
+    """Random demands in sequence (each one's box around the previous answer): KKT of the QP
+    with the box rows, each tilt within r dt of the previous one and within the limits."""
+    allocator = Allocator(VEHICLE, REALISTIC_RATE, control_dt_s=DT)
+    previous, boxed = None, 0
+    tilt_max = REALISTIC_RATE.tilt_max_rad
+    for wrench in _saturated_demands(200, 5) * 0.3 + _wrench((0, 0, 0.7 * WEIGHT)):
+        allocation = allocator.allocate(wrench[:3], wrench[3:])
+        tilts = _tilts(allocation)
+        assert np.all(np.abs(tilts) <= tilt_max)
+        assert np.all(allocation.thrust_n <= REALISTIC_RATE.thrust_max_n)
+        if previous is not None:
+            assert np.max(np.abs(tilts - previous)) <= STEP + 1e-12
+        previous = tilts
+        if allocation.status == 'exact':
+            continue
+        assert allocation.status == 'optimal'
+        u = allocator.qp.solve(wrench).u
+        assert allocator.qp.violation(u) <= 1e-9
+        assert _kkt_residual_all(allocator.qp, wrench, u) <= 1e-9
+        boxed += bool(np.any(allocation.binding & allocation_qp.RATE))
+    assert boxed >= 50
+    assert allocator.fallbacks == 0
+
+
+def test_a_failed_solve_keeps_the_rate_box(monkeypatch):
+    allocator = Allocator(VEHICLE, REALISTIC_RATE, control_dt_s=DT)
+    previous = _tilts(allocator.allocate(np.array([0.0, 0.0, WEIGHT]), np.zeros(3)))
+    monkeypatch.setattr(allocator.qp, '_model', _FailingModel(allocator.qp._model))
+    wrench = _lateral(70.0, 'alpha')
+    allocation = allocator.allocate(wrench[:3], wrench[3:])
+    assert allocation.status == 'fallback: iteration limit'
+    np.testing.assert_allclose(allocation.alpha_rad, STEP, atol=1e-12)
+    assert np.max(np.abs(_tilts(allocation) - previous)) <= STEP + 1e-12
+
+
+def test_the_pose_judgement_ignores_the_rate_box():
+    """allocate_static: a far pose judged as held still, the previous command kept."""
+    allocator = Allocator(VEHICLE, REALISTIC_RATE, control_dt_s=DT)
+    allocator.allocate(np.array([0.0, 0.0, WEIGHT]), np.zeros(3))
+    held = allocator.allocate_static(np.array([0.4 * WEIGHT, 0.0, WEIGHT]), np.zeros(3))
+    assert held.status == 'exact'
+    np.testing.assert_allclose(allocator.previous_tilts[0], 0.0, atol=1e-12)
+
+
+def test_a_box_at_the_tilt_limit_solves():
+    """Demands walking to and along the tilt limits (a box side reaching the limit is left to
+    the limit's row): every solve optimal, no fallback (an inactive rate row once broke
+    DAQP: NaN with exit flag 1), every tilt within r dt of the previous one."""
+    rng = np.random.default_rng(1)
+    walk = np.cumsum(rng.normal(0.0, 1.0, (300, 6)) * [6, 6, 3, 0.4, 0.4, 0.4], axis=0)
+    walk = np.clip(walk, [-0.8 * WEIGHT] * 2 + [-0.3 * WEIGHT] + [-4] * 3,
+                   [0.8 * WEIGHT] * 2 + [0.6 * WEIGHT] + [4] * 3) + _wrench((0, 0, WEIGHT))
+    allocator = Allocator(VEHICLE, REALISTIC_RATE, control_dt_s=DT)
+    previous, at_limit = None, 0
+    for wrench in walk:
+        allocation = allocator.allocate(wrench[:3], wrench[3:])
+        tilts = _tilts(allocation)
+        if previous is not None:
+            assert np.max(np.abs(tilts - previous)) <= STEP + 1e-12
+        at_limit += bool(np.any(np.abs(tilts) > REALISTIC_RATE.tilt_max_rad - STEP))
+        previous = tilts
+    assert at_limit >= 20
+    assert allocator.fallbacks == 0

@@ -164,15 +164,24 @@ class AllocationQp:
     """The QP of the module docstring for one allocator: weights D (6,), W (6, 12), W^+
     (12, 6), LimitRows; `solve(w)` warm-starts from the previous solve."""
 
-    def __init__(self, W, W_pinv, weights, limits: LimitRows, tie_break=TIE_BREAK):
+    def __init__(self, W, W_pinv, weights, limits: LimitRows, tie_break=TIE_BREAK,
+                 rate_rows=False):
         D2 = np.asarray(weights, dtype=float) ** 2
         self.limits = limits
         self.hessian = W.T @ (D2[:, None] * W) + tie_break * np.eye(W.shape[1])
         self.gain = W.T * D2 + tie_break * W_pinv        # f = -gain @ w
         self._model = daqp.Model()
-        self._rows = limits.A
-        self._model.setup(self.hessian, np.zeros(W.shape[1]), limits.A, limits.upper.copy(),
-                          limits.lower.copy(), np.zeros(len(limits.A), dtype=np.int32))
+        # With rate_rows: RATE_ROWS rows per rotor after the limits' rows (A_rate u <= b_rate,
+        # set per solve by `set_rate_box`; +inf = inactive), the tilt box of `rate_box_rows`.
+        count = RATE_ROWS * ROTOR_COUNT if rate_rows else 0
+        self.rate_A = np.zeros((count, W.shape[1]))
+        self.rate_upper = np.full(count, RATE_INACTIVE)
+        self.rate_rotor = np.repeat(np.arange(ROTOR_COUNT), RATE_ROWS)[:count]
+        self._rows = np.vstack((limits.A, self.rate_A))
+        self._upper = np.concatenate((limits.upper, self.rate_upper))
+        self._lower = np.concatenate((limits.lower, np.full(count, -math.inf)))
+        self._model.setup(self.hessian, np.zeros(W.shape[1]), self._rows, self._upper.copy(),
+                          self._lower.copy(), np.zeros(len(self._rows), dtype=np.int32))
         self._model.settings = {'iter_limit': ITERATION_LIMIT, 'primal_tol': PRIMAL_TOLERANCE,
                                 'eps_prox': 0.0}   # H is positive definite: no proximal term
         self._fresh_sense = np.zeros(len(limits.A), dtype=np.int32)
@@ -192,11 +201,32 @@ class AllocationQp:
             bits.index(value) for value in flag]] = 1.0
         self._bit_values = np.array(bits * ROTOR_COUNT).reshape(ROTOR_COUNT, len(bits))
 
+    def set_rate_box(self, A_rate, upper):
+        """The rate rows of the next solves: A_rate (RATE_ROWS * 4, 12), upper (RATE_ROWS * 4,)
+        (RATE_INACTIVE: no box, e.g. the first tick). The DAQP model's A and bounds are updated in
+        place; its working set (the warm start) is kept."""
+        A_rate = np.asarray(A_rate, dtype=float)
+        upper = np.asarray(upper, dtype=float)
+        self.rate_A, self.rate_upper = A_rate, upper   # pushed to DAQP by the next solve
+
+    def _push_rate_box(self):
+        base = len(self.limits.A)
+        if len(self.rate_upper) and not (np.array_equal(self._rows[base:], self.rate_A) and
+                                         np.array_equal(self._upper[base:], self.rate_upper)):
+            self._rows[base:] = self.rate_A
+            self._upper[base:] = self.rate_upper
+            self._model.update(A=self._rows, bupper=self._upper, blower=self._lower)
+
+    def rate_slack(self, u):
+        """(RATE_ROWS * 4,) b_rate - A_rate u of the rate rows (~RATE_INACTIVE where inactive)."""
+        return self.rate_upper - self.rate_A @ u
+
     def linear_term(self, wrench):
         return -(self.gain @ wrench)
 
     def solve(self, wrench):
         """QpSolution of the demand `wrench` (6,); after a failure the next solve starts cold."""
+        self._push_rate_box()
         self._model.update(f=self.linear_term(wrench))
         x, _, exitflag, info = self._model.solve()
         self.last_iterations = info['iterations']
@@ -204,9 +234,11 @@ class AllocationQp:
         u = np.array(x, dtype=float)
         if exitflag in (1, 2):
             slack = self.slack(u)
-            violation = _violation(slack)
+            rate_slack = self.rate_slack(u)
+            violation = max(_violation(slack), _violation(rate_slack))
             if violation <= FEASIBILITY_TOLERANCE:
-                return QpSolution(u, status, int(info['iterations']), self._flags(slack))
+                return QpSolution(u, status, int(info['iterations']),
+                                  self._flags(slack, rate_slack))
             status = f'{status} but infeasible by {violation:.3g} N'
         self._model.update(sense=self._fresh_sense)
         return QpSolution(None, status, int(info['iterations']), None)
@@ -216,21 +248,94 @@ class AllocationQp:
         return self.h - self.G @ u
 
     def violation(self, u):
-        """Largest constraint violation of u (N; 0 when feasible, inf when u is not finite)."""
-        return _violation(self.slack(u))
+        """Largest constraint violation of u, the rate rows included (N; 0 when feasible, inf
+        when u is not finite)."""
+        return max(_violation(self.slack(u)), _violation(self.rate_slack(u)))
 
     def binding(self, u):
         """(4,) int flags of the constraints with less than BINDING_TOLERANCE slack at u."""
-        return self._flags(self.slack(u))
+        return self._flags(self.slack(u), self.rate_slack(u))
 
-    def _flags(self, slack):
+    def constraints(self):
+        """(G, h) of every one-sided row in force, the active rate rows included (G u <= h)."""
+        active = self.rate_upper < RATE_INACTIVE
+        return (np.vstack((self.G, self.rate_A[active])),
+                np.concatenate((self.h, self.rate_upper[active])))
+
+    def _flags(self, slack, rate_slack=None):
         tight = (slack < BINDING_TOLERANCE) @ self._membership
-        return ((tight.reshape(ROTOR_COUNT, -1) > 0) * self._bit_values).sum(axis=1)
+        flags = ((tight.reshape(ROTOR_COUNT, -1) > 0) * self._bit_values).sum(axis=1)
+        if rate_slack is not None and len(rate_slack):
+            rate = np.zeros(ROTOR_COUNT, dtype=bool)
+            rate[self.rate_rotor[rate_slack < BINDING_TOLERANCE]] = True
+            flags = flags + RATE * rate
+        return flags
 
 
 def _violation(slack):
+    if not len(slack):
+        return 0.0
     worst = -float(np.min(slack))
     return max(0.0, worst) if math.isfinite(worst) else math.inf
+
+
+RATE_ROWS = 4   # per rotor: alpha <= hi, alpha >= lo, beta <= hi, beta >= lo
+# N: the bound of an inactive rate row (a finite stand-in for +inf: DAQP 0.11 answers NaN with
+# exit flag 1 after an update that puts +inf in a general row's bound; |u| <= T_max << this)
+RATE_INACTIVE = 1e9
+
+
+def tilt_box(prev_alpha, prev_beta, step_rad, tilt_max_rad):
+    """((4,) lo, (4,) hi) of alpha and of beta: [prev - step, prev + step] intersected with
+    the tilt limits (rad)."""
+    prev_alpha, prev_beta = np.asarray(prev_alpha, float), np.asarray(prev_beta, float)
+    return ((np.maximum(prev_alpha - step_rad, -tilt_max_rad),
+             np.minimum(prev_alpha + step_rad, tilt_max_rad)),
+            (np.maximum(prev_beta - step_rad, -tilt_max_rad),
+             np.minimum(prev_beta + step_rad, tilt_max_rad)))
+
+
+def rate_box_rows(prev_alpha, prev_beta, step_rad, tilt_max_rad, toward_alpha=None):
+    """(A_rate (16, 12), upper (16,)) of the servo rate box around the previous commanded
+    tilts (rad, (4,) each): per rotor RATE_ROWS rows A_rate u <= 0 that imply
+    alpha in [lo, hi] and beta in [lo, hi] of `tilt_box`; a side the tilt limit already bounds
+    (the box reaches the limit) is left to the limit's own row (RATE_INACTIVE).
+
+    alpha (exact): with u_z > 0, lo <= alpha <= hi is tan(lo) u_z <= u_x <= tan(hi) u_z.
+    beta (inner): with n = [sin a cos b, -sin b, cos a cos b] (Eq. 6), v = (u_x, u_z) has
+    |v| = T cos b and -u_y = T sin b, so beta <= b_hi is -u_y <= tan(b_hi) |v| and
+    beta >= b_lo is u_y + tan(b_lo) |v| <= 0. |v| is replaced by a linear bound on the side
+    that keeps the row safe: |v| >= n_0 . v with n_0 = (sin a_0, cos a_0) for any a_0 (exact
+    at alpha = a_0; a_0 = `toward_alpha`, the pseudo-inverse answer's alpha, clipped into the
+    alpha box, else the previous alpha), and |v| <= n_c . v / cos(w) for alpha in the box
+    [a_c - w, a_c + w] (where tan(b) has the other sign). The loss: tan(b) may reach
+    tan(b_hi) cos(alpha - a_0) (cos(alpha - a_0) >= cos(2 step): at most 0.09 % of tan(b) at
+    300 deg/s, 4 ms; 0 where alpha ends at a_0, e.g. a demand beyond the box) or
+    tan(b_hi) cos(alpha - a_c) / cos(w) on the other side (at most 1 - cos(step), 0.02 %)."""
+    tilt = min(tilt_max_rad, TILT_CAP_RAD)
+    (a_lo, a_hi), (b_lo, b_hi) = tilt_box(prev_alpha, prev_beta, step_rad, tilt)
+    A = np.zeros((RATE_ROWS * ROTOR_COUNT, 3 * ROTOR_COUNT))
+    upper = np.zeros(RATE_ROWS * ROTOR_COUNT)
+    for rotor in range(ROTOR_COUNT):
+        r, c = RATE_ROWS * rotor, 3 * rotor
+        a_p = float(prev_alpha[rotor] if toward_alpha is None else
+                    min(max(toward_alpha[rotor], a_lo[rotor]), a_hi[rotor]))
+        center, half = 0.5 * (a_lo[rotor] + a_hi[rotor]), 0.5 * (a_hi[rotor] - a_lo[rotor])
+        tangent = (math.sin(a_p), math.cos(a_p))
+        outer = (math.sin(center) / math.cos(half), math.cos(center) / math.cos(half))
+        A[r, c:c + 3] = (1.0, 0.0, -math.tan(a_hi[rotor]))       # alpha <= hi
+        A[r + 1, c:c + 3] = (-1.0, 0.0, math.tan(a_lo[rotor]))   # alpha >= lo
+        t = math.tan(b_hi[rotor])                                # beta <= hi
+        sx, sz = tangent if t >= 0.0 else outer
+        A[r + 2, c:c + 3] = (-t * sx, -1.0, -t * sz)
+        t = math.tan(b_lo[rotor])                                # beta >= lo
+        sx, sz = tangent if t <= 0.0 else outer
+        A[r + 3, c:c + 3] = (t * sx, 1.0, t * sz)
+        upper[r:r + 4] = [RATE_INACTIVE if a_hi[rotor] >= tilt else 0.0,
+                          RATE_INACTIVE if a_lo[rotor] <= -tilt else 0.0,
+                          RATE_INACTIVE if b_hi[rotor] >= tilt else 0.0,
+                          RATE_INACTIVE if b_lo[rotor] <= -tilt else 0.0]
+    return A, upper
 
 
 def describe_flags(flags):

@@ -24,7 +24,14 @@ import math
 
 import numpy as np
 
-from vr_uav_control.allocation_qp import AllocationQp, inside_lanes, limit_rows, without_rotors
+from vr_uav_control.allocation_qp import (
+    AllocationQp,
+    inside_lanes,
+    limit_rows,
+    rate_box_rows,
+    tilt_box,
+    without_rotors,
+)
 from vr_uav_control.errors import ControlError
 from vr_uav_control.rotor_fault import RotorFaultDetector, check_failed_rotors
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
@@ -98,7 +105,8 @@ def effectiveness_matrix(vehicle: VehicleParams):
 class Allocator:
     """Maps (F_B, tau_B) to actuator commands within `limits`; see the module docstring."""
 
-    def __init__(self, vehicle: VehicleParams, limits: ActuatorParams, vehicle_kind='vr_uav'):
+    def __init__(self, vehicle: VehicleParams, limits: ActuatorParams, vehicle_kind='vr_uav',
+                 control_dt_s=None):
         if vehicle_kind not in VEHICLE_KINDS:
             raise ControlError(f'vehicle must be one of {", ".join(VEHICLE_KINDS)} '
                                f'(got {vehicle_kind!r})')
@@ -117,7 +125,15 @@ class Allocator:
             raise ControlError('actuators.thrust_min_n must stay below the modelled thrust '
                                f'ceiling T_max cos(delta) = {self.limit_rows.ceiling_n:.3f} N '
                                f'(got {limits.thrust_min_n} N)')
-        self.qp = AllocationQp(self.W, self.W_pinv, PRIORITY_WEIGHTS, self.limit_rows)
+        # Servo rate box: with a finite tilt rate limit and a known control period, each tilt
+        # stays within rate * dt of the previous commanded tilt (this allocator's own output).
+        self.tilt_step_rad = (limits.tilt_rate_limit_radps * control_dt_s
+                              if control_dt_s is not None and vehicle_kind == 'vr_uav'
+                              and math.isfinite(limits.tilt_rate_limit_radps) else None)
+        self.qp = AllocationQp(self.W, self.W_pinv, PRIORITY_WEIGHTS, self.limit_rows,
+                               rate_rows=self.tilt_step_rad is not None)
+        self.previous_tilts = None    # (alpha, beta) (4,) each of the previous command, rad
+        self._no_box = (self.qp.rate_A, self.qp.rate_upper)   # the rate rows, all inactive
         self.fallbacks = 0            # limited solves that gave the safe answer
         self.last_status = 'exact'    # the latest allocate()'s status (Allocation.status)
         self._vehicle = vehicle
@@ -226,6 +242,15 @@ class Allocator:
                                                           lim.tilt_max_rad),
                 np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad))
 
+    def allocate_static(self, force_body_n, torque_body_nm):
+        """allocate() with no rate box and without touching the previous command: the
+        feasibility judgement of a pose held still (reference.check_pose)."""
+        previous, self.previous_tilts = self.previous_tilts, None
+        try:
+            return self.allocate(force_body_n, torque_body_nm)
+        finally:
+            self.previous_tilts = previous
+
     def forward(self, thrust_n, alpha_rad, beta_rad):
         """Body wrench (6,) [F_B; tau_B] produced by actuator values (Eqs. 9, 12)."""
         vectors = thrust_directions(alpha_rad, beta_rad) * np.asarray(thrust_n)[:, None]
@@ -235,6 +260,8 @@ class Allocator:
         """Actuator commands for a body wrench; non-finite input raises ControlError."""
         allocation = self._allocate(force_body_n, torque_body_nm)
         self.last_thrust_n = allocation.thrust_n
+        if self.tilt_step_rad is not None:
+            self.previous_tilts = (allocation.alpha_rad, allocation.beta_rad)
         return allocation
 
     def _allocate(self, force_body_n, torque_body_nm):
@@ -256,7 +283,13 @@ class Allocator:
         u, (thrust, alpha, beta), unallocated = pinv_allocation_lanes(SCALAR, self.rows, values)
         if self.failed_rotors:
             return self._allocate_degraded(wrench, u, thrust, alpha, beta, unallocated)
-        if inside_lanes(SCALAR, self.limit_rows, u, thrust):
+        boxed = self.tilt_step_rad is not None and self.previous_tilts is not None
+        if self.tilt_step_rad is not None:   # the box of this tick (none on the first)
+            self.qp.set_rate_box(*(rate_box_rows(*self.previous_tilts, self.tilt_step_rad,
+                                                 lim.tilt_max_rad, alpha) if boxed
+                                   else self._no_box))
+        if inside_lanes(SCALAR, self.limit_rows, u, thrust) and (
+                not boxed or bool(np.all(self.qp.rate_slack(np.array(u)) >= 0.0))):
             self.last_status = 'exact'
             return Allocation(np.array(thrust), np.array(alpha), np.array(beta),
                               np.array(unallocated), _NO_FLAGS, 'exact')
@@ -281,6 +314,13 @@ class Allocator:
         thrust = [min(max(value, lim.thrust_min_n), lim.thrust_max_n) for value in thrust]
         alpha = [min(max(value, -tilt_max), tilt_max) for value in alpha]
         beta = [min(max(value, -tilt_max), tilt_max) for value in beta]
+        if self.tilt_step_rad is not None and self.previous_tilts is not None:
+            (a_lo, a_hi), (b_lo, b_hi) = tilt_box(*self.previous_tilts, self.tilt_step_rad,
+                                                  tilt_max)   # the fallback keeps it too
+            alpha = [min(max(value, lo), hi) for value, lo, hi in
+                     zip(alpha, a_lo.tolist(), a_hi.tolist(), strict=True)]
+            beta = [min(max(value, lo), hi) for value, lo, hi in
+                    zip(beta, b_lo.tolist(), b_hi.tolist(), strict=True)]
         limited = rotor_vectors(thrust, alpha, beta)
         unallocated = [w - dot(row, limited)
                        for w, row in zip(wrench.tolist(), self.rows.effectiveness, strict=True)]

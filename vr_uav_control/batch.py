@@ -241,6 +241,9 @@ class BatchLoop:
             stack([a._vehicle.thrust_coeff for a in allocators]),
             self.timing.control_dt_s, shape=(4, self.size))
         self.degraded = np.array([bool(a.failed_rotors) for a in allocators])
+        # A lane whose allocator keeps a servo rate box (history: its previous command) is
+        # allocated by its own scalar allocator every tick, like a degraded lane.
+        self.boxed = np.array([a.tilt_step_rad is not None for a in allocators])
         for lane, allocator in enumerate(allocators):
             self.detector.failed[:, lane] = [r in allocator.failed_rotors for r in range(1, 5)]
         self.previous_thrust = None
@@ -405,12 +408,13 @@ class BatchLoop:
             alpha = np.where(self.is_quav, 0.0, alpha)
             beta = np.where(self.is_quav, 0.0, beta)
             unallocated = np.where(self.is_quav, np.array(quav_unallocated), unallocated)
-        for lane in np.flatnonzero(self.degraded & self._active):   # Allocator.allocate
+        for lane in np.flatnonzero((self.degraded | self.boxed) & self._active):   # allocate
             degraded = self.allocators[lane].allocate(force[:, lane], torque[:, lane])
             thrust[:, lane], alpha[:, lane], beta[:, lane] = (
                 degraded.thrust_n, degraded.alpha_rad, degraded.beta_rad)
             unallocated[:, lane] = degraded.unallocated
-        for lane in np.flatnonzero(~within & ~self.is_quav & self._active & ~self.degraded):
+        for lane in np.flatnonzero(~within & ~self.is_quav & self._active & ~self.degraded
+                                   & ~self.boxed):
             limited = self.allocators[lane].allocate_limited(
                 np.array([value[lane] for value in wrench]), np.array([v[lane] for v in u]))
             thrust[:, lane], alpha[:, lane], beta[:, lane] = (

@@ -128,7 +128,7 @@ def check_pose(position_m, euler_rad, allocator, vehicle, geofence=None, what='g
                 return f'{what} {axis} = {value:.3f} m is outside the geofence [{lo}, {hi}] m'
     weight = np.array([0.0, 0.0, vehicle.mass_kg * vehicle.gravity_mps2])
     force_body = rotation_from_euler(euler_rad).T @ weight
-    allocation = allocator.allocate(force_body, np.zeros(3))
+    allocation = allocator.allocate_static(force_body, np.zeros(3))
     if allocation.saturated:
         tilt = math.degrees(float(np.max(np.abs(np.concatenate(
             (allocation.alpha_rad, allocation.beta_rad))))))
