@@ -162,6 +162,12 @@
     # (annunciated failure); rotors the allocator detects from actuator_state are added.
     # Unset = all four (rcl cannot type an empty list in a params file), e.g.:
     # failed_rotors: [2]
+    # Servo rate box (ours): each tilt command within tilt_rate_limit_radps x the control period
+    # of the previous one, as QP rows. Off: measured on paper_6_3_realistic (300 deg/s, 250 Hz)
+    # it binds on 93 % of the ticks (the wrench command's noise moves W^+ w's tilts more than
+    # 1.2 deg per tick) and the refused wrench holds the controller's anti-windup on: ARCFC's
+    # RMS position 17.9 mm instead of 5.6 (doc/model.md, bench/allocator_rate_box.py).
+    tilt_rate_box: false
     nice: 0                     # 0..19, nice of the callback thread (on the odom -> actuator_cmd chain); ours
     # Realtime mode (ours): no wrench_cmd this long (wall) -> hover-hold actuator_cmd
     # (m g / 4 N per rotor, tilts 0) at the control rate, ERROR on /diagnostics, until it returns.

@@ -40,6 +40,10 @@ RUNS = {
     'vr_uav_other_gains': _merged('paper_6_2', extra={
         '/**/controller': {'gains.nu': 7.0, 'gains.K': [6.0, 6.0, 6.0, 10.0, 10.0, 10.0],
                            'gains.sigma1': 300.0}}),
+    # The servo rate box (allocator tilt_rate_box) makes every tick's QP depend on the last
+    # command: a boxed lane is allocated by its own scalar allocator.
+    'realistic_arcfc_rate_box': _merged('paper_6_3_realistic', controller='arcfc', seed=2,
+                                        extra={'/**/allocator': {'tilt_rate_box': True}}),
     'noise_only_tight_tilt': _merged('paper_6_3', controller='arcfc', seed=9, extra={
         '/**/plant': {'sensors.position_noise_m': 0.01, 'sensors.attitude_noise_deg': 0.2},
         '/**': {'actuators.tilt_max_deg': 35.0}}),
@@ -98,7 +102,7 @@ def test_the_runs_cover_what_they_claim(batched):
                        for name, r in records.items()}
     assert saturated_ticks['smc_wind3_saturating'] > 50
     assert batch.is_quav.tolist() == [name == 'quav' for name in RUNS]
-    assert batch.is_smc.sum() == 2 and batch.is_arcfc.sum() == 3   # paper_6_2 flies cfc
+    assert batch.is_smc.sum() == 2 and batch.is_arcfc.sum() == 4   # paper_6_2 flies cfc
     assert not batch.perfect.all() and batch.delay_steps.max() == 4 and batch.drag is not None
     assert records['arcfc_seed1'].eta_hat.max() > records['arcfc_seed1'].eta_hat[0]
     quav = records['quav'].position_m   # tilted QUAV: altitude held, drifting horizontally
@@ -122,3 +126,19 @@ def test_no_rotor_failure_is_detected_in_any_lane(batched):
     batch, _ = batched
     assert [a.detected for a in batch.allocators] == [[]] * len(RUNS)
     assert not batch.degraded.any()
+
+
+def test_the_rate_box_keeps_every_tilt_command_within_a_servo_step_of_the_last():
+    """tilt_rate_box on (paper_6_3_realistic: 300 deg/s at 250 Hz, 1.2 deg per tick): every
+    commanded tilt moves at most that from the previous command, and the box binds; off, the
+    same run's commands step further."""
+    steps = {}
+    for box in (True, False):
+        merged = _merged('paper_6_3_realistic', controller='arcfc', seed=2,
+                         extra={'/**/allocator': {'tilt_rate_box': box}})
+        ticks = list(LockstepLoop(merged, DEFAULT_NAMESPACE).ticks())
+        tilts = np.array([np.concatenate((t.allocation.alpha_rad, t.allocation.beta_rad))
+                          for t in ticks])
+        steps[box] = np.degrees(np.max(np.abs(np.diff(tilts, axis=0))))
+    assert steps[True] <= 300.0 * 0.004 + 1e-9
+    assert steps[False] > 300.0 * 0.004

@@ -63,11 +63,13 @@ def build_supervised_controller(params):
 
 
 def build_allocator(params):
-    """The allocator with rotor-failure detection on (vr_uav_control.rotor_fault) and the
-    annunciated `failed_rotors` out of its W."""
+    """The allocator with rotor-failure detection on (vr_uav_control.rotor_fault), the
+    annunciated `failed_rotors` out of its W, and the servo rate box if `tilt_rate_box`."""
+    control_dt_s = timing(params).control_dt_s
     allocator = Allocator(vehicle(params), actuator_params(params),
-                          params.get('vehicle_kind', 'vr_uav'))
-    allocator.enable_detection(timing(params).control_dt_s)
+                          params.get('vehicle_kind', 'vr_uav'),
+                          control_dt_s if params.get('tilt_rate_box', False) else None)
+    allocator.enable_detection(control_dt_s)
     failed = params.get('failed_rotors', [])
     if failed:
         allocator.set_failed_rotors(failed)

@@ -235,6 +235,10 @@ ALLOCATOR = (
     ParamSpec('failed_rotors', INTEGERS, '', 'rotors (PX4 numbering 1-4, no repeats) flown '
               'without (annunciated failure; detected ones are added); unset = all four '
               '(entries within [1, 4], checked by the allocator)', read_only=False),
+    ParamSpec('tilt_rate_box', BOOL, '', 'keep every tilt command within '
+              'actuators.tilt_rate_limit_radps x the control period of the previous command '
+              '(linear rows of the QP; the per-rotor rate saturation flag); no effect while the '
+              'rate limit is inf', default=False),
 )
 
 # The columns of `mission.*` (segment i moves the pose over [start_s, end_s]) and their units.

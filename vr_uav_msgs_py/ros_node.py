@@ -7,10 +7,12 @@ import os
 import signal
 import sys
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -47,6 +49,9 @@ SPIN_SLICE_S = 0.1     # wall time of one executor slice (shutdown is seen this 
 # A teardown (destroy_node, context shutdown, exit) still running this long (wall) prints
 # every thread's stack and ends the process with exit code 1 (teardown_deadline), s.
 TEARDOWN_DEADLINE_S = 20.0
+# A stopping node waits at most this long (wall) for its readers to acknowledge its last
+# messages before it destroys its writers (flush_publishers), s.
+FLUSH_TIMEOUT_S = 2.0
 WRITER_CHECK_S = 1.0   # wall time between two looks for foreign writers, s
 
 
@@ -388,10 +393,28 @@ def run(node_class, args=None):
     finally:
         teardown_deadline()
         if node is not None:
+            flush_publishers(node, FLUSH_TIMEOUT_S)
             node.destroy_node()
         rclpy.try_shutdown()
         STOP.ignore()
     return exit_code
+
+
+def flush_publishers(node, timeout_s):
+    """Wait, at most timeout_s of wall time in all, until every reader has acknowledged what
+    the node's reliable writers sent. A node stopped right after its last message (the graph's
+    end: the bring-up stops the producers once the plant finishes) would otherwise take a
+    sample the recorder has not received yet down with its writer, which can no longer resend
+    it: the bag then missed the last tick's message of a topic under load."""
+    deadline = time.monotonic() + timeout_s
+    try:
+        for publisher in list(node.publishers):
+            left_s = deadline - time.monotonic()
+            if left_s <= 0.0:
+                return
+            publisher.wait_for_all_acked(Duration(nanoseconds=int(left_s * 1e9)))
+    except Exception:   # noqa: BLE001 - a context already shut down: nothing left to flush
+        return
 
 
 def _configure(node):
