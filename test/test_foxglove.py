@@ -150,7 +150,10 @@ def test_bag_player_into_foxglove(bag):
 def test_the_graph_into_foxglove(tmp_path):
     """vr_uav_bringup --foxglove 0 (any free port: the node's log says which)."""
     extra = tmp_path / 'short.yaml'
-    extra.write_text('/**:\n  ros__parameters:\n    duration_s: 8.0\n', encoding='utf-8')
+    # The bridge at nice 0 here: at its default nice 19 it gets ~1 % of a core beside the
+    # graph on a loaded 2-core host, and the 8 s run could end before it forwarded 40 odoms.
+    extra.write_text('/**:\n  ros__parameters:\n    duration_s: 8.0\n'
+                     '/**/foxglove:\n  ros__parameters:\n    nice: 0\n', encoding='utf-8')
     out = tmp_path / 'graph'
     bringup = subprocess.Popen(
         [str(Path(sys.prefix) / 'bin' / 'vr_uav_bringup'), '--scenario', 'orchard_row',
