@@ -41,9 +41,10 @@ from vr_uav_control.allocator import (
     pinv_allocation_lanes,
     quav_allocation_lanes,
 )
-from vr_uav_control.batch_inputs import open_loop_inputs
+from vr_uav_control.batch_inputs import open_loop_inputs, trajectory_inputs
 from vr_uav_control.controllers import (
     LawConstants,
+    Reference,
     adapted_eta,
     collective_thrust_force,
     constraint_following_acceleration,
@@ -53,6 +54,7 @@ from vr_uav_control.controllers import (
 from vr_uav_control.errors import ControlError
 from vr_uav_control.kinematics import generalized_state_lanes
 from vr_uav_control.lockstep import LockstepLoop
+from vr_uav_control.mission import failed_from_command
 from vr_uav_control.model import body_wrench_values, inverse_dynamics_values, term_lanes
 from vr_uav_control.rotor_fault import RotorFaultDetector
 from vr_uav_sim import rotor_physics
@@ -291,6 +293,7 @@ class BatchLoop:
                 self._observe(index)
                 thrust, alpha, beta, unallocated = self._allocate(force, torque)
                 self.previous_thrust = thrust
+                self._recheck(index, thrust)
                 record['thrust'][index] = thrust
                 record['unallocated'][index] = unallocated
                 saturated = _saturated(unallocated)
@@ -390,6 +393,37 @@ class BatchLoop:
             self.detector.failed[:, lane] = [r in allocator.failed_rotors for r in range(1, 5)]
             self.detector.counts[:, lane] = 0
             self.degraded[lane] = True
+
+    def _recheck(self, index, thrust):
+        """LockstepLoop's mission re-check: a lane whose command of tick `index` changes the
+        set of rotors flown without (0 N, mission.failed_from_command) has its mission
+        re-checked from the next tick; if a pose was replaced, its reference rows from that
+        tick on are sampled again from the re-planned trajectory through its reference guard,
+        resumed from the pose it flew at this tick (the rows before are unchanged)."""
+        if not (thrust == 0.0).any() and not self.failed_any:
+            return
+        ticks = self.timing.tick_count
+        for lane in range(self.size):
+            mission = self.loops[lane].mission
+            failed = failed_from_command(thrust[:, lane])
+            if failed == mission.failed_rotors:
+                continue
+            self.failed_any = True
+            if not mission.learn_failed(failed, (index + 1) * self.timing.period_ns * 1e-9):
+                continue
+            if index + 1 >= ticks:
+                continue
+            flown = self.flown[index, :, lane]
+            accepted = (None if self.unguided[index, lane] else
+                        Reference(flown[0:6].copy(), flown[6:12].copy(), flown[12:18].copy()))
+            rows, flown_rows, unguided = trajectory_inputs(
+                mission.trajectory, self.loops[lane].controller.guard.fresh(accepted),
+                self.timing, index + 1)
+            self.reference_rows[index + 1:, :, lane] = rows
+            self.flown[index + 1:, :, lane] = flown_rows
+            self.unguided[index + 1:, lane] = unguided
+
+    failed_any = False   # some lane's allocator has flown without a rotor (a re-check ran)
 
     def _allocate(self, force, torque):
         """Allocator.allocate on lanes: (thrust, alpha, beta (4, N) each, unallocated (6, N))."""

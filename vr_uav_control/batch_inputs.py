@@ -88,17 +88,23 @@ def wind_rows(loop):
 def reference_inputs(loop):
     """(wire rows (ticks, 10): position, quaternion, velocity; flown (ticks, 18): q, q_dot,
     q_ddot after the reference guard; unguided (ticks,): no reference accepted yet)."""
-    ticks, period_ns = loop.timing.tick_count, loop.timing.period_ns
-    guard = loop.controller.guard
-    rows, flown = np.zeros((ticks, 10)), np.zeros((ticks, 18))
-    unguided = np.zeros(ticks, dtype=bool)
-    for index in range(ticks):
-        wire = reference_to_wire(loop.trajectory.sample(index * period_ns * 1e-9))
-        rows[index] = np.concatenate(wire[:3])
+    return trajectory_inputs(loop.trajectory, loop.controller.guard, loop.timing)
+
+
+def trajectory_inputs(trajectory, guard, timing, first=0):
+    """reference_inputs of `trajectory` through `guard` for the ticks from `first` on (the
+    guard as it was after tick first - 1): rows of ticks - first ticks."""
+    ticks, period_ns = timing.tick_count, timing.period_ns
+    rows, flown = np.zeros((ticks - first, 10)), np.zeros((ticks - first, 18))
+    unguided = np.zeros(ticks - first, dtype=bool)
+    for index in range(first, ticks):
+        wire = reference_to_wire(trajectory.sample(index * period_ns * 1e-9))
+        row = index - first
+        rows[row] = np.concatenate(wire[:3])
         accepted, _ = guard.check(reference_from_wire(*wire))
         if accepted is None:
-            unguided[index] = True
+            unguided[row] = True
         else:
-            flown[index] = np.concatenate((accepted.q, accepted.q_dot, accepted.q_ddot))
+            flown[row] = np.concatenate((accepted.q, accepted.q_dot, accepted.q_ddot))
     return rows, flown, unguided
 

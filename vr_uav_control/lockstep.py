@@ -3,8 +3,11 @@
 Tick k at t_k = k * period: the plant's odometry (after sensor delay/noise), the wind sample
 and the reference for t_k go to the controller, which also sees whether the allocation of
 tick k-1 saturated; its wrench goes to the allocator; the plant then integrates
-`substeps` RK4 steps to t_{k+1} holding the actuator command and the wind. The node graph
-runs the same cores in the same order, matched by stamp, so both give the same trajectory.
+`substeps` RK4 steps to t_{k+1} holding the actuator command and the wind. When the
+allocator's command of tick k changes the set of rotors it flies without, the setpoint's
+mission is re-checked against them and re-planned from t_{k+1} (vr_uav_control.mission).
+The node graph runs the same cores in the same order, matched by stamp, so both give the
+same trajectory.
 """
 from dataclasses import dataclass
 
@@ -13,8 +16,9 @@ import numpy as np
 from vr_uav_control.allocator import Allocation
 from vr_uav_control.controllers import ControlOutput
 from vr_uav_control.kinematics import generalized_state
+from vr_uav_control.mission import MissionManager, failed_from_command
 from vr_uav_control.reference import reference_from_wire, reference_to_wire
-from vr_uav_control.scenario import build_allocator, build_supervised_controller, build_trajectory
+from vr_uav_control.scenario import build_allocator, build_supervised_controller
 from vr_uav_msgs_py.params_file import node_parameters
 from vr_uav_msgs_py.roster import SIMULATED_ROLES
 from vr_uav_sim.builders import build_plant, build_wind, timing
@@ -56,7 +60,8 @@ class LockstepLoop:
         self.timing = timing(self.params['plant'])
         self.plant, self.sensors = build_plant(self.params['plant'])
         self.wind = build_wind(self.params['wind'])
-        self.trajectory, self.warnings = build_trajectory(self.params['setpoint'])
+        self.mission = MissionManager(self.params['setpoint'])
+        self.trajectory, self.warnings = self.mission.trajectory, self.mission.warnings
         self.controller = build_supervised_controller(self.params['controller'])
         self.allocator = build_allocator(self.params['allocator'])
 
@@ -88,6 +93,9 @@ class LockstepLoop:
             observe(t_s, speeds)   # actuator_state(t_k) against the command of tick k-1
             allocation = allocate(control.force_body_n, control.torque_body_nm)
             saturated = allocation.saturated
+            failed = failed_from_command(allocation.thrust_n)
+            if failed != self.mission.failed_rotors:   # the setpoint's re-check, from t_k+1
+                self.mission.learn_failed(failed, (stamp_ns + period_ns) * 1e-9)
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
                                   realized.tilt_rate_radps, speeds)
             yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)

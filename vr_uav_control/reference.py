@@ -92,6 +92,10 @@ class Trajectory:
         self.segments = [s for s in self.segments if s.start_s < start_s]
         self.segments.append(segment)
 
+    def drop_from(self, start_s):
+        """Drop the segments starting at or after start_s (samples before it unchanged)."""
+        self.segments = [s for s in self.segments if s.start_s < start_s]
+
     def _state(self, t_s):
         for segment in reversed(self.segments):
             if t_s >= segment.start_s:

@@ -7,6 +7,7 @@ no torque. As a body wrench (controller): force (0, 0, m g) N in base_link, torq
 actuator command (allocator, plant): m g / 4 N per rotor, tilts 0. It holds altitude only
 while the vehicle is level and is meant to last until data returns, not to fly a mission.
 """
+import copy
 from dataclasses import dataclass
 import math
 
@@ -98,6 +99,13 @@ class ReferenceGuard:
         self.slew_m = recovery_speed_mps * control_dt_s
         self.slew_rad = recovery_rate_radps * control_dt_s
         self._accepted = None
+
+    def fresh(self, accepted=None):
+        """A guard with the same limits whose last accepted reference is `accepted` (None:
+        nothing yet); the batched engine resumes a stream with it (batch_inputs)."""
+        clone = copy.copy(self)
+        clone._accepted = accepted
+        return clone
 
     def check(self, reference: Reference):
         """(reference to fly, None) or (the held pose, reason); (None, reason) before any."""
