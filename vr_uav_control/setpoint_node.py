@@ -19,6 +19,18 @@ naming the field and the limit) and reported on /diagnostics (WARN); the last va
 stays. Goals beyond goal_rate_limit_hz in any sliding second of wall time are refused unread
 (one log line and one diagnostic per second at most), so a flood cannot starve the tick.
 
+Rotor failures (issue 21): the node reads actuator_cmd, whose 0 N entries are the rotors the
+allocator flies without (detected or annunciated; vr_uav_control.mission). When that set
+changes at tick k, the plan (the mission poses and targets not yet done, or the goal flown)
+is re-checked against the remaining rotors from t_{k+1} on, and a pose they cannot hold is
+replaced by the nearest holdable attitude at the same position (mission.MissionManager);
+each replacement is one sentence (log WARN, /diagnostics 'setpoint: mission' WARN) and
+setpoint/status key/values (`failed_rotors`, `replaced_<i>`). Goals and look-at targets
+after the failure are judged against the remaining rotors. In lockstep, tick t_{k+1} is
+answered only once actuator_cmd(t_k) is in (the first of a stamp wins; a later /clock means
+it is lost, and the tick is answered without it, said once), so the graph re-plans on the
+tick the offline runner does.
+
 `setpoint/status` (diagnostic_msgs/DiagnosticArray, one status 'setpoint: status', transient
 local, depth 1) says what is flown: published at start (the mission), on each accepted goal
 and when the reference reaches it (the first tick at or after the segment's end), with the
@@ -32,10 +44,12 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped
 import numpy as np
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control.errors import ControlError
 from vr_uav_control.look_at import inspection_pose
+from vr_uav_control.mission import MissionManager, failed_from_command
 from vr_uav_control.reference import (
     check_pose,
     goal_duration,
@@ -44,7 +58,7 @@ from vr_uav_control.reference import (
     unwrapped_goal,
 )
 from vr_uav_control.safety import RateLimit
-from vr_uav_control.scenario import build_allocator, build_mission, geofence, sensor_axis_param
+from vr_uav_control.scenario import sensor_axis_param
 from vr_uav_msgs_py import cdr, topics
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS, Diagnostics, RoleNode, publish_description, run
@@ -53,6 +67,7 @@ from vr_uav_sim.builders import timing, vehicle
 
 FLOOD_REPORT_S = 1.0      # s, at most one refusal line and diagnostic per this, wall
 GOAL_STATUS = 'setpoint: goal'
+MISSION_STATUS = 'setpoint: mission'
 BEARING_MIN_M = 1e-6      # m, horizontal distance below which a look-at keeps the current yaw
 
 
@@ -69,12 +84,19 @@ class SetpointNode(RoleNode):
         self.params = declare_parameters(self, self.ROLE)
         self.timing = timing(self.params)
         self.vehicle = vehicle(self.params)
-        self.allocator = build_allocator(self.params)
-        self.geofence = geofence(self.params)
+        self.plan = MissionManager(self.params)
+        self.allocator = self.plan.allocator      # its failed set follows actuator_cmd
+        self.geofence = self.plan.geofence
         self.sensor_axis = sensor_axis_param(self.params)
-        self.trajectory, self._mission, warnings = build_mission(self.params, self.allocator)
-        for warning in warnings:
+        self.trajectory, self._mission = self.plan.trajectory, self.plan.mission
+        for warning in self.plan.warnings:
             self.get_logger().warn(warning)
+        self._lockstep = self.params['mode'] == 'lockstep'
+        self._failed = {}              # lockstep: actuator_cmd stamp -> its failed set
+        self._newest_failed = None     # realtime: the newest actuator_cmd's failed set
+        self._answered_ns = None       # the last tick answered
+        self._newest_clock_ns = -1
+        self._lost_said = False
         self._mission_left = True      # False once a goal has dropped the rest of the mission
         self._next_stamp_ns = 0        # the tick answered next; a goal starts there
         self._goal_rate = RateLimit(self.params['goal_rate_limit_hz'])
@@ -85,6 +107,7 @@ class SetpointNode(RoleNode):
         self._status_pub = self.create_publisher(DiagnosticArray, topics.SETPOINT_STATUS,
                                                  topics.qos_for(topics.SETPOINT_STATUS))
         self._diagnostics = Diagnostics(self, GOAL_STATUS)
+        self._mission_diagnostics = Diagnostics(self, MISSION_STATUS)
         self._description_pub = publish_description(self, self.ROLE, self.params)
         self._status = self._mission_status()
         self._reach_ns = (math.ceil(max(item.end_s for item in self._mission) * 1e9 - 0.5)
@@ -92,6 +115,8 @@ class SetpointNode(RoleNode):
         self._publish_status(0)
         self.gate_outputs({topics.REFERENCE: self._reference_pub},
                           self.params['wait_for_recorder'], self._answer)
+        self._command_sub = self.subscribe_raw(JointState, topics.ACTUATOR_CMD,
+                                               cdr.decode_actuators, self._on_command)
         self.subscribe_clock(self._on_clock)
         self.create_subscription(PoseStamped, topics.SETPOINT, self._on_goal,
                                  topics.qos_for(topics.SETPOINT))
@@ -99,6 +124,7 @@ class SetpointNode(RoleNode):
                                  topics.qos_for(topics.LOOK_AT))
 
     def _on_clock(self, stamp_ns):
+        self._newest_clock_ns = max(self._newest_clock_ns, stamp_ns)
         if stamp_ns < self._next_stamp_ns:
             return
         self._next_stamp_ns = stamp_ns + self.timing.period_ns
@@ -106,8 +132,79 @@ class SetpointNode(RoleNode):
         if self.outputs_matched:
             self._answer()
 
+    def _on_command(self, stamp_ns, thrust, alpha, beta, speed):
+        """actuator_cmd(t_k): its 0 N rotors are the allocator's failed set at tick k."""
+        failed = failed_from_command(thrust)
+        if not self._lockstep:
+            self._newest_failed = failed
+            return
+        if self._answered_ns is not None and stamp_ns < self._answered_ns:
+            return                                 # a tick already answered (stale, replayed)
+        self._failed.setdefault(stamp_ns, failed)  # the first of a stamp wins
+        if self._pending_ns and self.outputs_matched:
+            self._answer()
+
+    def _learn(self, stamp_ns):
+        """The failed set to fly t_k = stamp_ns with; False: wait for actuator_cmd(t_k-1)."""
+        if not self._lockstep:
+            failed, self._newest_failed = self._newest_failed, None
+        elif self._answered_ns is None:
+            failed = None               # the first tick this node answers: no command before
+        else:
+            previous_ns = stamp_ns - self.timing.period_ns
+            failed = self._failed.pop(previous_ns, None)
+            for old in [s for s in self._failed if s < previous_ns]:
+                del self._failed[old]
+            if failed is None:
+                # Waits while an allocator writes actuator_cmd (in the lockstep graph it has
+                # matched before tick 0) and /clock has not moved on; a setpoint node without
+                # an allocator (a test's clock) answers at once.
+                writer = self._command_sub.get_publisher_count() > 0
+                if writer and self._newest_clock_ns <= stamp_ns:
+                    return False
+                if writer and not self._lost_said:
+                    self._lost_said = True
+                    self.get_logger().warn(
+                        f'no actuator_cmd of t = {previous_ns * 1e-9:.3f} s before /clock moved '
+                        f'on: t = {stamp_ns * 1e-9:.3f} s answered without it (said once)')
+        if failed is not None and failed != self.plan.failed_rotors:
+            self._recheck(failed, stamp_ns)
+        return True
+
+    def _recheck(self, failed, stamp_ns):
+        """The plan re-checked against the rotors that remain, from t_k = stamp_ns."""
+        t_s = stamp_ns * 1e-9
+        replacements = self.plan.learn_failed(failed, t_s)
+        rotors = ', '.join(map(str, failed)) or 'none'
+        self._status['failed_rotors'] = rotors
+        if not replacements:
+            sentence = (f'rotors out: {rotors} (from actuator_cmd) at t = {t_s:.3f} s: every '
+                        'remaining pose of the plan stays holdable')
+            self.get_logger().info(sentence)
+            self._mission_diagnostics.report(Diagnostics.OK, sentence)
+        for index, replacement in enumerate(replacements, start=len(
+                [k for k in self._status if k.startswith('replaced_') and k[9:].isdigit()])):
+            sentence = replacement.sentence()
+            self.get_logger().warn(sentence)
+            self._mission_diagnostics.report(Diagnostics.WARN, sentence)
+            self._status.update(replacement.values(index))
+        if replacements and self.plan.items:
+            last = max(self.plan.items, key=lambda item: item.end_s)
+            self._status.update(self._pose_values(last.q))
+            self._status['planned_end_s'] = _seconds(last.end_s)
+            if self._status['state'] == 'reached':
+                self._status['state'] = 'flying'
+                self._status['reached_s'] = ''
+            self._reach_ns = math.ceil(last.end_s * 1e9 - 0.5)
+        self._publish_status(stamp_ns)
+
     def _answer(self):
-        for stamp_ns in self._pending_ns:
+        while self._pending_ns:
+            stamp_ns = self._pending_ns[0]
+            if not self._learn(stamp_ns):
+                return                  # actuator_cmd of the tick before is not in yet
+            self._pending_ns.pop(0)
+            self._answered_ns = stamp_ns
             wire = reference_to_wire(self.trajectory.sample(stamp_ns * 1e-9))
             self._reference_pub.publish(cdr.encode_reference(stamp_ns, *wire))
             if self._reach_ns is not None and stamp_ns >= self._reach_ns:
@@ -115,7 +212,6 @@ class SetpointNode(RoleNode):
                 self._status['state'] = 'reached'
                 self._status['reached_s'] = _seconds(stamp_ns * 1e-9)
                 self._publish_status(stamp_ns)
-        self._pending_ns.clear()
 
     # --- goals ------------------------------------------------------------------------------
 
@@ -197,7 +293,7 @@ class SetpointNode(RoleNode):
         duration_s = goal_duration(current_q, target_q, self.params['goal_speed_mps'],
                                    math.radians(self.params['goal_turn_rate_dps']))
         end_s = start_s + duration_s
-        self.trajectory.preempt(start_s, end_s, target_q)
+        self.plan.fly_goal(start_s, end_s, target_q, f'the {source.replace("_", "-")}')
         dropped = (sum(1 for item in self._mission if item.end_s > start_s)
                    if self._mission_left else 0)
         self._mission_left = False
@@ -207,6 +303,8 @@ class SetpointNode(RoleNode):
                         'start_s': _seconds(start_s), 'planned_end_s': _seconds(end_s),
                         'reached_s': '', 'dropped_mission_poses': dropped,
                         **{key: f'{value:.6g}' for key, value in extra.items()}}
+        if self.plan.failed_rotors:
+            self._status['failed_rotors'] = ', '.join(map(str, self.plan.failed_rotors))
         self._reach_ns = math.ceil(end_s * 1e9 - 0.5)
         self._publish_status(self._next_stamp_ns)
         x, y, z = goal_q[:3]

@@ -263,7 +263,7 @@ def target_limit(column):
     return f'{words} {unit}'
 
 SETPOINT = (
-    SCENARIO, NICE, VEHICLE_KIND, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING, *VEHICLE,
+    SCENARIO, NICE, VEHICLE_KIND, MODE, WAIT_FOR_RECORDER, INITIAL_POSITION, *TIMING, *VEHICLE,
     *ACTUATORS,
     *(ParamSpec(f'mission.{column}', DOUBLES, unit,
                 f'mission column {column}: segment i moves the pose over [start_s, end_s]')

@@ -149,7 +149,7 @@ LOCKSTEP_TOPICS = (
     (WRENCH_CMD, 'controller', ('allocator',)),
     (ETA_HAT, 'controller', ()),
     (CONSTRAINT_ERROR, 'controller', ()),
-    (ACTUATOR_CMD, 'allocator', ('plant',)),
+    (ACTUATOR_CMD, 'allocator', ('plant', 'setpoint')),   # setpoint: the failed set
     (UNALLOCATED, 'allocator', ('controller',)),
 )
 
