@@ -34,6 +34,8 @@ def test_realtime_allocator_answers_every_saturated_tick_at_250_hz(probe):
     node, executor = probe
     process = start('allocator_node', '-p', 'mode:=realtime')
     commands = Listener(node, JointState, topics.ACTUATOR_CMD, LOCKSTEP_QOS)
+    # actuator_cmd's second lockstep reader (the setpoint's place): the output gate waits for it
+    Listener(node, JointState, topics.ACTUATOR_CMD, LOCKSTEP_QOS)
     refused = Listener(node, WrenchStamped, topics.UNALLOCATED, LOCKSTEP_QOS)
     diagnostics = Listener(node, DiagnosticArray, topics.DIAGNOSTICS,
                            topics.qos_for(topics.DIAGNOSTICS))

@@ -144,6 +144,8 @@ def test_allocator_never_passes_a_non_finite_wrench_to_the_rotors(probe):
     node, executor = probe
     process = start('allocator_node')
     commands = Listener(node, JointState, topics.ACTUATOR_CMD, LOCKSTEP_QOS)
+    # actuator_cmd's second lockstep reader (the setpoint's place): the output gate waits for it
+    Listener(node, JointState, topics.ACTUATOR_CMD, LOCKSTEP_QOS)
     Listener(node, WrenchStamped, topics.UNALLOCATED, LOCKSTEP_QOS)
     diagnostics = Listener(node, DiagnosticArray, topics.DIAGNOSTICS,
                            topics.qos_for(topics.DIAGNOSTICS))
