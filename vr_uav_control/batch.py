@@ -403,7 +403,8 @@ class BatchLoop:
         if not (thrust == 0.0).any() and not self.failed_any:
             return
         ticks = self.timing.tick_count
-        for lane in range(self.size):
+        active = np.broadcast_to(self._active, (self.size,))
+        for lane in np.flatnonzero(active):   # a retired lane's rows are NaN anyway
             mission = self.loops[lane].mission
             failed = failed_from_command(thrust[:, lane])
             if failed == mission.failed_rotors:
