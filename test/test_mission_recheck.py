@@ -23,11 +23,12 @@ MISSION = {'mission.start_s': [0.0, 1.0], 'mission.end_s': [1.0, 3.0],
            'mission.yaw_deg': [0.0, 0.0]}
 
 
-def merged(setpoint=None, plant=None, duration_s=3.0):
+def merged(setpoint=None, plant=None, duration_s=3.0, allocator=None):
     runs = resolve_parameters(run_arguments('paper_6_3', '/unused'))
     runs['/**']['duration_s'] = duration_s
     runs.setdefault('/**/setpoint', {}).update(MISSION if setpoint is None else setpoint)
     runs.setdefault('/**/plant', {}).update(plant or {})
+    runs.setdefault('/**/allocator', {}).update(allocator or {})
     return runs
 
 
@@ -131,7 +132,8 @@ def test_offline_and_batched_runs_re_plan_on_the_same_tick():
     runs = [merged(plant={'faults.rotor': 2, 'faults.at_s': 1.5}),
             merged(plant={'faults.rotor': 2, 'faults.at_s': 1.5},
                    setpoint={**MISSION, 'mission.pitch_deg': [0.0, 10.0]}),
-            merged()]
+            merged(),
+            merged(allocator={'failed_rotors': [2]})]    # annunciated: learned at t = 0.004 s
     scalar = []
     for run in runs:
         loop = LockstepLoop(copy.deepcopy(run), DEFAULT_NAMESPACE)
@@ -145,6 +147,9 @@ def test_offline_and_batched_runs_re_plan_on_the_same_tick():
     steps = np.abs(np.diff(reference, axis=0))
     assert steps.max() < 0.01
     assert scalar[1][0].mission.replacements == [] and scalar[2][0].mission.replacements == []
+    annunciated = scalar[3][0].mission.replacements
+    assert [(r.label, r.t_s, round(r.share, 4)) for r in annunciated] == [
+        ('mission pose 1', 0.004, 0.6861)]
     batch = BatchLoop([copy.deepcopy(run) for run in runs], DEFAULT_NAMESPACE)
     records = batch.run()
     for index, (_, position, wire) in enumerate(scalar):

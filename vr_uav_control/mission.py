@@ -73,10 +73,11 @@ class Replacement:
 
     def sentence(self):
         planned, flown = (_attitude_words(q) for q in (self.planned_q, self.flown_q))
-        rotors = ', '.join(map(str, self.failed_rotors))
+        rotors = (f'rotor{"s" if len(self.failed_rotors) > 1 else ""} '
+                  + ', '.join(map(str, self.failed_rotors)))
         x, y, z = self.planned_q[:3]
         opening = (f'{self.label} at ({x:.3f}, {y:.3f}, {z:.3f}) m, attitude {planned}, cannot '
-                   f'be held with rotor {rotors} out (from t = {self.t_s:.3f} s)')
+                   f'be held with {rotors} out (from t = {self.t_s:.3f} s)')
         if self.how == 'toward level':
             return (f'{opening}: flown at {flown} instead, the nearest holdable attitude '
                     f'toward level ({self.share:.4f} of its roll and pitch)')
@@ -212,8 +213,3 @@ class MissionManager:
             trajectory.add_segment(item.start_s, item.end_s, item.q)
         for later in self.items[first + 1:]:
             trajectory.add_segment(later.start_s, later.end_s, later.q)
-
-    @property
-    def end_s(self):
-        """s, the planned end of the last item (0 without items)."""
-        return max((item.end_s for item in self.items), default=0.0)
