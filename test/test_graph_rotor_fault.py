@@ -1,7 +1,8 @@
 """Issue 21 through the graph (lockstep): a rotor fault in the truth is detected by the
 allocator node from actuator_state and flown through, equal to the offline runner (odometry
 to 1e-9, metrics.json equal); a fault injected and an annunciated failed_rotors set at run
-time through the parameter service take effect."""
+time through the parameter service take effect (the annunciated set reaches the setpoint's
+mission re-check too)."""
 import copy
 import json
 import os
@@ -98,6 +99,11 @@ def test_run_time_injection_and_annunciation_through_the_parameter_service(tmp_p
             assert not set_(plant, name, value).successful
         assert set_(allocator, 'failed_rotors', [4]).successful     # annunciated
         probe.spin_for_log(graph, 'allocator', 'failed_rotors set to [4] after t = ')
+        # The annunciated set reaches the setpoint's re-check through actuator_cmd (0 N):
+        # paper_6_3's pose 1 (roll 15, pitch 25 deg) cannot be held without rotor 4.
+        probe.spin_for_log(graph, 'setpoint', 'mission pose 1 at (10.000, 10.000, 5.000) m, '
+                           'attitude (roll 15.00, pitch 25.00, yaw 0.00) deg, cannot be held '
+                           'with rotor 4 out')
         set_at = float(re.search(r'failed_rotors set to \[4\] after t = ([0-9.]+) s',
                                  graph.log('allocator')).group(1))
         until(set_at + 0.1)
