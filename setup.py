@@ -79,7 +79,7 @@ setup(
     install_requires=[
         'ros-jazzy-rclpy>=7.1',
         'ros-jazzy-common-interfaces>=5.3',
-        'ros-jazzy-visualization-msgs>=5.3',   # markers (vr_uav_control.marker_msgs)
+        'ros-jazzy-visualization-msgs>=5.3',   # markers (vr_uav_control.markers_ros)
         'ros-jazzy-rmw-fastrtps-cpp>=8.4',
         'numpy>=1.26',
         'scipy>=1.11',

@@ -19,7 +19,7 @@ import vr_uav_sim
 # cores.
 NOT_CORE = ('_node', 'bringup', 'graph_plan', 'recorder', 'player', 'offline', 'tick_messages',
             'flight_log', 'analyze', 'campaign', 'tune', 'compare', 'demo', 'figures',
-            'report', 'marker_msgs', 'add_markers', 'render', 'foxglove')
+            'report', 'markers_ros', 'add_markers', 'render', 'foxglove')
 # vr_uav_msgs_py modules that are plain data or plain YAML: cores may read them.
 PURE_MSGS = ('vr_uav_msgs_py.errors', 'vr_uav_msgs_py.install', 'vr_uav_msgs_py.params_file',
              'vr_uav_msgs_py.parameters', 'vr_uav_msgs_py.roster')

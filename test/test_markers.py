@@ -1,4 +1,4 @@
-"""vr_uav_control.markers / marker_msgs: the 3D scene every bag carries on `markers`.
+"""vr_uav_control.markers / markers_ros: the 3D scene every bag carries on `markers`.
 
 Checked in an offline bag (the graph's bag: test_visualizer.py):
 frames at rate_hz of sim time, logged at their stamp; each rotor disc's normal is the thrust
@@ -14,7 +14,7 @@ import pytest
 
 from vr_uav_control import add_markers, markers
 from vr_uav_control.errors import ControlError
-from vr_uav_control.marker_msgs import marker_pose, markers_by_key
+from vr_uav_control.markers_ros import marker_pose, markers_by_key
 from vr_uav_control.offline import resolve_parameters, run, run_arguments
 from vr_uav_msgs_py import cdr
 from vr_uav_msgs_py.bag import BagReader
@@ -152,7 +152,7 @@ def test_the_foxglove_layouts_3d_panel_shows_the_markers_and_follows_base_link(o
 def test_the_status_target_and_the_active_mission_target_are_shown():
     from rclpy.serialization import serialize_message
 
-    from vr_uav_control.marker_msgs import MarkerFeed
+    from vr_uav_control.markers_ros import MarkerFeed
     from vr_uav_msgs_py import conversions as conv
     config = markers.SceneConfig.from_params({
         'targets.x_m': [1.0, 2.0], 'targets.y_m': [0.0, 0.0], 'targets.z_m': [3.0, 3.0],

@@ -16,7 +16,7 @@ from pathlib import Path
 import sys
 
 from vr_uav_control.errors import ControlError
-from vr_uav_control.marker_msgs import FEED_TOPICS, marker_feed
+from vr_uav_control.markers_ros import FEED_TOPICS, marker_feed
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader, BagWriter

@@ -1,5 +1,6 @@
-"""`vr_uav_bringup`: a scenario through the six-process node graph, recorded to OUT/bag, with
-OUT/metrics.json computed from that bag by the offline runner's code.
+"""`vr_uav_bringup`: a scenario through the node graph (six lockstep roles and the
+visualizer), recorded to OUT/bag, with OUT/metrics.json computed from that bag by the offline
+runner's code.
 
     vr_uav_bringup --scenario paper_6_3 --controller smc --out out/graph_smc
 

@@ -2,7 +2,7 @@
 
 Runs Section 6.2 (VR-UAV and QUAV, CFC), Section 6.3 (ARCFC, CFC, SMC), the realistic
 variant (ARCFC, CFC, SMC) and the orchard-row look-at inspection (ARCFC), each through
-`vr_uav_bringup` (six node processes, lockstep) into
+`vr_uav_bringup` (six lockstep node processes and the visualizer) into
 OUT/<date-time>/<run>/bag + metrics.json (OUT/latest points at the newest), then runs
 `vr_uav_analyze` on every bag (figures, report.md in REPORT/), renders the orchard run into
 REPORT/orchard.gif (vr_uav_render, RENDER_OPTIONS: a short clip) and prints the comparison
@@ -77,7 +77,7 @@ def main(argv=None):
     latest.symlink_to(out.name)
     jobs = [(name, scenario, controller, vehicle, out / name)
             for name, scenario, controller, vehicle in RUNS]
-    if args.runner == 'graph':   # one graph at a time: six processes share two cores
+    if args.runner == 'graph':   # one graph at a time: seven processes share two cores
         rows = [run_graph(job) for job in jobs]
     else:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:

@@ -10,7 +10,7 @@ highlighted) and the one of
 setpoint/status, the wind (air velocity) arrow at the vehicle, a time and wind readout, and
 the flown and reference paths (a trail of one point per PATH_SPACING_S).
 
-`Shape` is plain data; `to_marker_array` (vr_uav_control.marker_msgs) turns a frame into a
+`Shape` is plain data; `to_marker_array` (vr_uav_control.markers_ros) turns a frame into a
 visualization_msgs/MarkerArray in frame `world`, every marker stamped at the frame's sim time.
 """
 from collections import deque
@@ -63,7 +63,7 @@ class Shape:
     ns: str                     # marker namespace (one per part: 'body', 'rotors', ...)
     id: int
     kind: str                   # cube, cylinder, sphere, arrow, sphere_list, line_list,
-    #                             line_strip, text (marker_msgs.KINDS)
+    #                             line_strip, text (markers_ros.KINDS)
     position_m: tuple = (0.0, 0.0, 0.0)        # world
     quaternion_wxyz: tuple = IDENTITY_WXYZ      # world <- marker
     scale: tuple = (1.0, 1.0, 1.0)              # m (per kind as visualization_msgs says)

@@ -11,7 +11,7 @@ import sys
 from vr_uav_control.errors import ControlError
 from vr_uav_control.flight_log import load_flight
 from vr_uav_control.lockstep import LockstepLoop
-from vr_uav_control.marker_msgs import marker_feed, write_frames
+from vr_uav_control.markers_ros import marker_feed, write_frames
 from vr_uav_control.metrics import compute_metrics, finite_or_none
 from vr_uav_control.tick_messages import crash_message, resolve, tick_messages
 from vr_uav_msgs_py import conversions as conv

@@ -22,8 +22,8 @@ import numpy as np
 
 from vr_uav_control.add_markers import bag_namespace, recorded_parameters
 from vr_uav_control.errors import ControlError
-from vr_uav_control.marker_msgs import FEED_TOPICS, MarkerFeed
 from vr_uav_control.markers import MAX_RATE_HZ, SceneConfig
+from vr_uav_control.markers_ros import FEED_TOPICS, MarkerFeed
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.bag import BagReader
 from vr_uav_msgs_py.errors import MsgsError

@@ -24,8 +24,8 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from vr_uav_control.marker_msgs import FEED_TOPICS, marker_feed
 from vr_uav_control.markers import check_rate
+from vr_uav_control.markers_ros import FEED_TOPICS, marker_feed
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.ros_node import RoleNode, publish_description, run
