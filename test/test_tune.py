@@ -197,6 +197,15 @@ def test_compare_refuses_a_test_run_of_the_training_set(tiny_set, tmp_path, caps
     assert 'is also a training run' in capsys.readouterr().err
 
 
+def test_compare_reports_a_single_gain_set_as_the_best_of_its_cells():
+    stat = {'mean': 2.0, 'low': 1.0, 'high': 3.0}
+    table = {'cell_a': {'only': {'runs': 3, 'lost': 0, **{key: stat for key, *_ in
+                                                           compare.metric_table()}}}}
+    lines = compare.report([compare.GainSet('only', 'cfc')], table)
+    best = lines[lines.index('## Best gain set per cell and metric') + 6]
+    assert best == '| cell_a | ' + ' | '.join(['only (the only set)'] * 7) + ' |'
+
+
 def test_compare_reports_the_statistics_of_its_runs(tiny, tmp_path):
     out, _, _ = tiny
     folder = tmp_path / 'sets'

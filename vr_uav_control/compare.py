@@ -307,6 +307,9 @@ def report(sets, table):
         words = []
         for key, _, _, _ in metrics:
             ranked = sorted(per_set, key=lambda label: per_set[label][key]['mean'])
+            if len(ranked) == 1:
+                words.append(f'{ranked[0]} (the only set)')
+                continue
             first, second = per_set[ranked[0]][key], per_set[ranked[1]][key]
             if first['mean'] == second['mean']:
                 words.append('tie')
