@@ -171,7 +171,7 @@ def test_the_stated_loss_of_the_thrust_ceiling_polyhedron():
     assert np.all(up.thrust_n >= rows.ceiling_n - 1e-6)
 
 
-class _FailingModel:
+class FailingModel:
     """A DAQP model whose every solve stops at its iteration limit."""
 
     def __init__(self, model):
@@ -187,7 +187,7 @@ class _FailingModel:
 
 def test_a_failed_solve_gives_the_safe_answer_and_is_counted(monkeypatch):
     allocator = Allocator(VEHICLE, LIMITS)
-    monkeypatch.setattr(allocator.qp, '_model', _FailingModel(allocator.qp._model))
+    monkeypatch.setattr(allocator.qp, '_model', FailingModel(allocator.qp._model))
     wrench = _lateral(70.0, 'alpha')
     allocation = allocator.allocate(wrench[:3], wrench[3:])
     assert allocation.status == 'fallback: iteration limit'
@@ -339,7 +339,7 @@ def test_kkt_holds_with_the_rate_box_and_the_box_is_kept():
 def test_a_failed_solve_keeps_the_rate_box(monkeypatch):
     allocator = Allocator(VEHICLE, REALISTIC_RATE, control_dt_s=DT)
     previous = _tilts(allocator.allocate(np.array([0.0, 0.0, WEIGHT]), np.zeros(3)))
-    monkeypatch.setattr(allocator.qp, '_model', _FailingModel(allocator.qp._model))
+    monkeypatch.setattr(allocator.qp, '_model', FailingModel(allocator.qp._model))
     wrench = _lateral(70.0, 'alpha')
     allocation = allocator.allocate(wrench[:3], wrench[3:])
     assert allocation.status == 'fallback: iteration limit'

@@ -8,6 +8,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from sensor_msgs.msg import JointState
+from test_allocator_limits import FailingModel
 from test_bad_input import WEIGHT_N, Listener, start, statuses, stop
 from test_nodes import spin_for, spin_until
 
@@ -64,27 +65,13 @@ def test_realtime_allocator_answers_every_saturated_tick_at_250_hz(probe):
     assert not statuses(diagnostics, conv.ALLOCATOR_SOLVER_STATUS_NAME)
 
 
-class _FailingModel:
-    """A DAQP model whose every solve stops at its iteration limit."""
-
-    def __init__(self, model):
-        self._model = model
-
-    def update(self, **data):
-        return self._model.update(**data)
-
-    def solve(self):
-        x, fval, _, info = self._model.solve()
-        return x, fval, -4, info
-
-
 def test_failed_solves_are_warned_in_the_bag_and_counted_in_metrics(tmp_path, monkeypatch):
     """SMC at wind 3 saturates within 5 s (test_batch); every limited solve fails here."""
     built = Allocator.__init__
 
     def failing(self, *args, **kwargs):
         built(self, *args, **kwargs)
-        self.qp._model = _FailingModel(self.qp._model)
+        self.qp._model = FailingModel(self.qp._model)
     monkeypatch.setattr(Allocator, '__init__', failing)
     merged = offline.resolve_parameters(offline.run_arguments(
         'paper_6_3', '/unused', controller='smc', wind_scale=3.0, seed=4))
