@@ -88,6 +88,24 @@ def rotation_values(quaternion_wxyz):
             2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy))
 
 
+def rigid_body_rates(x, force_world_n, torque_body_nm, mass_kg, inertia_kg_m2, gravity_mps2):
+    """The 13 rigid-body rates of x = (p, v world; q wxyz; w body): v, F/m - g e_z (Eq. 8),
+    q_dot = q (x) (0, w) / 2, and J w_dot = tau - w x J w with J = diag(Jxx, Jyy, Jzz) (Eq. 13)."""
+    _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = x[:13]
+    fx, fy, fz = force_world_n
+    tx, ty, tz = torque_body_nm
+    jx, jy, jz = inertia_kg_m2
+    return [
+        vx, vy, vz,
+        fx / mass_kg, fy / mass_kg, fz / mass_kg - gravity_mps2,
+        0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
+        (tx - (jz - jy) * wy * wz) / jx,                                        # Eq. 13
+        (ty - (jx - jz) * wz * wx) / jy,
+        (tz - (jy - jx) * wx * wy) / jz,
+    ]
+
+
 def quaternion_product(left_wxyz, right_wxyz):
     """Hamilton product left (x) right, 4 numbers each."""
     aw, ax, ay, az = left_wxyz

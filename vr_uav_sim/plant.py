@@ -26,7 +26,7 @@ from vr_uav_sim.actuators import ActuatorModel, ActuatorParams
 from vr_uav_sim.aero import DragParams, drag_wrench_values
 from vr_uav_sim.errors import SimError
 from vr_uav_sim.faults import RotorFault
-from vr_uav_sim.lanes import SCALAR, matvec3_transposed, rotation_values
+from vr_uav_sim.lanes import SCALAR, matvec3_transposed, rigid_body_rates, rotation_values
 from vr_uav_sim.rotor_physics import GroundParams, RotorParams
 from vr_uav_sim.sensors import Measurement
 from vr_uav_sim.stepping import rotor_speed_radps
@@ -306,15 +306,7 @@ def derivative(ops, x, truth, rotor_sums, disturbance, drag, gravity_mps2):
             with_drag = [ops.select(enabled, a, b) for a, b in zip(
                 with_drag, (fx, fy, fz, tx, ty, tz), strict=True)]
         fx, fy, fz, tx, ty, tz = with_drag
-    return [
-        vx, vy, vz,
-        fx / mass, fy / mass, fz / mass - gravity_mps2,
-        0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
-        0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
-        (tx - (jz - jy) * wy * wz) / jx,                                        # Eq. 13
-        (ty - (jx - jz) * wz * wx) / jy,
-        (tz - (jy - jx) * wx * wy) / jz,
-    ]
+    return rigid_body_rates(x, (fx, fy, fz), (tx, ty, tz), mass, (jx, jy, jz), gravity_mps2)
 
 
 def rk4_step(ops, x, t0_s, h_s, truth_at, rotor_sums, disturbance, drag, gravity_mps2):

@@ -35,7 +35,7 @@ import math
 
 from vr_uav_sim.aero import drag_wrench_values
 from vr_uav_sim.errors import SimError
-from vr_uav_sim.lanes import rotation_values
+from vr_uav_sim.lanes import rigid_body_rates, rotation_values
 from vr_uav_sim.vehicle import require_finite
 
 
@@ -171,16 +171,8 @@ def derivative(ops, x, tau, truth, held, disturbance, drag_values, gravity_mps2,
                                   rotation)
         fx, fy, fz = fx + force[0], fy + force[1], fz + force[2]
         tx, ty, tz = tx + torque[0], ty + torque[1], tz + torque[2]
-    return [
-        vx, vy, vz,
-        fx / mass, fy / mass, fz / mass - gravity_mps2,
-        0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
-        0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
-        (tx - (jz - jy) * wy * wz) / jx,                                        # Eq. 13
-        (ty - (jx - jz) * wz * wx) / jy,
-        (tz - (jy - jx) * wx * wy) / jz,
-        *speed_rates,
-    ]
+    return [*rigid_body_rates(x, (fx, fy, fz), (tx, ty, tz), mass, (jx, jy, jz), gravity_mps2),
+            *speed_rates]
 
 
 def body_drag(ops, drag_values, air_velocity, velocity, rotation):
