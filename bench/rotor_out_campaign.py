@@ -3,7 +3,11 @@ controller on paper_6_3, a total loss each, detected and flown on three rotors. 
 controller the survival rate (max position error after the fault below SURVIVED_M, no
 crash) and the median post-fault max position error, then one line per run.
 
-    .venv/bin/python bench/rotor_out_campaign.py [--profile none|paper_6_3] [--duration 12]
+    .venv/bin/python bench/rotor_out_campaign.py [--profile none|paper_6_3] [--duration 12] \
+        [--gains default|tuned]
+
+--gains tuned flies each controller with its shipped tuned gains (config/gains/
+CONTROLLER_tuned.yaml, tuned by vr_uav_tune on the unchanged training set: never on faults).
 """
 import argparse
 import copy
@@ -15,6 +19,7 @@ import numpy as np
 from vr_uav_control.batch import BatchLoop
 from vr_uav_control.batch_results import batch_metrics
 from vr_uav_control.offline import resolve_parameters, run_arguments
+from vr_uav_msgs_py.params_file import config_dir
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
 
 SURVIVED_M = 0.3
@@ -27,12 +32,15 @@ def main(argv=None):
     parser.add_argument('--duration', type=float, default=12.0)
     parser.add_argument('--times', type=float, nargs='+', default=[4.0, 8.0])
     parser.add_argument('--winds', type=float, nargs='+', default=[1.0, 2.0])
+    parser.add_argument('--gains', choices=('default', 'tuned'), default='default')
     args = parser.parse_args(argv)
     cells = list(itertools.product(CONTROLLERS, (1, 2, 3, 4), args.times, args.winds))
     runs = []
     for controller, rotor, at_s, wind in cells:
+        gains = ([config_dir() / 'gains' / f'{controller}_tuned.yaml']
+                 if args.gains == 'tuned' else [])
         merged = resolve_parameters(run_arguments('paper_6_3', '/unused', controller=controller,
-                                                  wind_scale=wind))
+                                                  wind_scale=wind, params_files=gains))
         merged.setdefault('/**', {})['duration_s'] = args.duration
         merged.setdefault('/**/plant', {}).update({
             'faults.rotor': rotor, 'faults.at_s': at_s,
@@ -40,7 +48,8 @@ def main(argv=None):
         runs.append(merged)
     batch = BatchLoop([copy.deepcopy(m) for m in runs], DEFAULT_NAMESPACE)
     metrics = batch_metrics(batch, batch.run(), DEFAULT_NAMESPACE)
-    print(f'paper_6_3, uncertainty {args.profile}, {args.duration} s, total loss of one rotor; '
+    print(f'paper_6_3, uncertainty {args.profile}, {args.gains} gains, {args.duration} s, '
+          'total loss of one rotor; '
           f'survived = max position error after the fault < {SURVIVED_M} m')
     rows = []
     for (controller, rotor, at_s, wind), m in zip(cells, metrics, strict=True):
