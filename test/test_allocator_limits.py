@@ -375,3 +375,23 @@ def test_a_box_at_the_tilt_limit_solves():
         previous = tilts
     assert at_limit >= 20
     assert allocator.fallbacks == 0
+
+
+def test_only_a_rotor_flown_without_is_commanded_0_n(monkeypatch):
+    """With a 0 N thrust floor, every path (QP, fallback clip, QUAV clip) still gives a rotor
+    it flies at least THRUST_FLOOR_N, so actuator_cmd's zeros are exactly the failed set
+    (vr_uav_control.mission reads them)."""
+    limits = ActuatorParams(thrust_min_n=0.0, thrust_max_n=40.0, tilt_max_rad=math.radians(60.0))
+    roll = (np.array([0.0, 0.0, 10.0]), np.array([30.0, 0.0, 0.0]))   # wants a rotor below 0
+    quav = Allocator(VEHICLE, limits, vehicle_kind='quav').allocate(*roll)
+    assert np.min(quav.thrust_n) == allocation_qp.THRUST_FLOOR_N
+    failing = Allocator(VEHICLE, limits)
+    monkeypatch.setattr(failing.qp, '_model', FailingModel(failing.qp._model))
+    clipped = failing.allocate(np.zeros(3), np.zeros(3))   # W^+ w = 0: no thrust at all
+    assert clipped.status.startswith('fallback')
+    assert np.min(clipped.thrust_n) == allocation_qp.THRUST_FLOOR_N
+    for allocator in (Allocator(VEHICLE, limits), Allocator(VEHICLE, limits, 'quav')):
+        allocator.set_failed_rotors([2])
+        degraded = allocator.allocate(*roll)
+        assert degraded.thrust_n[1] == 0.0
+        assert np.min(np.delete(degraded.thrust_n, 1)) >= allocation_qp.THRUST_FLOOR_N

@@ -44,6 +44,10 @@ BINDING_TOLERANCE = 1e-6  # N: a constraint with less slack binds (saturation fl
 
 # Per-rotor saturation flags (PX4 control_allocator_status style), one bit per limit.
 FLOOR, CEILING, ALPHA, BETA, RATE = 1, 2, 4, 8, 16
+# N: the least thrust of a rotor that is flown, on every path (QP, fallback clip, QUAV): a
+# rotor with no thrust has no direction, and exactly 0 N marks a rotor the allocator flies
+# without (vr_uav_control.mission reads the failed set from actuator_cmd's zeros).
+THRUST_FLOOR_N = 1e-3
 FLAG_NAMES = ((FLOOR, 'thrust floor'), (CEILING, 'thrust ceiling'), (ALPHA, 'alpha'),
               (BETA, 'beta'), (RATE, 'rate'))
 
@@ -90,11 +94,11 @@ def _direction(alpha, beta):
 
 
 def limit_rows(thrust_min_n, thrust_max_n, tilt_max_rad, grid=CEILING_GRID):
-    """The LimitRows of the limits (N, N, rad); the floor is at least 1 mN (a rotor with no
-    thrust has no direction); grid: the ceiling's normals per tilt axis."""
+    """The LimitRows of the limits (N, N, rad); the floor is at least THRUST_FLOOR_N (a rotor
+    with no thrust has no direction); grid: the ceiling's normals per tilt axis."""
     tilt = min(tilt_max_rad, TILT_CAP_RAD)
     tan_tilt = math.tan(tilt)
-    t_min = max(thrust_min_n, 1e-3)
+    t_min = max(thrust_min_n, THRUST_FLOOR_N)
     rows, lower, upper, rotor_of, flag_of = [], [], [], [], []
 
     def add(rotor, coefficients, low, high, flag):

@@ -272,7 +272,8 @@ class Allocator:
         lim = self.limits
         if self.vehicle_kind == 'quav':
             thrust, unallocated = quav_allocation_lanes(SCALAR, self.rows, values,
-                                                        lim.thrust_min_n, lim.thrust_max_n)
+                                                        self.limit_rows.thrust_min_n,
+                                                        lim.thrust_max_n)
             zeros = np.zeros(ROTOR_COUNT)
             if self.failed_rotors:
                 thrust = np.array(thrust)
@@ -311,7 +312,8 @@ class Allocator:
         thrust, alpha, beta = actuator_lanes(SCALAR, vectors.tolist())
         lim = self.limits
         tilt_max = lim.tilt_max_rad
-        thrust = [min(max(value, lim.thrust_min_n), lim.thrust_max_n) for value in thrust]
+        floor = self.limit_rows.thrust_min_n     # >= THRUST_FLOOR_N: 0 N means failed
+        thrust = [min(max(value, floor), lim.thrust_max_n) for value in thrust]
         alpha = [min(max(value, -tilt_max), tilt_max) for value in alpha]
         beta = [min(max(value, -tilt_max), tilt_max) for value in beta]
         if self.tilt_step_rad is not None and self.previous_tilts is not None:
@@ -356,7 +358,7 @@ class Allocator:
             vectors[self._columns] = solution.u
         thrust, alpha, beta = _vector_values(vectors)
         lim = self.limits
-        thrust = np.clip(thrust, lim.thrust_min_n, lim.thrust_max_n) * zero_failed
+        thrust = np.clip(thrust, self.limit_rows.thrust_min_n, lim.thrust_max_n) * zero_failed
         alpha = np.clip(alpha, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
         beta = np.clip(beta, -lim.tilt_max_rad, lim.tilt_max_rad) * zero_failed
         self.last_status = status

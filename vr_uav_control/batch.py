@@ -234,7 +234,7 @@ class BatchLoop:
         self.rows = AllocationRows(*(
             _lanes_of(np.array([getattr(a.rows, name) for a in allocators]))
             for name in ('pinv', 'effectiveness', 'quav_inverse', 'quav_map')))
-        self.alloc_thrust = (stack([a.limits.thrust_min_n for a in allocators]),
+        self.alloc_thrust = (stack([a.limit_rows.thrust_min_n for a in allocators]),
                              stack([a.limits.thrust_max_n for a in allocators]))
         # Rotor failure detection (vr_uav_control.rotor_fault) on (4, N) lanes; a lane with
         # failed rotors (detected or annunciated) is allocated by its own scalar allocator.
