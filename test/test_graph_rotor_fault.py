@@ -11,6 +11,7 @@ import re
 import subprocess
 import sys
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from graph_harness import Graph, Probe, absolute
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -24,6 +25,7 @@ from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.offline import run as run_offline
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
+from vr_uav_msgs_py.bag import BagReader
 from vr_uav_msgs_py.params_file import read_params_files
 from vr_uav_msgs_py.ros_node import LOCKSTEP_QOS
 
@@ -63,6 +65,23 @@ def test_graph_fault_run_equals_the_offline_runner(tmp_path):
     assert metrics['rotor_fault_s'] == 1.5
     assert 1.5 < metrics['rotor_fault_detected_s'] <= 1.75
     assert max(metrics['max_position_error_after_fault_m']) < 0.05
+    # The detection's 'allocator: rotors' ERROR: in both bags, at the same stamp, same words.
+    judged = [rotor_statuses(d / 'bag') for d in (graph_dir, offline_dir)]
+    assert judged[0] == judged[1]
+    assert len(judged[0]) == 1
+    stamp_ns, level, message = judged[0][0]
+    assert stamp_ns == round(metrics['rotor_fault_detected_s'] * 1e9)
+    assert level == DiagnosticStatus.ERROR
+    assert message.startswith(f'rotor 2 judged failed from actuator_state at t = '
+                              f'{metrics["rotor_fault_detected_s"]:.3f} s'), message
+
+
+def rotor_statuses(bag_dir):
+    """(stamp ns, level, message) of every 'allocator: rotors' status in a bag."""
+    reader = BagReader(bag_dir)
+    return [(conv.stamp_from_msg(msg.header.stamp), status.level, status.message)
+            for _, _, msg in reader.messages(topics.DIAGNOSTICS) for status in msg.status
+            if status.name == conv.ALLOCATOR_ROTORS_STATUS_NAME]
 
 
 def test_run_time_injection_and_annunciation_through_the_parameter_service(tmp_path):

@@ -33,7 +33,12 @@ from vr_uav_control.allocation_qp import (
     without_rotors,
 )
 from vr_uav_control.errors import ControlError
-from vr_uav_control.rotor_fault import RotorFaultDetector, check_failed_rotors
+from vr_uav_control.rotor_fault import (
+    KEEP_SHARE,
+    WINDOW_S,
+    RotorFaultDetector,
+    check_failed_rotors,
+)
 from vr_uav_msgs_py.roster import VEHICLE_KINDS
 from vr_uav_sim.actuators import ActuatorParams
 from vr_uav_sim.lanes import SCALAR, clamp, dot
@@ -70,6 +75,15 @@ _NO_FLAGS = np.zeros(ROTOR_COUNT, dtype=int)   # shared by every exact Allocatio
 _NO_FLAGS.setflags(write=False)
 _UNKNOWN_FLAGS = np.full(ROTOR_COUNT, -1)   # which limit binds is unknown (degraded fallback)
 _UNKNOWN_FLAGS.setflags(write=False)
+
+
+def judged_failed_sentence(rotors, t_s, capability):
+    """The ERROR sentence of rotors newly judged failed at t_s (the allocator node logs and
+    publishes it as 'allocator: rotors'; the offline bag carries the same), with the
+    allocator's `capability` after their exclusion."""
+    return (f'rotor {", ".join(map(str, rotors))} judged failed from actuator_state at '
+            f't = {t_s:.3f} s (realized thrust below {KEEP_SHARE:g} of the command for '
+            f'{WINDOW_S:g} s): {capability}')
 
 
 def fallback_sentence(solver_status, stamp_ns, fallbacks):

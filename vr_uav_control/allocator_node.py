@@ -43,9 +43,9 @@ from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import JointState
 
 from vr_uav_control.allocation_qp import FLAG_NAMES, describe_flags
-from vr_uav_control.allocator import FALLBACK, fallback_sentence
+from vr_uav_control.allocator import FALLBACK, fallback_sentence, judged_failed_sentence
 from vr_uav_control.errors import ControlError
-from vr_uav_control.rotor_fault import KEEP_SHARE, WINDOW_S, check_failed_rotors
+from vr_uav_control.rotor_fault import check_failed_rotors
 from vr_uav_control.safety import Watchdog
 from vr_uav_control.scenario import build_allocator
 from vr_uav_msgs_py import cdr, topics
@@ -57,7 +57,7 @@ from vr_uav_sim.stepping import rotor_speed_radps
 
 STATUS = 'allocator: wrench_cmd'
 STALE_STATUS = 'allocator: wrench_cmd stale'
-ROTOR_STATUS = 'allocator: rotors'
+ROTOR_STATUS = conv.ALLOCATOR_ROTORS_STATUS_NAME
 
 
 class AllocatorNode(RoleNode):
@@ -155,16 +155,12 @@ class AllocatorNode(RoleNode):
         if speed is not None:
             rotors = self.allocator.observe(stamp_ns * 1e-9, speed)
             if rotors:
-                self._say_rotors(
-                    f'rotor {", ".join(map(str, rotors))} judged failed from actuator_state at '
-                    f't = {stamp_ns * 1e-9:.3f} s (realized thrust below {KEEP_SHARE:g} of the '
-                    f'command for {WINDOW_S:g} s)')
+                self._say_rotors(judged_failed_sentence(rotors, stamp_ns * 1e-9,
+                                                        self.allocator.capability))
         return True
 
-    def _say_rotors(self, what):
-        allocator = self.allocator
-        sentence = f'{what}: {allocator.capability}'
-        if allocator.failed_rotors:
+    def _say_rotors(self, sentence):
+        if self.allocator.failed_rotors:
             self.get_logger().error(sentence)
             self._rotor_diagnostics.report(Diagnostics.ERROR, sentence)
         else:
@@ -188,7 +184,8 @@ class AllocatorNode(RoleNode):
                 self.allocator.set_failed_rotors(list(parameter.value))
                 rotors = list(self.allocator.failed_rotors)
                 self._say_rotors(f'failed_rotors set to {rotors} after t = '
-                                 f'{max(self._answered_ns, 0) * 1e-9:.3f} s')
+                                 f'{max(self._answered_ns, 0) * 1e-9:.3f} s: '
+                                 f'{self.allocator.capability}')
 
     def _allocate(self, stamp_ns, force, torque):
         if not self._observe(stamp_ns, force, torque):

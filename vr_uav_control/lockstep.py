@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vr_uav_control.allocator import Allocation
+from vr_uav_control.allocator import Allocation, judged_failed_sentence
 from vr_uav_control.controllers import ControlOutput
 from vr_uav_control.kinematics import generalized_state
 from vr_uav_control.mission import MissionManager, failed_from_command
@@ -48,6 +48,7 @@ class Tick:
     control: ControlOutput
     allocation: Allocation
     actuator_state: ActuatorState
+    rotors_judged: str | None = None   # the allocator's sentence when it judged rotors failed
 
 
 class LockstepLoop:
@@ -90,7 +91,7 @@ class LockstepLoop:
                                          odometry.angular_velocity_body_radps)
             control, _ = update(q, q_dot, reference_from_wire(*wire), saturated)
             speeds = plant.rotor_speeds_radps
-            observe(t_s, speeds)   # actuator_state(t_k) against the command of tick k-1
+            judged = observe(t_s, speeds)   # actuator_state(t_k) against tick k-1's command
             allocation = allocate(control.force_body_n, control.torque_body_nm)
             saturated = allocation.saturated
             failed = failed_from_command(allocation.thrust_n)
@@ -98,6 +99,8 @@ class LockstepLoop:
                 self.mission.learn_failed(failed, (stamp_ns + period_ns) * 1e-9)
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
                                   realized.tilt_rate_radps, speeds)
-            yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state)
+            yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state,
+                       judged_failed_sentence(judged, t_s, self.allocator.capability)
+                       if judged else None)
             advance(plant, sensors, allocation.thrust_n, allocation.alpha_rad,
                     allocation.beta_rad, wind, substeps)

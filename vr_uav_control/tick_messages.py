@@ -12,7 +12,8 @@ from vr_uav_sim.stepping import rotor_speed_radps
 def tick_messages(tick, thrust_coeff, namespace=topics.DEFAULT_NAMESPACE, fallbacks=0):
     """[(topic, msg)] for one tick, in the order the graph produces them; a tick whose
     limited solve failed adds the allocator's /diagnostics WARN (`fallbacks`: its count so
-    far, the allocator node's `allocator_fallbacks`)."""
+    far, the allocator node's `allocator_fallbacks`), a tick whose allocator judged rotors
+    failed its 'allocator: rotors' ERROR."""
     stamp = tick.stamp_ns
     odometry = tick.odometry
     allocation = tick.allocation
@@ -41,6 +42,9 @@ def tick_messages(tick, thrust_coeff, namespace=topics.DEFAULT_NAMESPACE, fallba
         (topics.UNALLOCATED, conv.wrench_to_msg(stamp, allocation.unallocated[:3],
                                                 allocation.unallocated[3:], topics.BODY_FRAME)),
     ]
+    if tick.rotors_judged is not None:
+        messages.append((topics.DIAGNOSTICS, conv.allocator_rotors_to_msg(
+            stamp, tick.rotors_judged, namespace)))
     if allocation.status.startswith(FALLBACK):
         solver_status = allocation.status.removeprefix(FALLBACK)
         messages.append((topics.DIAGNOSTICS, conv.allocator_fallback_to_msg(

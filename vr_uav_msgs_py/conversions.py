@@ -324,6 +324,7 @@ def setpoint_status_from_msg(msg):
 
 
 ALLOCATOR_SOLVER_STATUS_NAME = 'allocator: solver'
+ALLOCATOR_ROTORS_STATUS_NAME = 'allocator: rotors'
 ALLOCATOR_SATURATION_STATUS_NAME = 'allocator: saturation'
 
 
@@ -335,6 +336,16 @@ def allocator_fallback_to_msg(stamp_ns, message, solver_status, fallbacks, hardw
                               message=message, hardware_id=hardware_id,
                               values=[KeyValue(key='solver_status', value=solver_status),
                                       KeyValue(key='allocator_fallbacks', value=str(fallbacks))])
+    msg = DiagnosticArray(status=[status])
+    _set_stamp(msg.header.stamp, stamp_ns)
+    return msg
+
+
+def allocator_rotors_to_msg(stamp_ns, message, hardware_id=''):
+    """DiagnosticArray stamped stamp_ns with one ERROR status ALLOCATOR_ROTORS_STATUS_NAME:
+    rotors newly judged failed (`message`, a sentence), as the allocator node reports it."""
+    status = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=ALLOCATOR_ROTORS_STATUS_NAME,
+                              message=message, hardware_id=hardware_id)
     msg = DiagnosticArray(status=[status])
     _set_stamp(msg.header.stamp, stamp_ns)
     return msg
