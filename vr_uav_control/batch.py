@@ -243,6 +243,11 @@ class BatchLoop:
             stack([a._vehicle.thrust_coeff for a in allocators]),
             self.timing.control_dt_s, shape=(4, self.size))
         self.degraded = np.array([bool(a.failed_rotors) for a in allocators])
+        # (4, N): the rotors each lane's mission flies without (its re-check's last set); a
+        # lane is re-checked only on a tick whose 0 N rotors differ from it.
+        self.mission_failed = np.zeros((4, self.size), dtype=bool)
+        for lane, loop in enumerate(self.loops):
+            self.mission_failed[[r - 1 for r in loop.mission.failed_rotors], lane] = True
         # A lane whose allocator keeps a servo rate box (history: its previous command) is
         # allocated by its own scalar allocator every tick, like a degraded lane.
         self.boxed = np.array([a.tilt_step_rad is not None for a in allocators])
@@ -400,16 +405,15 @@ class BatchLoop:
         re-checked from the next tick; if a pose was replaced, its reference rows from that
         tick on are sampled again from the re-planned trajectory through its reference guard,
         resumed from the pose it flew at this tick (the rows before are unchanged)."""
-        if not (thrust == 0.0).any() and not self.failed_any:
+        zero = thrust == 0.0
+        changed = np.any(zero != self.mission_failed, axis=0) & self._active
+        if not changed.any():
             return
         ticks = self.timing.tick_count
-        active = np.broadcast_to(self._active, (self.size,))
-        for lane in np.flatnonzero(active):   # a retired lane's rows are NaN anyway
+        for lane in np.flatnonzero(changed):   # a retired lane's rows are NaN anyway
             mission = self.loops[lane].mission
+            self.mission_failed[:, lane] = zero[:, lane]
             failed = failed_from_command(thrust[:, lane])
-            if failed == mission.failed_rotors:
-                continue
-            self.failed_any = True
             if not mission.learn_failed(failed, (index + 1) * self.timing.period_ns * 1e-9):
                 continue
             if index + 1 >= ticks:
@@ -423,8 +427,6 @@ class BatchLoop:
             self.reference_rows[index + 1:, :, lane] = rows
             self.flown[index + 1:, :, lane] = flown_rows
             self.unguided[index + 1:, lane] = unguided
-
-    failed_any = False   # some lane's allocator has flown without a rotor (a re-check ran)
 
     def _allocate(self, force, torque):
         """Allocator.allocate on lanes: (thrust, alpha, beta (4, N) each, unallocated (6, N))."""
