@@ -22,6 +22,7 @@ import dataclasses
 import sys
 
 import numpy as np
+from rotor_out_sm_sensitivity import scaled  # bench/ is the script's own folder
 
 import vr_uav_control.allocator as allocator_module
 from vr_uav_control.allocator import effectiveness_matrix
@@ -31,17 +32,7 @@ from vr_uav_control.offline import resolve_parameters, run_arguments
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
 import vr_uav_sim.uncertainty as uncertainty
 
-PAPER = uncertainty.paper_6_3_profile
 STEP_M = 5e-4   # rebuild the allocator when the truth's c moved by more than this (m)
-
-
-def scaled(amplitude):
-    def profile():
-        base = PAPER()
-        nominal = base.torque_coeff.base
-        return dataclasses.replace(base, torque_coeff=uncertainty.SinusoidTerm(
-            nominal, amplitude * nominal, base.torque_coeff.frequency_radps))
-    return profile
 
 
 class OracleLoop(BatchLoop):
