@@ -373,14 +373,21 @@ def test_a_second_writer_is_said_and_counts_no_false_loss(context, start_recorde
 def test_a_new_writer_stream_is_said_once_its_publishers_are_named(monkeypatch):
     """rmw learns a remote node's name after its endpoints (a CI run said 'an unnamed writer'
     for the test's two named writers): the sentence waits until every publisher is named, or
-    NAME_WAIT_S, then calls one still unnamed an unnamed writer."""
+    NAME_WAIT_S, then calls one still unnamed an unnamed writer. The wait is measured on a
+    fake wall clock that only the accounts' own sleeps advance."""
     monkeypatch.setattr(recorder_streams, 'NAME_WAIT_S', 0.5)
     poll_s = 0.05
+    clock = {'s': 1000.0}
+
+    def sleep(seconds):
+        clock['s'] += seconds
+
     said, errors = [], []
     answers = iter([[UNNAMED, '/vr_uav/plant'], ['/vr_uav/plant', '/elsewhere/intruder']])
     names = {'now': lambda topic: next(answers)}
     accounts = recorder_streams.StreamAccounts(said.append, errors.append,
-                                               lambda topic: names['now'](topic), poll_s)
+                                               lambda topic: names['now'](topic), poll_s,
+                                               clock=lambda: clock['s'], sleep=sleep)
     channel = recorder_streams.Channel(ODOM, lockstep=True)
     for sequence in range(1, 41):
         accounts.take(channel, sequence)
@@ -393,9 +400,10 @@ def test_a_new_writer_stream_is_said_once_its_publishers_are_named(monkeypatch):
     names['now'] = lambda topic: [UNNAMED]
     accounts.report_new_stream(channel, 1, 80)
     assert len(said) == 1
-    started_s = time.monotonic()
+    started_s = clock['s']
     accounts.say_new_streams(wait_s=5.0)
-    assert 0.5 - poll_s <= time.monotonic() - started_s < 2.0   # NAME_WAIT_S, not 5 s
+    # said after NAME_WAIT_S (within one poll), not after the 5 s the caller would wait
+    assert 0.5 <= clock['s'] - started_s <= 0.5 + poll_s + 1e-9
     assert len(said) == 2 and f'publishers now: {UNNAMED})' in said[1]
     # the graph can no longer be asked (context shut down): said at once
     names['now'] = lambda topic: None

@@ -45,14 +45,18 @@ class StreamAccounts:
 
     warn(sentence), error(sentence): the recorder's reporters; publisher_names(topic): the
     names of a topic's publishers (wire_guard.writer_name), None once the graph cannot be
-    asked; poll_s: how often a waiting sentence looks again, s.
+    asked; poll_s: how often a waiting sentence looks again, s; clock() (s) and sleep(s): the
+    wall clock the wait is measured on (time.monotonic and time.sleep; a test gives its own).
     """
 
-    def __init__(self, warn, error, publisher_names, poll_s):
+    def __init__(self, warn, error, publisher_names, poll_s, clock=time.monotonic,
+                 sleep=time.sleep):
         self._warn = warn
         self._error = error
         self._publisher_names = publisher_names
         self._poll_s = poll_s
+        self._clock = clock
+        self._sleep = sleep
         self._unsaid = []  # (monotonic s, channel, sequence, newest, stream count)
 
     def take(self, channel, sequence):
@@ -69,14 +73,14 @@ class StreamAccounts:
     def report_new_stream(self, channel, sequence, newest):
         """A second (third, ...) writer stream: said once its publishers are named."""
         self._unsaid.append(
-            (time.monotonic(), channel, sequence, newest, len(channel.streams.streams)))
+            (self._clock(), channel, sequence, newest, len(channel.streams.streams)))
         self.say_new_streams()
 
     def say_new_streams(self, wait_s=0.0):
         """Say each new writer stream whose topic's publishers can all be named, or that has
         waited NAME_WAIT_S: one WARN sentence naming them. wait_s: keep looking (every
         poll_s) for up to that long, or until every one is said."""
-        deadline_s = time.monotonic() + wait_s
+        deadline_s = self._clock() + wait_s
         while self._unsaid:
             unsaid = []
             for entry in self._unsaid:
@@ -84,7 +88,7 @@ class StreamAccounts:
                 names = self._publisher_names(channel.topic)
                 if names is None:   # the context is shut down: the graph cannot be asked
                     names, noticed_s = ['unknown (the node has shut down)'], -math.inf
-                if UNNAMED in names and time.monotonic() - noticed_s < NAME_WAIT_S:
+                if UNNAMED in names and self._clock() - noticed_s < NAME_WAIT_S:
                     unsaid.append(entry)
                     continue
                 writers = ', '.join(sorted(names)) or 'none left'
@@ -94,9 +98,9 @@ class StreamAccounts:
                            f'publishers now: {writers}); every message is recorded, and '
                            'losses are counted per stream')
             self._unsaid = unsaid
-            if not unsaid or time.monotonic() >= deadline_s:
+            if not unsaid or self._clock() >= deadline_s:
                 return
-            time.sleep(self._poll_s)
+            self._sleep(self._poll_s)
 
     def _report_loss(self, channel, stream, lost, sequence):
         """One ERROR sentence at a topic's first loss; the totals are in the closing lines."""
