@@ -1,7 +1,8 @@
 """Issue 21 item 4 through the lockstep graph: the setpoint node learns the failed rotor from
 actuator_cmd, replaces the pose under way that three rotors cannot hold (said on the log,
 /diagnostics and setpoint/status), refuses a goal the degraded vehicle cannot hold, and the
-run equals the offline runner (reference and odometry to 1e-9)."""
+run equals the offline runner (reference and odometry to 1e-9, the 'setpoint: mission' status
+in its bag's messages at the same stamp in the same words)."""
 import copy
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -14,6 +15,7 @@ from test_setpoint_goals import pose_goal
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control.lockstep import LockstepLoop
+from vr_uav_control.tick_messages import tick_messages
 from vr_uav_msgs_py import conversions as conv
 from vr_uav_msgs_py import topics
 from vr_uav_msgs_py.params_file import read_params_files
@@ -58,10 +60,9 @@ def test_the_graph_re_plans_on_the_offline_runners_tick(tmp_path):
         probe.spin_until(lambda: len(references) >= ticks and len(odom) >= ticks,
                          f'{ticks} references and odom')
         assert graph.nodes['plant'].process.wait(timeout=60) == 0
-        said = [s for msg in diagnostics for s in msg.status
-                if s.name == 'setpoint: mission']
-        assert [s.level for s in said] == [DiagnosticStatus.WARN]
-        assert said[0].message.startswith(REPLACED)
+        said = mission_statuses(diagnostics)
+        assert [level for _, level, _ in said] == [DiagnosticStatus.WARN]
+        assert said[0][2].startswith(REPLACED)
         _, _, values = conv.setpoint_status_from_msg(status[-1])
         assert values['failed_rotors'] == '2'
         assert values['replaced_0'].startswith(REPLACED)
@@ -72,6 +73,10 @@ def test_the_graph_re_plans_on_the_offline_runners_tick(tmp_path):
     loop = LockstepLoop(copy.deepcopy(read_params_files(graph.files)), topics.DEFAULT_NAMESPACE)
     offline = {tick.stamp_ns: tick for tick in loop.ticks()}
     assert [r.label for r in loop.mission.replacements] == ['mission pose 1']
+    # what the offline bag gets (offline.run writes tick_messages): the graph's status
+    assert mission_statuses(msg for tick in offline.values() for topic, msg in
+                            tick_messages(tick, 1.0) if topic == topics.DIAGNOSTICS) == said
+    assert said[0][0] == round(loop.mission.replacements[0].t_s * 1e9)
     graph_reference = {}
     for msg in references:
         stamp, position, quaternion, *_ = conv.reference_from_msg(msg)
@@ -87,3 +92,10 @@ def test_the_graph_re_plans_on_the_offline_runners_tick(tmp_path):
     worst = max(float(np.max(np.abs(graph_odom[stamp] - tick.odometry.position_m)))
                 for stamp, tick in offline.items())
     assert worst < 1e-9
+
+
+def mission_statuses(diagnostics):
+    """(stamp ns, level, message) of every 'setpoint: mission' status in DiagnosticArrays."""
+    return [(conv.stamp_from_msg(msg.header), status.level, status.message)
+            for msg in diagnostics for status in msg.status
+            if status.name == conv.SETPOINT_MISSION_STATUS_NAME]

@@ -139,8 +139,16 @@ def test_offline_and_batched_runs_re_plan_on_the_same_tick():
         loop = LockstepLoop(copy.deepcopy(run), DEFAULT_NAMESPACE)
         ticks = list(loop.ticks())
         scalar.append((loop, np.array([t.odometry.position_m for t in ticks]),
-                       np.array([np.concatenate(t.reference_wire[:2]) for t in ticks])))
-    loop, _, reference = scalar[0]
+                       np.array([np.concatenate(t.reference_wire[:2]) for t in ticks]),
+                       [(t.stamp_ns, said) for t in ticks for said in t.mission_said]))
+    loop, _, reference, _ = scalar[0]
+    # What the setpoint node says (and the offline bag carries), on the re-plan's tick
+    said = [said for *_, said in scalar]
+    assert said[0] == [(1_552_000_000, (True, loop.mission.replacements[0].sentence()))]
+    assert said[1] == [(1_552_000_000, (False, 'rotors out: 2 (from actuator_cmd) at t = 1.552 '
+                                               's: every remaining pose of the plan stays '
+                                               'holdable'))]
+    assert said[2] == [] and [stamp for stamp, _ in said[3]] == [4_000_000]
     assert [(r.label, r.t_s) for r in loop.mission.replacements] == [('mission pose 1',
                                                                       1.552)]
     # The reference is continuous through the re-plan: no step above a tick's motion.
@@ -152,6 +160,6 @@ def test_offline_and_batched_runs_re_plan_on_the_same_tick():
         ('mission pose 1', 0.004, 0.6861)]
     batch = BatchLoop([copy.deepcopy(run) for run in runs], DEFAULT_NAMESPACE)
     records = batch.run()
-    for index, (_, position, wire) in enumerate(scalar):
+    for index, (_, position, wire, _) in enumerate(scalar):
         assert np.max(np.abs(records[index].position_m - position)) <= 1e-9
         np.testing.assert_array_equal(batch.reference_rows[:, 0:7, index], wire)

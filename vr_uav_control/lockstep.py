@@ -16,7 +16,7 @@ import numpy as np
 from vr_uav_control.allocator import Allocation, judged_failed_sentence
 from vr_uav_control.controllers import ControlOutput
 from vr_uav_control.kinematics import generalized_state
-from vr_uav_control.mission import MissionManager, failed_from_command
+from vr_uav_control.mission import MissionManager, failed_from_command, recheck_sentences
 from vr_uav_control.reference import reference_from_wire, reference_to_wire
 from vr_uav_control.scenario import build_allocator, build_supervised_controller
 from vr_uav_msgs_py.params_file import node_parameters
@@ -49,6 +49,7 @@ class Tick:
     allocation: Allocation
     actuator_state: ActuatorState
     rotors_judged: str | None = None   # the allocator's sentence when it judged rotors failed
+    mission_said: tuple = ()   # (warn, sentence) of the setpoint's re-check from this tick on
 
 
 class LockstepLoop:
@@ -80,6 +81,7 @@ class LockstepLoop:
         update, allocate = self.controller.update, self.allocator.allocate
         observe = self.allocator.observe
         realized = plant.actuators
+        said = ()   # the re-check made at tick k, said by the setpoint node at t_k+1
         for index in range(self.timing.tick_count):
             stamp_ns = index * period_ns
             t_s = stamp_ns * 1e-9
@@ -95,12 +97,16 @@ class LockstepLoop:
             allocation = allocate(control.force_body_n, control.torque_body_nm)
             saturated = allocation.saturated
             failed = failed_from_command(allocation.thrust_n)
-            if failed != self.mission.failed_rotors:   # the setpoint's re-check, from t_k+1
-                self.mission.learn_failed(failed, (stamp_ns + period_ns) * 1e-9)
             state = ActuatorState(realized.thrust_n, realized.alpha_rad, realized.beta_rad,
                                   realized.tilt_rate_radps, speeds)
-            yield Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state,
-                       judged_failed_sentence(judged, t_s, self.allocator.capability)
-                       if judged else None)
+            tick = Tick(index, stamp_ns, odometry, wire, wind, control, allocation, state,
+                        judged_failed_sentence(judged, t_s, self.allocator.capability)
+                        if judged else None, said)
+            said = ()
+            if failed != self.mission.failed_rotors:   # the setpoint's re-check, from t_k+1
+                next_s = (stamp_ns + period_ns) * 1e-9
+                said = tuple(recheck_sentences(failed, next_s,
+                                               self.mission.learn_failed(failed, next_s)))
+            yield tick
             advance(plant, sensors, allocation.thrust_n, allocation.alpha_rad,
                     allocation.beta_rad, wind, substeps)

@@ -28,7 +28,8 @@ later; a held one gets a segment from t_s timed as a goal (reference.goal_durati
 items keep their times. Nothing is re-planned when every pose stays holdable (the
 reference is bit for bit unchanged). With `mission_feasibility: warn` a refused pose is
 said and flown as planned (as at the start). Every replacement is one sentence
-(`Replacement.sentence`).
+(`Replacement.sentence`); `recheck_sentences` is what the setpoint node says of a re-check
+(and what the offline bag carries).
 """
 from dataclasses import dataclass, replace
 import math
@@ -95,6 +96,15 @@ class Replacement:
         values.update({f'replaced_{index}_{name}': f'{value:.6f}'
                        for name, value in zip(names, flown, strict=True)})
         return values
+
+
+def recheck_sentences(rotors, t_s, replacements):
+    """What is said of a re-check at t_s (learn_failed's `rotors` and answer): [(warn, sentence)],
+    one WARN per replacement, or one OK sentence when nothing was replaced."""
+    if replacements:
+        return [(True, replacement.sentence()) for replacement in replacements]
+    return [(False, f'rotors out: {", ".join(map(str, rotors)) or "none"} (from actuator_cmd) '
+             f'at t = {t_s:.3f} s: every remaining pose of the plan stays holdable')]
 
 
 def _attitude_words(q):

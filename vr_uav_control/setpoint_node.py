@@ -49,7 +49,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from vr_uav_control.errors import ControlError
 from vr_uav_control.look_at import inspection_pose
-from vr_uav_control.mission import MissionManager, failed_from_command
+from vr_uav_control.mission import MissionManager, failed_from_command, recheck_sentences
 from vr_uav_control.reference import (
     check_pose,
     goal_duration,
@@ -67,7 +67,7 @@ from vr_uav_sim.builders import timing, vehicle
 
 FLOOD_REPORT_S = 1.0      # s, at most one refusal line and diagnostic per this, wall
 GOAL_STATUS = 'setpoint: goal'
-MISSION_STATUS = 'setpoint: mission'
+MISSION_STATUS = conv.SETPOINT_MISSION_STATUS_NAME
 BEARING_MIN_M = 1e-6      # m, horizontal distance below which a look-at keeps the current yaw
 
 
@@ -175,18 +175,13 @@ class SetpointNode(RoleNode):
         """The plan re-checked against the rotors that remain, from t_k = stamp_ns."""
         t_s = stamp_ns * 1e-9
         replacements = self.plan.learn_failed(failed, t_s)
-        rotors = ', '.join(map(str, failed)) or 'none'
-        self._status['failed_rotors'] = rotors
-        if not replacements:
-            sentence = (f'rotors out: {rotors} (from actuator_cmd) at t = {t_s:.3f} s: every '
-                        'remaining pose of the plan stays holdable')
-            self.get_logger().info(sentence)
-            self._mission_diagnostics.report(Diagnostics.OK, sentence)
+        self._status['failed_rotors'] = ', '.join(map(str, failed)) or 'none'
+        for warn, sentence in recheck_sentences(failed, t_s, replacements):
+            (self.get_logger().warn if warn else self.get_logger().info)(sentence)
+            self._mission_diagnostics.report(Diagnostics.WARN if warn else Diagnostics.OK,
+                                             sentence, stamp_ns)
         for index, replacement in enumerate(replacements, start=len(
                 [k for k in self._status if k.startswith('replaced_') and k[9:].isdigit()])):
-            sentence = replacement.sentence()
-            self.get_logger().warn(sentence)
-            self._mission_diagnostics.report(Diagnostics.WARN, sentence)
             self._status.update(replacement.values(index))
         if replacements and self.plan.items:
             last = max(self.plan.items, key=lambda item: item.end_s)

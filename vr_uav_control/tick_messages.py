@@ -13,7 +13,8 @@ def tick_messages(tick, thrust_coeff, namespace=topics.DEFAULT_NAMESPACE, fallba
     """[(topic, msg)] for one tick, in the order the graph produces them; a tick whose
     limited solve failed adds the allocator's /diagnostics WARN (`fallbacks`: its count so
     far, the allocator node's `allocator_fallbacks`), a tick whose allocator judged rotors
-    failed its 'allocator: rotors' ERROR."""
+    failed its 'allocator: rotors' ERROR, a tick from which the setpoint manager re-planned
+    its 'setpoint: mission' statuses."""
     stamp = tick.stamp_ns
     odometry = tick.odometry
     allocation = tick.allocation
@@ -45,6 +46,9 @@ def tick_messages(tick, thrust_coeff, namespace=topics.DEFAULT_NAMESPACE, fallba
     if tick.rotors_judged is not None:
         messages.append((topics.DIAGNOSTICS, conv.allocator_rotors_to_msg(
             stamp, tick.rotors_judged, namespace)))
+    messages += [(topics.DIAGNOSTICS, conv.setpoint_mission_to_msg(stamp, warn, sentence,
+                                                                   namespace))
+                 for warn, sentence in tick.mission_said]
     if allocation.status.startswith(FALLBACK):
         solver_status = allocation.status.removeprefix(FALLBACK)
         messages.append((topics.DIAGNOSTICS, conv.allocator_fallback_to_msg(

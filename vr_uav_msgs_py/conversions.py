@@ -323,6 +323,21 @@ def setpoint_status_from_msg(msg):
             {pair.key: pair.value for pair in status.values})
 
 
+SETPOINT_MISSION_STATUS_NAME = 'setpoint: mission'
+
+
+def setpoint_mission_to_msg(stamp_ns, warn, message, hardware_id=''):
+    """DiagnosticArray stamped stamp_ns with one status SETPOINT_MISSION_STATUS_NAME, WARN (a
+    pose replaced) or OK (every pose stays holdable): the setpoint manager's re-check of its
+    plan after the failed rotors changed (`message`, a sentence)."""
+    status = DiagnosticStatus(level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK,
+                              name=SETPOINT_MISSION_STATUS_NAME, message=message,
+                              hardware_id=hardware_id)
+    msg = DiagnosticArray(status=[status])
+    _set_stamp(msg.header.stamp, stamp_ns)
+    return msg
+
+
 ALLOCATOR_SOLVER_STATUS_NAME = 'allocator: solver'
 ALLOCATOR_ROTORS_STATUS_NAME = 'allocator: rotors'
 ALLOCATOR_SATURATION_STATUS_NAME = 'allocator: saturation'

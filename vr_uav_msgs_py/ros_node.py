@@ -87,12 +87,14 @@ class Diagnostics:
         self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                 topics.qos_for(topics.DIAGNOSTICS))
 
-    def report(self, level, message):
-        """Publish `message` at `level` (OK, WARN, ERROR), stamped with the node's sim time."""
+    def report(self, level, message, stamp_ns=None):
+        """Publish `message` at `level` (OK, WARN, ERROR), stamped stamp_ns (ns of sim time) or,
+        when None, with the node's sim time now."""
         msg = DiagnosticArray(status=[DiagnosticStatus(
             level=level, name=self._name, message=message,
             hardware_id=self._node.get_namespace())])
-        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.header.stamp = (self._node.get_clock().now().to_msg() if stamp_ns is None
+                            else conv.stamp_to_msg(stamp_ns))
         self._publisher.publish(msg)
 
     def flush(self, timeout):
