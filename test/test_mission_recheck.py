@@ -10,7 +10,7 @@ import pytest
 
 from vr_uav_control.batch import BatchLoop
 from vr_uav_control.lockstep import LockstepLoop
-from vr_uav_control.mission import MissionManager, failed_from_command, tilted
+from vr_uav_control.mission import MissionManager, failed_from_command, recheck_sentences, tilted
 from vr_uav_control.offline import resolve_parameters, run_arguments
 from vr_uav_control.reference import check_pose
 from vr_uav_msgs_py.params_file import node_parameters
@@ -108,6 +108,9 @@ def test_a_held_pose_gets_a_goal_timed_segment():
     assert item.start_s == 5.0 and item.end_s == pytest.approx(6.0)
     np.testing.assert_allclose(mission.trajectory.sample(5.0).q,
                                tilted(made[0].planned_q, 1.0), atol=1e-12)
+    # ... and from 6 s on it holds the replacement, not the planned pose
+    np.testing.assert_allclose(mission.trajectory.sample(6.0).q, made[0].flown_q, atol=1e-9)
+    assert not np.allclose(made[0].flown_q, made[0].planned_q)
 
 
 def test_a_goal_after_the_failure_is_judged_against_the_degraded_vehicle():
@@ -163,3 +166,15 @@ def test_offline_and_batched_runs_re_plan_on_the_same_tick():
     for index, (_, position, wire, _) in enumerate(scalar):
         assert np.max(np.abs(records[index].position_m - position)) <= 1e-9
         np.testing.assert_array_equal(batch.reference_rows[:, 0:7, index], wire)
+
+
+def test_rotors_back_keep_the_plan_and_say_so():
+    mission = manager()
+    made = mission.learn_failed((2,), 1.552)
+    segments = list(mission.trajectory.segments)
+    assert mission.learn_failed((), 2.0) == [] and mission.failed_rotors == ()
+    assert mission.trajectory.segments == segments       # a pose replaced stays replaced
+    assert recheck_sentences((), 2.0, []) == [(False, (
+        'all four rotors flown again (from actuator_cmd) at t = 2.000 s: the plan is kept as '
+        'it is (a pose replaced stays replaced)'))]
+    assert recheck_sentences((2,), 1.552, made) == [(True, made[0].sentence())]

@@ -156,16 +156,18 @@ class AllocatorNode(RoleNode):
             rotors = self.allocator.observe(stamp_ns * 1e-9, speed)
             if rotors:
                 self._say_rotors(judged_failed_sentence(rotors, stamp_ns * 1e-9,
-                                                        self.allocator.capability))
+                                                        self.allocator.capability), stamp_ns)
         return True
 
-    def _say_rotors(self, sentence):
+    def _say_rotors(self, sentence, stamp_ns=None):
+        """Log and /diagnostics 'allocator: rotors', stamped stamp_ns (the tick judged, as the
+        offline bag has it) or, for a parameter set between ticks, the node's sim time."""
         if self.allocator.failed_rotors:
             self.get_logger().error(sentence)
-            self._rotor_diagnostics.report(Diagnostics.ERROR, sentence)
+            self._rotor_diagnostics.report(Diagnostics.ERROR, sentence, stamp_ns)
         else:
             self.get_logger().info(sentence)
-            self._rotor_diagnostics.report(Diagnostics.OK, sentence)
+            self._rotor_diagnostics.report(Diagnostics.OK, sentence, stamp_ns)
 
     def _check_failed_rotors(self, parameters):
         """On-set: failed_rotors entries within 1-4, no repeats (one sentence if not)."""

@@ -103,8 +103,11 @@ def recheck_sentences(rotors, t_s, replacements):
     one WARN per replacement, or one OK sentence when nothing was replaced."""
     if replacements:
         return [(True, replacement.sentence()) for replacement in replacements]
-    return [(False, f'rotors out: {", ".join(map(str, rotors)) or "none"} (from actuator_cmd) '
-             f'at t = {t_s:.3f} s: every remaining pose of the plan stays holdable')]
+    if not rotors:
+        return [(False, f'all four rotors flown again (from actuator_cmd) at t = {t_s:.3f} s: '
+                 'the plan is kept as it is (a pose replaced stays replaced)')]
+    return [(False, f'rotors out: {", ".join(map(str, rotors))} (from actuator_cmd) at t = '
+             f'{t_s:.3f} s: every remaining pose of the plan stays holdable')]
 
 
 def _attitude_words(q):
