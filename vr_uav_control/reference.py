@@ -76,7 +76,7 @@ class Trajectory:
         if self.segments and start_s < self.segments[-1].start_s:
             raise ControlError(f'segment start_s must not precede the previous segment '
                                f'({self.segments[-1].start_s} s) (got {start_s})')
-        self.segments = [s for s in self.segments if s.start_s < start_s]
+        self.drop_from(start_s)
         self.segments.append(QuinticSegment.plan(start_s, end_s, q0, v0, a0, target_q))
 
     def preempt(self, start_s, end_s, target_q):
@@ -89,7 +89,7 @@ class Trajectory:
         """
         q0, v0, a0 = self._state(start_s)
         segment = QuinticSegment.plan(start_s, end_s, q0, v0, a0, target_q)
-        self.segments = [s for s in self.segments if s.start_s < start_s]
+        self.drop_from(start_s)
         self.segments.append(segment)
 
     def drop_from(self, start_s):
