@@ -177,9 +177,12 @@ class SetpointNode(RoleNode):
         replacements = self.plan.learn_failed(failed, t_s)
         self._status['failed_rotors'] = ', '.join(map(str, failed)) or 'none'
         for warn, sentence in recheck_sentences(failed, t_s, replacements):
-            (self.get_logger().warn if warn else self.get_logger().info)(sentence)
-            self._mission_diagnostics.report(Diagnostics.WARN if warn else Diagnostics.OK,
-                                             sentence, stamp_ns)
+            if warn:    # rclpy: one log call site, one severity
+                self.get_logger().warn(sentence)
+                self._mission_diagnostics.report(Diagnostics.WARN, sentence, stamp_ns)
+            else:
+                self.get_logger().info(sentence)
+                self._mission_diagnostics.report(Diagnostics.OK, sentence, stamp_ns)
         for index, replacement in enumerate(replacements, start=len(
                 [k for k in self._status if k.startswith('replaced_') and k[9:].isdigit()])):
             self._status.update(replacement.values(index))
