@@ -29,6 +29,13 @@ CLOCK = '/clock'
 WANTED_MESSAGES = 40
 LIB = Path(sys.prefix) / 'lib' / 'vr_uav_control'
 CLIENT_TIMEOUT_S = 120.0
+# foxglove-sdk (0.30.3, and its main branch as fetched 2026-12-22) sends a channel's advertise
+# before it records the channel as advertised to that client (rust/foxglove/src/websocket/
+# connected_client.rs, advertise_channels: send_control_msg, then channels.write().insert): a
+# client that subscribes at once can be answered 'Unknown channel ID: N' for a channel it was
+# just advertised (seen once in a full run on a loaded host). The client here subscribes
+# again then, as a client must (the status is the server's answer, not a lost message).
+RESUBSCRIBE_LIMIT = 5
 ADVERTISED = set()      # (topic, schema name) of every advertised channel seen
 
 
@@ -76,9 +83,15 @@ async def collect(port, wanted=WANTED_MESSAGES, until_unadvertised=False):
     [(log time, payload)], [server times], unadvertised: whether the odom channel was
     withdrawn, waited for when `until_unadvertised`)."""
     received, times, channel, unadvertised = [], [], None, False
+    resubscribed = 0
     async with websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=list(SUBPROTOCOLS),
                                   max_size=None) as socket:
         assert socket.subprotocol in SUBPROTOCOLS
+
+        async def subscribe():
+            await socket.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                {'id': 7, 'channelId': channel['id']}]}))
+
         while len(received) < wanted or (until_unadvertised and not unadvertised):
             frame = await socket.recv()
             if isinstance(frame, str):
@@ -91,8 +104,12 @@ async def collect(port, wanted=WANTED_MESSAGES, until_unadvertised=False):
                     for advertised in message['channels']:
                         if advertised['topic'] == ODOM and channel is None:
                             channel = advertised
-                            await socket.send(json.dumps({'op': 'subscribe', 'subscriptions': [
-                                {'id': 7, 'channelId': advertised['id']}]}))
+                            await subscribe()
+                if (message.get('op') == 'status' and channel is not None and not unadvertised
+                        and message.get('message') == f'Unknown channel ID: {channel["id"]}'):
+                    resubscribed += 1
+                    assert resubscribed <= RESUBSCRIBE_LIMIT, message
+                    await subscribe()
                 continue
             if frame[0] == 0x01:       # message data: subscription id, log time, payload
                 subscription, log_time = struct.unpack_from('<IQ', frame, 1)
