@@ -22,7 +22,7 @@ import dataclasses
 import sys
 
 import numpy as np
-from rotor_out_sm_sensitivity import scaled  # bench/ is the script's own folder
+from rotor_out_sm_sensitivity import fault_line, scaled  # bench/: the script's folder
 
 import vr_uav_control.allocator as allocator_module
 from vr_uav_control.allocator import effectiveness_matrix
@@ -81,12 +81,7 @@ def main(argv):
         for (rotor, at_s), m in zip(cells, batch_metrics(batch, batch.run(),
                                                          DEFAULT_NAMESPACE), strict=True):
             print(f'{"oracle" if oracle else "nominal"} c, weights {weights}, wind {wind:g}, '
-                  f's_m amplitude '
-                  f'{amplitude:g}: rotor {rotor} lost at {at_s:g} s, '
-                  f'detected {m["rotor_fault_detected_s"]:.3f} s, post-fault max position error '
-                  f'{np.round(m["max_position_error_after_fault_m"], 3).tolist()} m, attitude '
-                  f'{np.round(m["max_attitude_error_after_fault_deg"], 1).tolist()} deg',
-                  flush=True)
+                  f's_m amplitude {amplitude:g}: {fault_line(rotor, at_s, m)}', flush=True)
     return 0
 
 

@@ -29,6 +29,15 @@ def scaled(amplitude):
     return profile
 
 
+def fault_line(rotor, at_s, metrics):
+    """'rotor R lost at T s, detected ..., post-fault max position error ... m, attitude ...
+    deg' of one run's metrics.json."""
+    return (f'rotor {rotor} lost at {at_s:g} s, detected '
+            f'{metrics["rotor_fault_detected_s"]:.3f} s, post-fault max position error '
+            f'{np.round(metrics["max_position_error_after_fault_m"], 3).tolist()} m, attitude '
+            f'{np.round(metrics["max_attitude_error_after_fault_deg"], 1).tolist()} deg')
+
+
 def main(argv):
     for amplitude in [float(a) for a in argv] or [0.0, 0.3, 0.5, 0.7, 1.0]:
         uncertainty.paper_6_3_profile = scaled(amplitude)   # read by builders.make_profile
@@ -43,11 +52,7 @@ def main(argv):
         batch = BatchLoop([copy.deepcopy(m) for m in runs], DEFAULT_NAMESPACE)
         for (rotor, at_s), m in zip(cells, batch_metrics(batch, batch.run(),
                                                          DEFAULT_NAMESPACE), strict=True):
-            print(f's_m amplitude {amplitude:g}: rotor {rotor} lost at {at_s:g} s, detected '
-                  f'{m["rotor_fault_detected_s"]:.3f} s, post-fault max position error '
-                  f'{np.round(m["max_position_error_after_fault_m"], 3).tolist()} m, attitude '
-                  f'{np.round(m["max_attitude_error_after_fault_deg"], 1).tolist()} deg',
-                  flush=True)
+            print(f's_m amplitude {amplitude:g}: {fault_line(rotor, at_s, m)}', flush=True)
     return 0
 
 
