@@ -147,6 +147,11 @@ class RecorderNode(Node):
         self._stamp_offsets = {}    # topic -> byte offset of its stamp (recording.stamp_offset)
         self._channels = [self._subscribe(topic, msg_class)
                           for topic, msg_class in self._topic_classes.items()]
+        self._lockstep = [subscription for channel, subscription in zip(
+            self._channels, self._raw_subscriptions, strict=True) if channel.streams is not None]
+        self._ready_pub = self.create_publisher(topics.RECORDER_READY_CLASS,
+                                                topics.RECORDER_READY,
+                                                topics.qos_for(topics.RECORDER_READY))
         self._closed = False
         self._description = publish_description(self, NODE_NAME, {
             name: self.get_parameter(name).value
@@ -315,8 +320,18 @@ class RecorderNode(Node):
                 if time.monotonic() - served_s >= POLL_S:
                     executor.spin_once(timeout_sec=0.0)
                     self._accounts.say_new_streams()
+                    self._say_ready()
                     served_s = time.monotonic()
             self._drain(wait_set, stop)
+
+    def _say_ready(self):
+        """Publish recorder/ready while each recorded lockstep topic's reader has matched a
+        writer, on the reader's side. Matching is not symmetric: a producer's output gate sees
+        this reader matched on its writer's side, and a volatile reader that has not matched
+        the writer yet on its own side drops what it is sent (a graph bag once lacked
+        reference t_0); the plant holds tick 0 until it hears this."""
+        if all(subscription.get_publisher_count() >= 1 for subscription in self._lockstep):
+            self._ready_pub.publish(topics.RECORDER_READY_CLASS())
 
     def _take_ready(self, wait_set, timeout_s, published_by_ns=None):
         """Wait up to timeout_s for a message, then take all that are queued; return how many.

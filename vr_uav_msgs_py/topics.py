@@ -9,7 +9,7 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray, String
+from std_msgs.msg import Empty, Float64, Float64MultiArray, String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -37,6 +37,10 @@ MARKERS = 'markers'
 # crash time s, vector.y = touch-down speed m/s, vector.z = 0.
 CRASH = 'plant/crash'
 DIAGNOSTICS = '/diagnostics'
+# The recorder's "each of my lockstep readers has matched a writer" (an std_msgs/Empty every
+# 0.1 s while so; the plant's start gate waits for one when wait_for_recorder). Not recorded.
+RECORDER_READY = 'recorder/ready'
+RECORDER_READY_CLASS = Empty
 
 # Fixed frame of poses, references, wind; body frame of twists, wrench commands.
 WORLD_FRAME = 'world'

@@ -38,7 +38,8 @@ Start gate: tick 0 waits until every lockstep topic has had its publishers and s
 for GATE_SETTLE_S (ros_node.missing_endpoints; the recorder too if `wait_for_recorder`)
 and the plant's own odom and actuator_state writers have matched their readers and each of
 its three inputs has matched a writer (the other producers hold their first output the same
-way: ros_node.RoleNode.gate_outputs);
+way: ros_node.RoleNode.gate_outputs), and, if `wait_for_recorder`, the recorder has said on
+recorder/ready that each of its lockstep readers has matched a writer on its own side;
 `start_timeout_s` bounds the wait (0: forever), with a line every 5 s naming what is still
 missing. Lockstep topics are transient local (ros_node.LOCKSTEP_QOS), so a match that
 completes after tick 0 still delivers it.
@@ -144,6 +145,11 @@ class PlantNode(RoleNode):
         self._inputs = {topic: self.subscribe_raw(msg_class, topic, finite(decode, topic),
                                                   self._receiver(topic))
                         for topic, (msg_class, decode) in DECODERS.items()}
+        self._recorder_ready = not self.params['wait_for_recorder']
+        if not self._recorder_ready:
+            self._ready_sub = self.create_subscription(
+                topics.RECORDER_READY_CLASS, topics.RECORDER_READY, self._on_recorder_ready,
+                topics.qos_for(topics.RECORDER_READY))
         self._created_s = self._gate_report_s = self._started_s = time.monotonic()
         self._complete_since_s = None
         self._awaiting_answers = False   # realtime: tick 0 is out, not every input answered
@@ -190,6 +196,9 @@ class PlantNode(RoleNode):
 
     # --- start gate ---------------------------------------------------------------------
 
+    def _on_recorder_ready(self, _msg):
+        self._recorder_ready = True
+
     def _check_gate(self):
         with_recorder = self.params['wait_for_recorder']
         missing = missing_endpoints(self, with_recorder) + [
@@ -201,6 +210,11 @@ class PlantNode(RoleNode):
             # matched yet misses its first ticks (a 2 s run under load once had no wind)
             f'a writer matched on {topic}' for topic, subscription in self._inputs.items()
             if subscription.get_publisher_count() < 1]
+        if not self._recorder_ready:
+            # its readers matched on their own side: a volatile reader matched only on the
+            # writer's side drops what it is sent (a graph bag once lacked reference t_0)
+            missing.append('the recorder ready (each of its lockstep readers matched a '
+                           f'writer; {topics.RECORDER_READY})')
         now = time.monotonic()
         if not missing:
             if self._complete_since_s is None:
