@@ -1,6 +1,8 @@
 """orchard_row_rotor_out flown by ARCFC, CFC and SMC on the batched engine (issue 21), with
 the same row without the fault beside it: detection, post-fault errors, eta_hat's peak, and
-a figure (position error, thrusts and tilts of the rotors, the detection marked).
+a figure (position error of every run; ARCFC's thrust and tilt commands of the four rotors and
+its eta_hat; the detection marked). The batched run record has no tilts, so ARCFC's come from
+its scalar run (LockstepLoop on the same parameters, equal to its lane bit for bit).
 
     .venv/bin/python bench/orchard_rotor_out.py [--out orchard_rotor_out.png]
 """
@@ -12,6 +14,7 @@ import numpy as np
 
 from vr_uav_control.batch import BatchLoop
 from vr_uav_control.batch_results import batch_metrics
+from vr_uav_control.lockstep import LockstepLoop
 from vr_uav_control.offline import resolve_parameters, run_arguments
 from vr_uav_msgs_py.topics import DEFAULT_NAMESPACE
 
@@ -42,7 +45,12 @@ def main(argv=None):
     except ImportError:
         return 0
     dt = batch.timing.control_dt_s
-    figure, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    ticks = list(LockstepLoop(copy.deepcopy(runs[0]), DEFAULT_NAMESPACE).ticks())
+    tilts_deg = np.degrees([(tick.allocation.alpha_rad, tick.allocation.beta_rad)
+                            for tick in ticks])     # (ticks, alpha / beta, rotor)
+    assert np.array_equal([tick.allocation.thrust_n for tick in ticks],
+                          records[0].thrust_n[:len(ticks)]), 'scalar run != its lane'
+    figure, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
     for lane, ((controller, scenario), m) in enumerate(zip(cells, metrics, strict=True)):
         record = records[lane]
         t = np.arange(len(record.position_m)) * dt
@@ -60,9 +68,16 @@ def main(argv=None):
     axes[0].legend(fontsize=7)
     axes[1].set_ylabel('ARCFC thrust command N')
     axes[1].legend(fontsize=7)
-    axes[2].plot(np.arange(len(records[0].eta_hat)) * dt, records[0].eta_hat)
-    axes[2].set_ylabel('ARCFC eta_hat')
-    axes[2].set_xlabel('t s (dashed: detection)')
+    t_scalar = np.arange(len(ticks)) * dt
+    for rotor in range(4):
+        line, = axes[2].plot(t_scalar, tilts_deg[:, 0, rotor], label=f'rotor {rotor + 1} alpha')
+        axes[2].plot(t_scalar, tilts_deg[:, 1, rotor], color=line.get_color(), ls=':',
+                     label=f'rotor {rotor + 1} beta')
+    axes[2].set_ylabel('ARCFC tilt command deg')
+    axes[2].legend(fontsize=6, ncol=4)
+    axes[3].plot(np.arange(len(records[0].eta_hat)) * dt, records[0].eta_hat)
+    axes[3].set_ylabel('ARCFC eta_hat')
+    axes[3].set_xlabel('t s (dashed: detection)')
     figure.tight_layout()
     figure.savefig(args.out, dpi=110)
     print(f'figure: {args.out}')
