@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 from conftest import ask_parameters, thread_nice_values
 from geometry_msgs.msg import WrenchStamped
@@ -594,3 +595,39 @@ def test_the_clock_follows_one_writer_and_a_restarted_one_takes_over():
     assert stamper.add('v', later + 5) == ()
     assert stamper.add_clock(later + 10, 8, b) == [('v', 7)]   # B is followed now
     assert stamper.add_clock(later + 20, 30, a) == []          # and A is the other writer
+
+
+def test_ready_is_said_only_once_every_lockstep_reader_has_matched_a_writer(context, tmp_path):
+    """recorder/ready (the plant's start gate waits for it): withheld while a recorded
+    lockstep topic's reader has no writer matched on its own side, said once each has; a
+    recorded topic that is not lockstep (description) needs no writer."""
+    node = recorder_node.RecorderNode(
+        ['recorder', '--ros-args', '-p', f'bag_path:={tmp_path / "bag"}', '-p',
+         f'topics:=[{CLOCK}, {ODOM}, {DESCRIPTION}]'], context=context)
+    said = []
+    node._ready_pub = SimpleNamespace(publish=said.append)
+    source = rclpy.create_node('ready_source', namespace=NAMESPACE, context=context)
+    clock_sub, odom_sub = node._lockstep
+    try:
+        assert len(node._lockstep) == 2
+        node._say_ready()
+        assert said == []                       # no writers at all
+        source.create_publisher(Clock, CLOCK, topics.LOCKSTEP_QOS)
+        until(lambda: clock_sub.get_publisher_count() >= 1, 'the clock reader matched')
+        node._say_ready()
+        assert said == []                       # odom's reader has no writer yet
+        source.create_publisher(Odometry, ODOM, topics.LOCKSTEP_QOS)
+        until(lambda: odom_sub.get_publisher_count() >= 1, 'the odom reader matched')
+        node._say_ready()
+        assert len(said) == 1 and isinstance(said[0], topics.RECORDER_READY_CLASS)
+    finally:
+        source.destroy_node()
+        node.close_bag()
+        node.destroy_node()
+
+
+def until(condition, what):
+    deadline = time.monotonic() + MATCH_TIMEOUT_S
+    while not condition():
+        assert time.monotonic() < deadline, f'not within {MATCH_TIMEOUT_S} s: {what}'
+        time.sleep(0.02)

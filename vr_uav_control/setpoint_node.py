@@ -186,8 +186,10 @@ class SetpointNode(RoleNode):
         for index, replacement in enumerate(replacements, start=len(
                 [k for k in self._status if k.startswith('replaced_') and k[9:].isdigit()])):
             self._status.update(replacement.values(index))
-        # re-planned ('kept', with mission_feasibility: warn, changes nothing flown)
-        if any(r.how != 'kept' for r in replacements) and self.plan.items:
+        # re-planned: a pose flown differs from the one planned (not when kept, with
+        # mission_feasibility: warn, or already level and refused)
+        if (any(not np.array_equal(r.flown_q, r.planned_q) for r in replacements)
+                and self.plan.items):
             last = max(self.plan.items, key=lambda item: item.end_s)
             self._status.update(self._pose_values(last.q))
             self._status['planned_end_s'] = _seconds(last.end_s)

@@ -18,6 +18,12 @@ Loss is never silent: a gap in a lockstep topic's publication sequence numbers i
 topic's publishers), and the closing lines give the totals per topic and writer stream: the
 rules are in vr_uav_msgs_py.recorder_streams.
 
+Ready: matching is not symmetric, and a volatile reader that a writer already counts as
+matched drops what it is sent until it has matched that writer on its own side. So while each
+recorded lockstep topic's reader has matched a writer (its own side, get_publisher_count),
+the record loop publishes an std_msgs/Empty on `recorder/ready` every POLL_S; with
+`wait_for_recorder` the plant holds tick 0 until it hears one.
+
 Log time = sim time, and each topic's message class and subscription QoS: the rules are in
 vr_uav_msgs_py.recording (a stamped message at its own stamp, a header-less one at the newest
 clock published before it).

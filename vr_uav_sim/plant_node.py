@@ -41,8 +41,10 @@ its three inputs has matched a writer (the other producers hold their first outp
 way: ros_node.RoleNode.gate_outputs), and, if `wait_for_recorder`, the recorder has said on
 recorder/ready that each of its lockstep readers has matched a writer on its own side;
 `start_timeout_s` bounds the wait (0: forever), with a line every 5 s naming what is still
-missing. Lockstep topics are transient local (ros_node.LOCKSTEP_QOS), so a match that
-completes after tick 0 still delivers it.
+missing. The nodes' lockstep writers and readers are transient local (ros_node.LOCKSTEP_QOS),
+so a match that completes after tick 0 still delivers it; the recorder's readers are
+volatile, hence its recorder/ready (heard within READY_FRESH_S, so a recorder gone since does
+not count).
 
 Realtime (`mode: realtime`): after the same start gate the plant publishes tick 0 and waits
 until each input has answered (a matched producer can still be seconds from its first
@@ -91,6 +93,8 @@ GATE_PERIOD_S = 0.02        # start-gate poll
 # and the other participants' matches (e.g. setpoint -> recorder) settle within this.
 GATE_SETTLE_S = 0.5
 GATE_REPORT_S = 5.0         # a line naming what is missing, this often
+# recorder/ready counts if heard within this (the recorder says it every 0.1 s while so), s
+READY_FRESH_S = 0.5
 ACK_TIMEOUT = Duration(seconds=2.0)
 DIAGNOSTICS_ACK_TIMEOUT = Duration(seconds=5.0)
 
@@ -145,8 +149,9 @@ class PlantNode(RoleNode):
         self._inputs = {topic: self.subscribe_raw(msg_class, topic, finite(decode, topic),
                                                   self._receiver(topic))
                         for topic, (msg_class, decode) in DECODERS.items()}
-        self._recorder_ready = not self.params['wait_for_recorder']
-        if not self._recorder_ready:
+        self._ready_sub = None
+        self._ready_heard_s = None      # monotonic s of the last recorder/ready
+        if self.params['wait_for_recorder']:
             self._ready_sub = self.create_subscription(
                 topics.RECORDER_READY_CLASS, topics.RECORDER_READY, self._on_recorder_ready,
                 topics.qos_for(topics.RECORDER_READY))
@@ -197,7 +202,14 @@ class PlantNode(RoleNode):
     # --- start gate ---------------------------------------------------------------------
 
     def _on_recorder_ready(self, _msg):
-        self._recorder_ready = True
+        self._ready_heard_s = time.monotonic()
+
+    def _recorder_ready(self, now_s):
+        """The recorder said ready within READY_FRESH_S (always true without
+        wait_for_recorder)."""
+        if not self.params['wait_for_recorder']:
+            return True
+        return self._ready_heard_s is not None and now_s - self._ready_heard_s <= READY_FRESH_S
 
     def _check_gate(self):
         with_recorder = self.params['wait_for_recorder']
@@ -210,12 +222,12 @@ class PlantNode(RoleNode):
             # matched yet misses its first ticks (a 2 s run under load once had no wind)
             f'a writer matched on {topic}' for topic, subscription in self._inputs.items()
             if subscription.get_publisher_count() < 1]
-        if not self._recorder_ready:
+        now = time.monotonic()
+        if not self._recorder_ready(now):
             # its readers matched on their own side: a volatile reader matched only on the
             # writer's side drops what it is sent (a graph bag once lacked reference t_0)
             missing.append('the recorder ready (each of its lockstep readers matched a '
                            f'writer; {topics.RECORDER_READY})')
-        now = time.monotonic()
         if not missing:
             if self._complete_since_s is None:
                 self._complete_since_s = now
@@ -244,6 +256,9 @@ class PlantNode(RoleNode):
         self.get_logger().info(f'graph complete: {self.params["mode"]} run of '
                                f'{self.timing.tick_count} ticks')
         self._started_s = time.monotonic()
+        if self._ready_sub is not None:     # only the start waits for it
+            self.destroy_subscription(self._ready_sub)
+            self._ready_sub = None
         self.book.start(self._started_s)
         if self.timing.tick_count == 0:
             self._finish()
