@@ -92,3 +92,29 @@ def test_sender_words_of_a_terminal_and_of_a_gone_process():
     gone.wait()     # reaped: its /proc entry is gone
     Info.si_code, Info.si_pid, Info.si_signo = 0, gone.pid, signal.SIGTERM
     assert sender_words(Info) == f'SIGTERM from pid {gone.pid} (exited since)'
+
+
+def test_a_stop_signal_while_the_graph_is_stopped_still_stops_every_node():
+    """A SIGINT that comes while stop_graph stops the nodes (a test's, once, after the plant
+    had finished) is raised only after every node is stopped: each node runs in a session of
+    its own, and one left running (the recorder, stopped last) would run on forever."""
+    from vr_uav_control.bringup import stop_graph
+
+    class Node:
+        def __init__(self, role, interrupts):
+            self.role, self.interrupts, self.stops = role, interrupts, 0
+
+        def stop(self):
+            self.stops += 1
+            if self.interrupts:
+                self.interrupts -= 1
+                raise KeyboardInterrupt
+            return 0, signal.SIGINT
+
+    graph = {role: Node(role, 1 if role == 'controller' else 0)
+             for role in ('recorder', 'visualizer', 'plant', 'wind', 'setpoint', 'controller',
+                          'allocator')}
+    with pytest.raises(KeyboardInterrupt):
+        stop_graph(graph)
+    assert {role: node.stops for role, node in graph.items()} == {
+        role: 2 if role == 'controller' else 1 for role in graph}

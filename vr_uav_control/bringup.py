@@ -28,7 +28,8 @@ The visualizer (3D markers on `markers`, recorded) runs beside the six unless `-
    signals are blocked in every thread and taken by one thread (`SignalWatch`, sigwaitinfo),
    which knows the sending pid and reads its command line, then raises them in the main
    thread as before; a stray signal (issue 24: a clean test run ended "interrupted") says
-   where it came from.
+   where it came from. A signal that comes while the graph is being stopped (after the plant
+   finished, or after a first signal) lets the stop finish: every node is stopped.
 """
 import _thread
 from collections import deque
@@ -228,16 +229,30 @@ def wait_for_plant(graph):
 
 def stop_graph(graph):
     """The plant (if a failure or an interrupt left it running), the producers, then the
-    recorder; returns the sentences of nodes that failed."""
-    failures = []
+    recorder; returns the sentences of nodes that failed.
+
+    A stop signal (KeyboardInterrupt) that comes while the graph is being stopped does not cut
+    the stop short: the node being stopped is stopped again (its second SIGINT: the recorder
+    then ends its drain) and every later one still is; the interrupt is raised after. Each
+    node runs in a session of its own, so one left running would run on forever (a test's
+    SIGINT during the stop once left a recorder recording for an hour).
+    """
+    failures, interrupted = [], None
     for roles in (('plant',), PRODUCERS, (VISUALIZER.name, FOXGLOVE.name), ('recorder',)):
         for role in (role for role in roles if role in graph):
             node = graph[role]
-            code, signum = node.stop()
+            while True:
+                try:
+                    code, signum = node.stop()
+                    break
+                except KeyboardInterrupt as interrupt:
+                    interrupted = interrupt
             if signum not in (None, signal.SIGINT):
                 failures.append(f'{role} had to be stopped with {signum.name}')
             elif code != 0:
                 failures.append(f'{role} exited with code {code}: {node.last_line()}')
+    if interrupted is not None:
+        raise interrupted
     return failures
 
 
