@@ -189,20 +189,23 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
     probe.spin_until(lambda: odoms and stamp(odoms[-1]) >= stall_ns + 250 * PERIOD_NS,
                      'odom advances 1 s past the stall', graph, others)
     assert max(stamp(msg) for msg in winds) <= stall_ns
-    # Paced at real time: one tick per control period of wall time, a rate ratio from the
-    # /clock publication times (source timestamps) over the first second of paced ticks
-    # (pacing from the end of each step once ran at about half of it). A machine too loaded
-    # to run the graph at real time cannot pace it there: the floor is 0.7 of the lockstep
-    # rate it ran at before the stall, when that was below real time.
+    # Paced at real time, on an absolute schedule: from the /clock publication times (source
+    # timestamps) of the first second of paced ticks, never faster than real time, and some
+    # intervals shorter than the period (a late tick is followed by an on-time one; a pacer
+    # that waited a period after each step, which once ran at about half the rate, never has
+    # one). How far below real time the rate is says only how loaded the host is (0.69 twice
+    # beside two busy loops and a suite), so it is not asserted.
     # The paced ticks start after the last stall (a kill between the node's two publishes
     # stalls two ticks in a row, the second one for lockstep_timeout_s more).
     paced_from_ns = max(parse_stall(message)[0] for message in errors) * PERIOD_NS + PERIOD_NS
     paced_ns = paced_from_ns + 250 * PERIOD_NS
     probe.spin_until(lambda: timed_clocks and conv.clock_from_msg(timed_clocks[-1][0])
                      >= paced_ns, '/clock 1 s past the stall', graph, others)
-    lockstep_rate = clock_rate(timed_clocks, 0, stall_ns)
     rate = clock_rate(timed_clocks, paced_from_ns, paced_ns)
-    assert 0.7 * min(1.0, lockstep_rate) <= rate <= 1.3, (rate, lockstep_rate)
+    intervals_s = np.diff(sorted(info['source_timestamp'] * 1e-9 for msg, info in timed_clocks
+                                 if paced_from_ns <= conv.clock_from_msg(msg) <= paced_ns))
+    short = float(np.mean(intervals_s < PERIOD_NS * 1e-9))
+    assert rate <= 1.3 and short >= 0.2, (rate, short, np.percentile(intervals_s, [10, 50, 90]))
 
     # The same command line again: the wind node rejoins at the plant's current tick.
     graph.start('wind')
