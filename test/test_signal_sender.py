@@ -15,6 +15,8 @@ import sys
 from conftest import SOURCE_ROOT
 import pytest
 
+from vr_uav_control.bringup import COMMAND_CHARS
+
 # A bring-up-like process: the watch, one child started as NodeProcess starts a node, then a
 # wait that only a signal ends; prints the child's blocked-signal mask and what the watch saw.
 WATCHED = """
@@ -60,23 +62,26 @@ def test_a_signal_from_the_parent_is_named_with_its_pid(signum):
     assert process.returncode == 0, errors
     command = Path('/proc/self/cmdline').read_bytes().replace(b'\0', b' ').decode().strip()
     assert output.strip() == (f'interrupted by {signum.name} from pid {os.getpid()} (its '
-                              f'parent, {command[:160]})')
+                              f'parent, {command[:COMMAND_CHARS]})')
 
 
 def test_a_stray_signal_from_another_process_is_named_with_its_command_line():
     """The old failure mode: a SIGTERM from a process that has nothing to do with the run
     (a stale pid, a broad pkill); the bring-up said only 'interrupted'."""
     process, _ = start_watched()
-    stray = subprocess.Popen([sys.executable, '-c', STRAY, str(process.pid), 'SIGTERM',
-                              'stray-marker'])
+    # A long last argument: the sentence cuts the command line at COMMAND_CHARS wherever the
+    # interpreter lives (CI's clone sits deeper than a developer's; the cut once hid the end).
+    padding = 'stray-marker-' + 'x' * COMMAND_CHARS
+    stray = subprocess.Popen([sys.executable, '-c', STRAY, str(process.pid), 'SIGTERM', padding])
     try:
         output, errors = process.communicate(timeout=60)
     finally:
         stray.kill()
         stray.wait()
     assert process.returncode == 0, errors
-    assert output.strip() == (f'interrupted by SIGTERM from pid {stray.pid} ({sys.executable} '
-                              f'-c {STRAY} {process.pid} SIGTERM stray-marker)')
+    command = f'{sys.executable} -c {STRAY} {process.pid} SIGTERM {padding}'
+    assert output.strip() == (f'interrupted by SIGTERM from pid {stray.pid} '
+                              f'({command[:COMMAND_CHARS]})')
 
 
 def test_sender_words_of_a_terminal_and_of_a_gone_process():

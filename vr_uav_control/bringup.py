@@ -123,6 +123,9 @@ class SignalWatch:
             _thread.interrupt_main(info.si_signo)
 
 
+COMMAND_CHARS = 160   # a sender's command line is cut to this many characters in the sentence
+
+
 def sender_words(info):
     """'SIGTERM from pid 123 (pkill -f vr_uav_bringup)' of a siginfo (signal.sigwaitinfo)."""
     name = signal.Signals(info.si_signo).name
@@ -130,7 +133,7 @@ def sender_words(info):
         return f"{name} from the kernel (a terminal's Ctrl-C)"
     try:
         words = Path(f'/proc/{info.si_pid}/cmdline').read_bytes().replace(b'\0', b' ')
-        command = words.decode(errors='replace').strip()[:160] or 'no command line'
+        command = words.decode(errors='replace').strip()[:COMMAND_CHARS] or 'no command line'
     except OSError:
         command = 'exited since'
     parent = 'its parent, ' if info.si_pid == os.getppid() else ''
