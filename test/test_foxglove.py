@@ -33,9 +33,12 @@ CLIENT_TIMEOUT_S = 120.0
 # before it records the channel as advertised to that client (rust/foxglove/src/websocket/
 # connected_client.rs, advertise_channels: send_control_msg, then channels.write().insert): a
 # client that subscribes at once can be answered 'Unknown channel ID: N' for a channel it was
-# just advertised (seen once in a full run on a loaded host). The client here subscribes
-# again then, as a client must (the status is the server's answer, not a lost message).
-RESUBSCRIBE_LIMIT = 5
+# just advertised. The window is the server's, and on a loaded host it spans many round trips
+# (six refusals in a row beside a `make demo`), so the client here subscribes again after a
+# pause for as long as RESUBSCRIBE_WINDOW_S from the first refusal, as a client must (the status
+# is the server's answer, not a lost message); a channel never recorded still fails.
+RESUBSCRIBE_PAUSE_S = 0.05
+RESUBSCRIBE_WINDOW_S = 10.0
 ADVERTISED = set()      # (topic, schema name) of every advertised channel seen
 
 
@@ -83,7 +86,7 @@ async def collect(port, wanted=WANTED_MESSAGES, until_unadvertised=False):
     [(log time, payload)], [server times], unadvertised: whether the odom channel was
     withdrawn, waited for when `until_unadvertised`)."""
     received, times, channel, unadvertised = [], [], None, False
-    resubscribed = 0
+    loop, refused_since = asyncio.get_running_loop(), None
     async with websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=list(SUBPROTOCOLS),
                                   max_size=None) as socket:
         assert socket.subprotocol in SUBPROTOCOLS
@@ -107,8 +110,10 @@ async def collect(port, wanted=WANTED_MESSAGES, until_unadvertised=False):
                             await subscribe()
                 if (message.get('op') == 'status' and channel is not None and not unadvertised
                         and message.get('message') == f'Unknown channel ID: {channel["id"]}'):
-                    resubscribed += 1
-                    assert resubscribed <= RESUBSCRIBE_LIMIT, message
+                    if refused_since is None:
+                        refused_since = loop.time()
+                    assert loop.time() - refused_since <= RESUBSCRIBE_WINDOW_S, message
+                    await asyncio.sleep(RESUBSCRIBE_PAUSE_S)
                     await subscribe()
                 continue
             if frame[0] == 0x01:       # message data: subscription id, log time, payload
@@ -197,3 +202,63 @@ async def served_port(log, process):
             return int(found.group(1))
         await asyncio.sleep(0.05)
     raise AssertionError(f'vr_uav_bringup exited ({process.returncode}) before serving')
+
+
+async def refusing_server(refusals):
+    """A stand-in for foxglove-sdk's advertise-before-record window: advertises the odom
+    channel, answers the first `refusals` subscribes with 'Unknown channel ID', then sends
+    WANTED_MESSAGES data frames. Returns (server, port, subscribes seen)."""
+    seen = []
+
+    async def handler(connection):
+        await connection.send(json.dumps({'op': 'advertise', 'channels': [
+            {'id': 6, 'topic': ODOM, 'encoding': 'cdr', 'schemaName': 'nav_msgs/msg/Odometry',
+             'schema': '', 'schemaEncoding': 'ros2msg'}]}))
+        async for frame in connection:
+            seen.append(json.loads(frame))
+            if len(seen) <= refusals:
+                await connection.send(json.dumps(
+                    {'op': 'status', 'level': 2, 'message': 'Unknown channel ID: 6'}))
+                continue
+            for stamp in range(WANTED_MESSAGES):
+                await connection.send(struct.pack('<BIQ', 0x01, 7, stamp) + b'odom')
+
+    server = await websockets.serve(handler, '127.0.0.1', 0, subprotocols=[SUBPROTOCOLS[0]])
+    return server, server.sockets[0].getsockname()[1], seen
+
+
+def test_the_client_subscribes_again_while_the_server_refuses_within_the_window():
+    """Twelve refusals in a row (twice the six seen beside a `make demo`) are waited out; the
+    data that follows is all received."""
+    async def scenario():
+        server, port, seen = await refusing_server(12)
+        try:
+            return await asyncio.wait_for(collect(port), CLIENT_TIMEOUT_S), seen
+        finally:
+            server.close()
+            await server.wait_closed()
+
+    (channel, received, _, _), seen = asyncio.run(scenario())
+    assert channel['id'] == 6 and len(seen) == 13
+    assert all(msg == {'op': 'subscribe', 'subscriptions': [{'id': 7, 'channelId': 6}]}
+               for msg in seen)
+    assert received == [(stamp, b'odom') for stamp in range(WANTED_MESSAGES)]
+
+
+def test_the_client_gives_up_on_a_channel_the_server_never_records(monkeypatch):
+    monkeypatch.setattr(sys.modules[__name__], 'RESUBSCRIBE_WINDOW_S', 0.3)
+
+    async def scenario():
+        server, port, seen = await refusing_server(10**6)
+        try:
+            with pytest.raises(AssertionError, match='Unknown channel ID: 6'):
+                await asyncio.wait_for(collect(port), CLIENT_TIMEOUT_S)
+            return seen
+        finally:
+            server.close()
+            await server.wait_closed()
+
+    seen = asyncio.run(scenario())
+    # Subscribes again at least once, and no faster than one per 50 ms pause: at most 8 in
+    # 0.3 s (an unpaced client sends hundreds); fewer when the host is slow.
+    assert 2 <= len(seen) <= 8
