@@ -72,6 +72,15 @@ def context(child_env):
     rclpy.try_shutdown(context=context)
 
 
+def wait_until(condition, what, timeout_s, poll_s=0.02):
+    """Poll `condition()` until true; fail naming `what` after timeout_s (s)."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            pytest.fail(f'{what} did not happen within {timeout_s} s')
+        time.sleep(poll_s)
+
+
 def base_parameters(role, namespace='/vr_uav'):
     """{dotted name: value} that node `role` in `namespace` reads from the base config
     (config/vr_uav.yaml) alone."""

@@ -6,7 +6,7 @@ from contextlib import contextmanager
 import importlib.metadata
 import time
 
-import pytest
+from conftest import wait_until as shared_wait_until
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
@@ -40,11 +40,7 @@ def private_node(domain, name, args=None, **node_options):
 
 def wait_until(condition, what):
     """Poll `condition()` until true; fail naming `what` after DEADLINE_S."""
-    deadline = time.monotonic() + DEADLINE_S
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail(f'{what} did not happen within {DEADLINE_S} s')
-        time.sleep(POLL_S)
+    shared_wait_until(condition, what, DEADLINE_S, POLL_S)
 
 
 def graph_subscribes_clock(node):

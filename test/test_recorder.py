@@ -13,7 +13,7 @@ import sys
 import time
 from types import SimpleNamespace
 
-from conftest import ask_parameters, thread_nice_values
+from conftest import ask_parameters, thread_nice_values, wait_until
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -613,21 +613,16 @@ def test_ready_is_said_only_once_every_lockstep_reader_has_matched_a_writer(cont
         node._say_ready()
         assert said == []                       # no writers at all
         source.create_publisher(Clock, CLOCK, topics.LOCKSTEP_QOS)
-        until(lambda: clock_sub.get_publisher_count() >= 1, 'the clock reader matched')
+        wait_until(lambda: clock_sub.get_publisher_count() >= 1, 'the clock reader matched',
+                   MATCH_TIMEOUT_S)
         node._say_ready()
         assert said == []                       # odom's reader has no writer yet
         source.create_publisher(Odometry, ODOM, topics.LOCKSTEP_QOS)
-        until(lambda: odom_sub.get_publisher_count() >= 1, 'the odom reader matched')
+        wait_until(lambda: odom_sub.get_publisher_count() >= 1, 'the odom reader matched',
+                   MATCH_TIMEOUT_S)
         node._say_ready()
         assert len(said) == 1 and isinstance(said[0], topics.RECORDER_READY_CLASS)
     finally:
         source.destroy_node()
         node.close_bag()
         node.destroy_node()
-
-
-def until(condition, what):
-    deadline = time.monotonic() + MATCH_TIMEOUT_S
-    while not condition():
-        assert time.monotonic() < deadline, f'not within {MATCH_TIMEOUT_S} s: {what}'
-        time.sleep(0.02)

@@ -46,10 +46,9 @@ def tick_messages(tick, thrust_coeff, namespace=topics.DEFAULT_NAMESPACE, fallba
     if tick.rotors_judged is not None:
         messages.append((topics.DIAGNOSTICS, conv.allocator_rotors_to_msg(
             stamp, tick.rotors_judged, namespace)))
-    if tick.mission_said:   # only a re-plan's tick: no per-tick list in the offline loop
-        messages += [(topics.DIAGNOSTICS, conv.setpoint_mission_to_msg(stamp, warn, sentence,
-                                                                       namespace))
-                     for warn, sentence in tick.mission_said]
+    messages += [(topics.DIAGNOSTICS, conv.setpoint_mission_to_msg(stamp, warn, sentence,
+                                                                   namespace))
+                 for warn, sentence in tick.mission_said]
     if allocation.status.startswith(FALLBACK):
         solver_status = allocation.status.removeprefix(FALLBACK)
         messages.append((topics.DIAGNOSTICS, conv.allocator_fallback_to_msg(

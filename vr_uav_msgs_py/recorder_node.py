@@ -19,7 +19,8 @@ topic's publishers), and the closing lines give the totals per topic and writer 
 rules are in vr_uav_msgs_py.recorder_streams.
 
 Ready: matching is not symmetric, and a volatile reader that a writer already counts as
-matched drops what it is sent until it has matched that writer on its own side. So while each
+matched drops what it is sent until it has matched that writer on its own side (a graph bag
+once lacked reference t_0: the producers' output gates had counted this reader). So while each
 recorded lockstep topic's reader has matched a writer (its own side, get_publisher_count),
 the record loop publishes an std_msgs/Empty on `recorder/ready` every POLL_S; with
 `wait_for_recorder` the plant holds tick 0 until it hears one.
@@ -332,10 +333,7 @@ class RecorderNode(Node):
 
     def _say_ready(self):
         """Publish recorder/ready while each recorded lockstep topic's reader has matched a
-        writer, on the reader's side. Matching is not symmetric: a producer's output gate sees
-        this reader matched on its writer's side, and a volatile reader that has not matched
-        the writer yet on its own side drops what it is sent (a graph bag once lacked
-        reference t_0); the plant holds tick 0 until it hears this."""
+        writer on the reader's side (why: "Ready" in the module docstring)."""
         if all(subscription.get_publisher_count() >= 1 for subscription in self._lockstep):
             self._ready_pub.publish(topics.RECORDER_READY_CLASS())
 

@@ -139,11 +139,10 @@ class RoleNode(Node):
 
     Output gate: a producer holds its first lockstep output until each of its publishers has
     matched the readers the graph expects (`topics.expected_readers`, the recorder too when
-    `wait_for_recorder`). The plant sees only its own matches. A writer counts a reader once
-    it has matched it on the writer's side; a volatile reader (the recorder's) that has not
-    yet matched the writer on its own side drops what it is sent, so the recorder says
-    recorder/ready once its readers have, and the plant waits for that before tick 0. Held
-    work runs when the gate opens; lockstep waits for it.
+    `wait_for_recorder`). The plant sees only its own matches. A writer counts a reader on the
+    writer's side only, which the recorder's volatile readers need on their own side too: the
+    plant waits for recorder/ready before tick 0 (recorder_node's docstring). Held work runs
+    when the gate opens; lockstep waits for it.
     """
 
     ROLE = ''

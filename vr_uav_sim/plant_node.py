@@ -204,13 +204,6 @@ class PlantNode(RoleNode):
     def _on_recorder_ready(self, _msg):
         self._ready_heard_s = time.monotonic()
 
-    def _recorder_ready(self, now_s):
-        """The recorder said ready within READY_FRESH_S (always true without
-        wait_for_recorder)."""
-        if not self.params['wait_for_recorder']:
-            return True
-        return self._ready_heard_s is not None and now_s - self._ready_heard_s <= READY_FRESH_S
-
     def _check_gate(self):
         with_recorder = self.params['wait_for_recorder']
         missing = missing_endpoints(self, with_recorder) + [
@@ -223,9 +216,8 @@ class PlantNode(RoleNode):
             f'a writer matched on {topic}' for topic, subscription in self._inputs.items()
             if subscription.get_publisher_count() < 1]
         now = time.monotonic()
-        if not self._recorder_ready(now):
-            # its readers matched on their own side: a volatile reader matched only on the
-            # writer's side drops what it is sent (a graph bag once lacked reference t_0)
+        if with_recorder and (self._ready_heard_s is None
+                              or now - self._ready_heard_s > READY_FRESH_S):
             missing.append('the recorder ready (each of its lockstep readers matched a '
                            f'writer; {topics.RECORDER_READY})')
         if not missing:
