@@ -11,6 +11,12 @@ Signals go out only once a process is up: a RoleNode has published its `descript
 (configured; it spins next), the recorder has answered a parameter request (its record loop
 serves them), the bag player has delivered a message. The stops of a batch run at once, which
 also moves where a second signal lands in the teardown.
+
+Each process has a ROS domain of its own, shared only with the test's probe node for it: what
+is tested is a process's own stop. Sixteen processes of one domain leaving at once also test
+Fast DDS 2.14.5's teardown under fifteen peers' departures, where it can deadlock (the four
+hung stops of doc/limitations.md were all in such batches; the graph's own stop, tested
+below, keeps peers leaving together).
 """
 import json
 import os
@@ -26,6 +32,7 @@ import pytest
 from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from vr_uav_msgs_py import topics
@@ -34,6 +41,7 @@ from vr_uav_msgs_py.ros_node import TEARDOWN_DEADLINE_S
 
 BASE = SOURCE_ROOT / 'config' / 'vr_uav.yaml'
 START_TIMEOUT_S = 120.0   # a batch of processes importing scipy at once on two cores
+MAX_DOMAIN_ID = 101       # the ids safe on Linux with Fast DDS's port mapping
 EXIT_TIMEOUT_S = 60.0     # generous: the recorder drains; a stop normally takes < 1 s
 STACKS_AFTER_S = TEARDOWN_DEADLINE_S - 5.0   # a stop still running then: gdb's stacks
 INT, TERM = signal.SIGINT, signal.SIGTERM
@@ -64,10 +72,11 @@ sys.exit(child.wait())
 
 
 class Run:
-    """One process of a test: its kind, namespace, Popen and log file."""
+    """One process of a test: its kind, ROS domain, namespace, Popen and log file."""
 
-    def __init__(self, kind, namespace, process, log, label):
+    def __init__(self, kind, domain, namespace, process, log, label):
         self.kind = kind
+        self.domain = domain
         self.namespace = namespace
         self.process = process
         self.log = log
@@ -79,12 +88,15 @@ class Run:
 
 @pytest.fixture
 def launcher(child_env, tmp_path):
-    """start(kind, label, forwarded=False) -> Run, in the test's domain, each in namespace
-    /stop<n> and its own process group; every group still alive at the end is killed."""
+    """start(kind, label, forwarded=False) -> Run, each on a domain of its own (after the
+    test's), in namespace /stop<n> and its own process group; every group still alive at the
+    end is killed."""
     runs = []
+    first_domain = int(child_env['ROS_DOMAIN_ID'])
 
     def start(kind, label, forwarded=False):
         index = len(runs)
+        domain = (first_domain + index) % MAX_DOMAIN_ID + 1   # distinct for every run
         namespace = f'/stop{index}'
         if kind == 'bag_player':
             bag = _write_player_bag(tmp_path / f'played{index}', f'{namespace}/chatter')
@@ -101,10 +113,10 @@ def launcher(child_env, tmp_path):
             command = [sys.executable, '-c', FORWARDER, *command]
         log = tmp_path / f'{index:02d}_{kind}.log'
         with open(log, 'w', encoding='utf-8') as out:
-            process = subprocess.Popen(command, env=child_env, stdin=subprocess.DEVNULL,
-                                       stdout=out, stderr=subprocess.STDOUT,
-                                       start_new_session=True)
-        runs.append(Run(kind, namespace, process, log, label))
+            process = subprocess.Popen(command, env={**child_env, 'ROS_DOMAIN_ID': str(domain)},
+                                       stdin=subprocess.DEVNULL, stdout=out,
+                                       stderr=subprocess.STDOUT, start_new_session=True)
+        runs.append(Run(kind, domain, namespace, process, log, label))
         return runs[-1]
 
     yield start
@@ -123,16 +135,17 @@ def _write_player_bag(path, topic):
 
 
 class Probe:
-    """The test's node in a private context: tells when processes are up."""
+    """The test's nodes, one per domain, each in a private context: tell when processes are
+    up."""
 
-    def __init__(self, context):
-        self.node = rclpy.create_node('stop_probe', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self):
+        self._domains = {}   # domain id -> (context, node, executor)
 
     def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
+        for context, node, executor in self._domains.values():
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
 
     def wait_up(self, runs):
         """Until every run is up (see the module docstring); fails if one exits first."""
@@ -143,24 +156,39 @@ class Probe:
                 assert run.process.poll() is None, f'{run.label} exited:\n{run.output()}'
             assert time.monotonic() < deadline, 'not up: ' + ', '.join(
                 run.label for run, check in zip(runs, checks, strict=True) if not check())
-            self.executor.spin_once(timeout_sec=0.05)
+            for _, _, executor in self._domains.values():
+                executor.spin_once(timeout_sec=0.05 / len(self._domains))
+
+    def _node(self, domain):
+        """The probe node on `domain`, made at its first use."""
+        if domain not in self._domains:
+            context = rclpy.Context()
+            rclpy.init(context=context, domain_id=domain,
+                       signal_handler_options=SignalHandlerOptions.NO)
+            node = rclpy.create_node('stop_probe', context=context)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            self._domains[domain] = (context, node, executor)
+        return self._domains[domain][1]
 
     def _up_check(self, run):
+        node = self._node(run.domain)
         if run.kind == 'recorder_node':
-            return self._answers(f'{run.namespace}/recorder/get_parameters')
+            return self._answers(node, f'{run.namespace}/recorder/get_parameters')
         received = []
         if run.kind == 'bag_player':
-            self.node.create_subscription(String, f'{run.namespace}/chatter', received.append,
-                                          topics.qos_for('chatter'))
+            node.create_subscription(String, f'{run.namespace}/chatter', received.append,
+                                     topics.qos_for('chatter'))
         else:
-            self.node.create_subscription(String, f'{run.namespace}/{topics.DESCRIPTION}',
-                                          received.append, topics.DESCRIPTION_QOS)
+            node.create_subscription(String, f'{run.namespace}/{topics.DESCRIPTION}',
+                                     received.append, topics.DESCRIPTION_QOS)
         return lambda: bool(received)
 
-    def _answers(self, service):
+    @staticmethod
+    def _answers(node, service):
         """A check that asks `service` for a parameter until an answer comes; a request sent
         before the client's response reader matched is lost, so it is repeated."""
-        client = self.node.create_client(GetParameters, service)
+        client = node.create_client(GetParameters, service)
         sent = {'future': None, 'at_s': 0.0}
 
         def check():
@@ -178,9 +206,9 @@ class Probe:
 
 
 @pytest.fixture
-def up_probe(context):
-    """A Probe (this module's: it tells when processes are up) in the test's context."""
-    probe = Probe(context)
+def up_probe():
+    """A Probe (this module's: it tells when processes are up), closed after the test."""
+    probe = Probe()
     yield probe
     probe.close()
 
@@ -216,17 +244,31 @@ def stop_all(runs, plans):
             run.process.wait()
 
 
+# gdb's stacks, short: the main thread first, 16 frames a thread, no arguments or sources,
+# a frame line cut at STACK_LINE_CHARS (a C++ template's name runs to a thousand).
+GDB_STACKS = ('set print frame-arguments none', 'set print frame-info short-location',
+              'thread apply all -ascending bt 16')
+STACK_LINE_CHARS = 160
+
+
 def native_stacks(group):
     """gdb's backtrace of every thread of every process in process group `group` (a hung
-    stop's Python stack, which the nodes print themselves, ends where C++ code blocks)."""
+    stop's Python stack, which the nodes print themselves, ends where C++ code blocks), only
+    its thread and frame lines, short enough to be read whole in a CI log."""
     gdb = shutil.which('gdb')
     if gdb is None:
         return '(no gdb on this machine)'
     pids = subprocess.run(['ps', '-o', 'pid=', '-g', str(group)], capture_output=True,
                           text=True, check=False).stdout.split()
-    return '\n'.join(subprocess.run(
-        [gdb, '-batch', '-p', pid, '-ex', 'thread apply all bt'], capture_output=True,
-        text=True, timeout=120, check=False).stdout for pid in pids)
+    commands = [arg for command in GDB_STACKS for arg in ('-ex', command)]
+    lines = []
+    for pid in pids:
+        lines.append(f'process {pid}:')
+        lines += [line[:STACK_LINE_CHARS] for line in subprocess.run(
+            [gdb, '-batch', '-p', pid, *commands], capture_output=True, text=True,
+            timeout=120, check=False).stdout.splitlines()
+            if line.startswith(('Thread ', '#'))]
+    return '\n'.join(lines)
 
 
 def stop_sentence(kind, signum):
