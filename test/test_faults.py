@@ -190,11 +190,13 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
                      'odom advances 1 s past the stall', graph, others)
     assert max(stamp(msg) for msg in winds) <= stall_ns
     # Paced at real time, on an absolute schedule: from the /clock publication times (source
-    # timestamps) of the first second of paced ticks, never faster than real time, and some
-    # intervals shorter than the period (a late tick is followed by an on-time one; a pacer
-    # that waited a period after each step, which once ran at about half the rate, never has
-    # one). How far below real time the rate is says only how loaded the host is (0.69 twice
-    # beside two busy loops and a suite), so it is not asserted.
+    # timestamps) of the first second of paced ticks, never faster than real time, and an
+    # interval shorter than the period (a late tick is followed by an on-time one; a pacer
+    # that waited a period after each step, which once ran at about half the rate, has none,
+    # whatever the load). How far below real time the rate is, and how many intervals are
+    # short, say only how loaded the host is (rate 0.69 twice beside two busy loops and a
+    # suite; 53 % short at load 6, 17 % at rate 0.26 beside batches of 112 node processes),
+    # so neither has a floor.
     # The paced ticks start after the last stall (a kill between the node's two publishes
     # stalls two ticks in a row, the second one for lockstep_timeout_s more).
     paced_from_ns = max(parse_stall(message)[0] for message in errors) * PERIOD_NS + PERIOD_NS
@@ -205,7 +207,7 @@ def test_lockstep_flies_on_with_zero_wind_and_the_restarted_wind_node_rejoins(ha
     intervals_s = np.diff(sorted(info['source_timestamp'] * 1e-9 for msg, info in timed_clocks
                                  if paced_from_ns <= conv.clock_from_msg(msg) <= paced_ns))
     short = float(np.mean(intervals_s < PERIOD_NS * 1e-9))
-    assert rate <= 1.3 and short >= 0.2, (rate, short, np.percentile(intervals_s, [10, 50, 90]))
+    assert rate <= 1.3 and short > 0.0, (rate, short, np.percentile(intervals_s, [10, 50, 90]))
 
     # The same command line again: the wind node rejoins at the plant's current tick.
     graph.start('wind')
