@@ -14,9 +14,9 @@ also moves where a second signal lands in the teardown.
 
 Each process has a ROS domain of its own, shared only with the test's probe node for it: what
 is tested is a process's own stop. Sixteen processes of one domain leaving at once also test
-Fast DDS 2.14.5's teardown under fifteen peers' departures, where it can deadlock (the four
-hung stops of doc/limitations.md were all in such batches; the graph's own stop, tested
-below, keeps peers leaving together).
+Fast DDS 2.14.5's teardown under fifteen peers' departures, where it can deadlock (every
+hung stop in doc/limitations.md was in such a batch; the graph's own stop, tested below,
+keeps peers leaving together).
 """
 import json
 import os
